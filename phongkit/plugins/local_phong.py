@@ -1,0 +1,337 @@
+"""The ``local_phong`` integrator: the local (Phong) illumination model."""
+
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+import mitsuba as mi
+
+from .phong_bsdf import PhongBSDF
+
+FORMS = ("physical", "classic", "flat")
+AREA_LIGHT_MODES = ("sample", "point")
+#: The integrator's AOVs, each an RGB triple. The first four sum to the image;
+#: ``ka`` is the ambient reflectance, which the best-fit ambient needs.
+AOV_TERMS = ("ambient", "diffuse", "specular", "emission")
+AOV_NAMES = (*AOV_TERMS, "ka")
+#: Per-light overrides of the classic model: ``<rgb name="Id_KEY" .../>`` for the
+#: emitter whose id is KEY (the slides' nine light coefficients).
+OVERRIDE_PREFIXES = ("Ia_", "Id_", "Is_")
+
+
+class LocalPhongIntegrator(mi.SamplingIntegrator):
+    r"""
+    .. _integrator-local_phong:
+
+    Local Phong illumination (:monosp:`local_phong`)
+    ------------------------------------------------
+
+    .. pluginparameters::
+
+     * - form
+       - |string|
+       - ``physical``: :math:`L = L_e + k_a I_a + \sum_l V_l f_r(l, v) \max(0, n.l) E_l`;
+         ``classic``: the slides' Phong sum
+         :math:`L = L_e + k_a I_a + \sum_l V_l\,a_l(d)/\pi\,[k_d \max(0,n.l) I_{d,l} +
+         k_s \max(0, r.v)^\alpha I_{s,l}]`;
+         ``flat``: :math:`L = k_d` (the ``glColor`` sphere). (Default: ``physical``)
+     * - ambient
+       - |spectrum|
+       - Ambient intensity :math:`I_a`, times each surface's :math:`k_a`. (Default: 0)
+     * - shadows
+       - |bool|
+       - Trace a shadow ray per light (:math:`V_l`); off, every light reaches every
+         surface that faces it, which is what the local model does. (Default: |false|)
+     * - area_lights
+       - |string|
+       - ``sample``: integrate each area or environment light's unoccluded light by
+         sampling it once per camera sample (still local, Monte Carlo noise);
+         ``point``: collapse each planar area light to a point light at its centre with
+         intensity :math:`L_e A \cos\theta_e`. (Default: ``sample``)
+     * - kc, kl, kq
+       - |float|
+       - Classic distance attenuation :math:`a_l(d) = 1/(k_c + k_l d + k_q d^2)` in place
+         of :math:`1/d^2` (``classic`` only; directional and environment lights are not
+         attenuated). (Default: 0, 0, 1)
+     * - Ia_KEY, Id_KEY, Is_KEY
+       - |spectrum|
+       - Per-light coefficients for the emitter with ``id="KEY"``: ``Ia_KEY`` adds to
+         :math:`I_a` (unattenuated, unshadowed: ambient stands for light that has already
+         bounced around); ``Id_KEY`` and ``Is_KEY`` replace the light's intensity in the
+         diffuse and specular terms of the ``classic`` form (in the units of the emitter's
+         own ``intensity``/``irradiance``/``radiance``; a spot light keeps its cone).
+         Unset, :math:`I_{d,l} = I_{s,l}` = the light's intensity.
+     * - hide_emitters
+       - |bool|
+       - Hide directly visible emitters. (Default: |false|)
+     * - aovs
+       - |bool|
+       - Output the AOVs below. Without them the film develops the image exactly as it
+         does for ``path`` (with extra channels Mitsuba's film rounds the image channels
+         differently, by up to 1 ulp). (Default: |true|)
+
+    :math:`E_l` is what Mitsuba's ``Emitter.sample_direction`` returns: the irradiance at
+    normal incidence (:math:`I/d^2` for a point light, times the cone falloff for a spot,
+    the irradiance of a directional light, radiance over pdf for sampled area lights).
+    The ``physical`` form evaluates any Mitsuba BSDF through ``bsdf.eval``, so with
+    ``shadows=true`` it computes the same integral as Mitsuba's ``path`` at
+    ``max_depth=2`` (bitwise for one delta light). The ``classic`` form reads
+    :math:`k_d, k_s, \alpha` from ``phong`` BSDFs and uses the diffuse reflectance of any
+    other BSDF (no highlight). The :math:`1/\pi` keeps it in the same radiometric units:
+    with :math:`k_q = 1` its diffuse term equals the physical one. :math:`k_a` is the
+    ``phong`` BSDF's ``ambient_reflectance`` or the diffuse reflectance of other BSDFs.
+
+    AOVs: ``ambient``, ``diffuse``, ``specular``, ``emission`` (RGB, summing to the
+    image) and ``ka`` (the ambient reflectance, for fitting :math:`I_a`). In the
+    ``physical`` form ``diffuse`` is the BSDF's diffuse component and ``specular``
+    everything else it reflects.
+
+    .. tabs::
+
+        .. code-tab:: xml
+
+            <integrator type="local_phong">
+                <string name="form" value="classic"/>
+                <rgb name="ambient" value="0.05"/>
+                <float name="kc" value="1"/> <float name="kq" value="0.1"/>
+                <rgb name="Is_key" value="2, 2, 2"/>
+            </integrator>
+    """
+
+    def __init__(self, props: mi.Properties) -> None:
+        super().__init__(props)
+        self.form = str(props.get("form", "physical"))
+        self.shadows = bool(props.get("shadows", False))
+        self.area_lights = str(props.get("area_lights", "sample"))
+        self.hide_emitters = bool(props.get("hide_emitters", False))
+        self.aovs = bool(props.get("aovs", True))
+        self.kc = float(props.get("kc", 0.0))
+        self.kl = float(props.get("kl", 0.0))
+        self.kq = float(props.get("kq", 1.0))
+        self.Ia = _color(props.get("ambient", 0.0), "ambient")
+        self.overrides: dict[str, dict[str, list[float]]] = {p: {} for p in OVERRIDE_PREFIXES}
+        for key in props.keys():
+            for prefix in OVERRIDE_PREFIXES:
+                if key.startswith(prefix) and len(key) > len(prefix):
+                    self.overrides[prefix][key[len(prefix):]] = _color(props.get(key), key)
+        self._validate()
+
+    def _validate(self) -> None:
+        if self.form not in FORMS:
+            _reject(f"form must be one of {', '.join(FORMS)}, got {self.form!r}")
+        if self.area_lights not in AREA_LIGHT_MODES:
+            _reject(f"area_lights must be 'sample' or 'point', got {self.area_lights!r}")
+        coeffs = (self.kc, self.kl, self.kq)
+        if any(not math.isfinite(k) or k < 0 for k in coeffs) or sum(coeffs) == 0:
+            _reject(f"attenuation kc, kl, kq = {coeffs} must be >= 0 and not all 0")
+        if self.form != "classic" and (self.overrides["Id_"] or self.overrides["Is_"]):
+            _reject("per-light Id_/Is_ overrides apply to form='classic' only; "
+                    "set <string name=\"form\" value=\"classic\"/>")
+
+    def aov_names(self) -> list[str]:
+        if not self.aovs:
+            return []
+        return [f"{name}.{c}" for name in AOV_NAMES for c in "RGB"]
+
+    # ------------------------------------------------------------------
+    #  The local model, per camera ray
+    # ------------------------------------------------------------------
+
+    def sample(self, scene: mi.Scene, sampler: mi.Sampler, ray: mi.RayDifferential3f,
+               medium: mi.Medium | None = None, active: bool = True
+               ) -> tuple[mi.Color3f, mi.Bool, list[mi.Float]]:
+        # ---------------- primary hit (as Mitsuba's path tracer does it) ----------------
+        si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True, active=active)
+        hit = active & si.is_valid()
+        valid = hit | (mi.Bool(not self.hide_emitters and scene.environment() is not None))
+        bsdf = si.bsdf(ray)
+
+        # ---------------- emission L_e ----------------
+        Le = mi.Color3f(0)
+        if not self.hide_emitters:
+            Le = si.emitter(scene).eval(si, active)
+
+        # ---------------- ambient k_a I_a ----------------
+        ka = dr.select(hit, dr.dispatch(bsdf, _ambient_reflectance, si, hit), 0)
+        Ia = self.Ia + sum((mi.Color3f(c) for c in self.overrides["Ia_"].values()),
+                           mi.Color3f(0))
+        ambient = ka * Ia
+
+        diffuse, specular, direct = mi.Color3f(0), mi.Color3f(0), mi.Color3f(0)
+        if self.form == "flat":
+            Le, ambient = mi.Color3f(0), mi.Color3f(0)
+            diffuse = direct = dr.select(hit, dr.dispatch(bsdf, _diffuse_reflectance, si, hit), 0)
+        else:
+            # ---------------- sum over the lights (unrolled into one kernel) -------------
+            for emitter in scene.emitters():
+                ds, E_l = self._sample_light(emitter, si, sampler.next_2d(), hit)
+                if self.shadows:
+                    occluded = scene.ray_test(si.spawn_ray_to(ds.p), hit)
+                    E_l = dr.select(occluded, 0, E_l)
+                wo = si.to_local(ds.d)
+                if self.form == "physical":
+                    d_l, s_l, direct_l = self._physical_terms(bsdf, si, wo, E_l, hit)
+                else:
+                    d_l, s_l, direct_l = self._classic_terms(emitter, bsdf, si, wo, ds, E_l, hit)
+                diffuse += d_l
+                specular += s_l
+                direct += direct_l
+
+        # ---------------- L = Le + ka Ia + sum_l V_l (diffuse_l + specular_l) ------------
+        L = Le + ambient + direct
+        if not self.aovs:
+            return L, valid, []
+        aovs = [ambient, diffuse, specular, Le, ka]
+        return L, valid, [channel for term in aovs for channel in term]
+
+    # ------------------------------------------------------------------
+    #  Phases
+    # ------------------------------------------------------------------
+
+    def _sample_light(self, emitter: mi.Emitter, si: mi.SurfaceInteraction3f,
+                      sample: mi.Point2f, active: mi.Bool
+                      ) -> tuple[mi.DirectionSample3f, mi.Color3f]:
+        """E_l for one light: Mitsuba's own sample, or an area light collapsed to a point."""
+        is_area = mi.has_flag(emitter.flags(), mi.EmitterFlags.Surface)
+        if is_area and self.area_lights == "point":
+            return _area_light_as_point(emitter, si, active)
+        return emitter.sample_direction(si, sample, active)
+
+    def _physical_terms(self, bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f,
+                        wo: mi.Vector3f, E_l: mi.Color3f, active: mi.Bool
+                        ) -> tuple[mi.Color3f, mi.Color3f, mi.Color3f]:
+        """f_r(l, v) max(0, n.l) E_l: (diffuse component, the rest, the whole)."""
+        f_cos = bsdf.eval(mi.BSDFContext(), si, wo, active)
+        ctx_diffuse = mi.BSDFContext()
+        ctx_diffuse.type_mask = +mi.BSDFFlags.Diffuse
+        f_cos_diffuse = bsdf.eval(ctx_diffuse, si, wo, active)
+        # The whole is f_cos * E_l, computed exactly as `path` does: they agree bitwise.
+        direct_l = f_cos * E_l
+        diffuse_l = f_cos_diffuse * E_l
+        return diffuse_l, direct_l - diffuse_l, direct_l
+
+    def _classic_terms(self, emitter: mi.Emitter, bsdf: mi.BSDFPtr,
+                       si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+                       ds: mi.DirectionSample3f, E_l: mi.Color3f, active: mi.Bool
+                       ) -> tuple[mi.Color3f, mi.Color3f, mi.Color3f]:
+        """a_l(d)/pi [kd max(0,n.l) Id_l + ks max(0,r.v)^alpha Is_l]."""
+        # E_l carries 1/d^2; the slides' a_l(d) replaces it (lights at infinity: none).
+        if mi.has_flag(emitter.flags(), mi.EmitterFlags.Infinite):
+            I_a = E_l
+        else:
+            d2 = ds.dist * ds.dist
+            I_a = E_l * (d2 / (self.kc + self.kl * ds.dist + self.kq * d2))
+        Id_l = I_a * self._override_scale("Id_", emitter)
+        Is_l = I_a * self._override_scale("Is_", emitter)
+        kd_cos, ks_spec = dr.dispatch(bsdf, _classic_reflectance, si, wo, active)
+        diffuse_l = kd_cos * Id_l * dr.inv_pi
+        specular_l = ks_spec * Is_l * dr.inv_pi
+        return diffuse_l, specular_l, diffuse_l + specular_l
+
+    def _override_scale(self, prefix: str, emitter: mi.Emitter) -> mi.Color3f:
+        """Id_l / I_l: scales the light's own intensity to the override, keeping falloff."""
+        override = self.overrides[prefix].get(emitter.id())
+        if override is None:
+            return mi.Color3f(1)
+        own = _emitter_intensity(emitter)
+        return mi.Color3f([o / c if c > 0 else 0.0 for o, c in zip(override, own)])
+
+    def to_string(self) -> str:
+        return (f"LocalPhongIntegrator[form={self.form}, shadows={self.shadows}, "
+                f"ambient={self.Ia}, area_lights={self.area_lights}]")
+
+
+# ----------------------------------------------------------------------
+#  Per-material look-ups, dispatched over the BSDFs a ray can hit
+# ----------------------------------------------------------------------
+
+def _ambient_reflectance(bsdf: mi.BSDF, si: mi.SurfaceInteraction3f,
+                         active: mi.Bool) -> mi.Color3f:
+    """k_a: the phong BSDF's ambient reflectance, else the diffuse reflectance."""
+    if isinstance(bsdf, PhongBSDF):
+        return bsdf.ka.eval(si, active)
+    return bsdf.eval_diffuse_reflectance(si, active)
+
+
+def _diffuse_reflectance(bsdf: mi.BSDF, si: mi.SurfaceInteraction3f,
+                         active: mi.Bool) -> mi.Color3f:
+    return bsdf.eval_diffuse_reflectance(si, active)
+
+
+def _classic_reflectance(bsdf: mi.BSDF, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+                         active: mi.Bool) -> tuple[mi.Color3f, mi.Color3f]:
+    """(kd max(0, n.l), ks max(0, r.v)^alpha); no highlight for non-phong BSDFs."""
+    cos_i, cos_o = mi.Frame3f.cos_theta(si.wi), mi.Frame3f.cos_theta(wo)
+    front = active & (cos_i > 0) & (cos_o > 0)
+    kd_cos = bsdf.eval_diffuse_reflectance(si, front) * cos_o
+    if isinstance(bsdf, PhongBSDF):
+        ks_spec = bsdf.ks.eval(si, front) * bsdf.classic_specular(si.wi, wo)
+    else:
+        ks_spec = mi.Color3f(0)
+    return dr.select(front, kd_cos, 0), dr.select(front, ks_spec, 0)
+
+
+# ----------------------------------------------------------------------
+#  Lights
+# ----------------------------------------------------------------------
+
+def _emitter_intensity(emitter: mi.Emitter) -> list[float]:
+    """The emitter's own intensity (point, spot), irradiance (directional) or radiance."""
+    params = mi.traverse(emitter)
+    for key in ("intensity.value", "irradiance.value", "radiance.value"):
+        if key in params:
+            value = params[key]
+            try:
+                return [float(value[i][0]) for i in range(3)]
+            except TypeError:
+                return [float(value[0])] * 3
+    raise ValueError(f"local_phong: cannot override the intensity of emitter "
+                     f"'{emitter.id()}' (a textured or environment light)")
+
+
+def _area_light_as_point(emitter: mi.Emitter, si: mi.SurfaceInteraction3f,
+                         active: mi.Bool) -> tuple[mi.DirectionSample3f, mi.Color3f]:
+    """A planar area light as a point light at its centre: I = L_e A cos(theta_e)."""
+    shape = emitter.get_shape()
+    area = dr.slice(shape.surface_area())
+    centre = mi.Point3f(shape.bbox().center())
+    at_centre = shape.sample_position(0.0, mi.Point2f(0.5, 0.5))
+    n_e = at_centre.n
+    # Radiance leaving the centre along its normal.
+    si_e = dr.zeros(mi.SurfaceInteraction3f)
+    si_e.p, si_e.n, si_e.uv = centre, n_e, at_centre.uv
+    si_e.sh_frame = mi.Frame3f(n_e)
+    si_e.wi = mi.Vector3f(0, 0, 1)
+    L_e = emitter.eval(si_e)
+
+    to_light = centre - si.p
+    dist = dr.norm(to_light)
+    ds = dr.zeros(mi.DirectionSample3f)
+    ds.p, ds.n, ds.d, ds.dist = centre, n_e, to_light / dist, dist
+    ds.pdf, ds.delta = 1.0, True
+    cos_e = dr.maximum(dr.dot(n_e, -ds.d), 0)
+    E_l = dr.select(active, L_e * (area * cos_e) / (dist * dist), 0)
+    return ds, E_l
+
+
+# ----------------------------------------------------------------------
+#  Property helpers
+# ----------------------------------------------------------------------
+
+def _color(value: object, name: str) -> list[float]:
+    try:
+        values = [float(v) for v in value] if hasattr(value, "__len__") else [float(value)] * 3
+    except (TypeError, ValueError):
+        _reject(f"{name} must be an rgb value or a float, got {value!r}")
+    if len(values) != 3 or any(not math.isfinite(v) or v < 0 for v in values):
+        _reject(f"{name} must be three finite values >= 0, got {values}")
+    return values
+
+
+def _reject(problem: str) -> None:
+    raise ValueError(f"local_phong integrator: {problem}")
+
+
+def register() -> None:
+    mi.register_integrator("local_phong", LocalPhongIntegrator)
