@@ -1,0 +1,408 @@
+"""Image metrics on linear-RGB float images (numpy only; no renderer needed).
+
+Conventions (DESIGN.md 3.4): every function takes the image under test ``x`` first and
+the reference ``r`` second, both HxWx3 linear (Rec. 709 / sRGB primaries) arrays of the
+same shape. Inputs are validated: a shape mismatch raises
+:class:`~phongkit.errors.ImageMismatchError`, NaN or infinite values raise
+:class:`~phongkit.errors.PhongkitError`. Scalars come back as Python floats, maps as
+float32 arrays (HxWx3 per channel, or HxW per pixel).
+
+The heavier dependencies (colour-science, flip-evaluator, scipy) are imported inside the
+functions that need them, so ``import phongkit.metrics`` stays fast.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from types import ModuleType
+
+import numpy as np
+
+from phongkit.errors import PhongkitError
+from phongkit.exr import check_same_shape
+
+__all__ = [
+    "DEFAULT_FLIP_EXPOSURE",
+    "LUMINANCE_WEIGHTS",
+    "RELMSE_EPS",
+    "RSE_EPS",
+    "ZTestResult",
+    "abs_error_map",
+    "delta_e2000",
+    "flip",
+    "luminance",
+    "mae",
+    "mean_relative_standard_error",
+    "psnr_db",
+    "relmse",
+    "relmse_map",
+    "rmse",
+    "signed_error_map",
+    "squared_error_map",
+    "summary",
+    "z_test",
+]
+
+#: Rec. 709 / sRGB luminance weights of linear R, G, B.
+LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722])
+
+#: epsilon of relMSE, in squared radiance units (DESIGN.md 3.4).
+RELMSE_EPS = 1e-2
+
+#: floor on |mean luminance| in the relative standard error.
+RSE_EPS = 1e-3
+
+#: Pinned HDR-FLIP exposure range (start, stop) in stops. FLIP's own choice depends on the
+#: reference (measured with flip-evaluator 1.7: start = 1.08 - log2(max Y), stop = 1.08 -
+#: log2(median Y)), which makes scores incomparable across images. (-3, 4) is what FLIP
+#: would pick for a reference with peak luminance ~17 (covers the Cornell-box light, Y ~ 14,
+#: seen directly) and median luminance ~0.13 (a dim diffuse interior);
+#: ceil(4 - (-3)) = 7 exposures are evaluated.
+DEFAULT_FLIP_EXPOSURE = (-3.0, 4.0)
+
+
+def _colour() -> ModuleType:
+    """colour-science, imported on first use (~2 s) without its global side effect:
+    importing it switches numpy's print options to ``legacy="1.13"``; they are restored."""
+    options = np.get_printoptions()
+    import colour
+
+    np.set_printoptions(**options)
+    return colour
+
+
+# ------------------------------------------------------------------------ validation
+
+
+def _as_finite(value: object, what: str) -> np.ndarray:
+    """``value`` as a float64 array; PhongkitError if not real numbers or not finite."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "biuf":
+        raise PhongkitError(f"{what} must hold real numbers, got dtype {arr.dtype}")
+    arr = arr.astype(np.float64, copy=False)
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        n_nan, n_inf = int(np.isnan(arr).sum()), int(np.isinf(arr).sum())
+        raise PhongkitError(
+            f"{what} has {n_nan} NaN and {n_inf} infinite values; metrics need finite "
+            "pixels (check the render for NaNs)"
+        )
+    return arr
+
+
+def _as_image(value: object, what: str) -> np.ndarray:
+    """``value`` as a finite float64 HxWx3 array."""
+    arr = _as_finite(value, what)
+    if arr.ndim != 3 or arr.shape[2] != 3 or arr.size == 0:
+        raise PhongkitError(f"{what} must be a non-empty HxWx3 RGB image, got shape {arr.shape}")
+    return arr
+
+
+def _pair(x: object, r: object) -> tuple[np.ndarray, np.ndarray]:
+    """Validate an (image, reference) pair: both finite HxWx3 of the same shape."""
+    xa, ra = _as_image(x, "image"), _as_image(r, "reference")
+    check_same_shape(xa, ra, names=("image", "reference"))
+    return xa, ra
+
+
+# ------------------------------------------------------------- per-pixel error maps
+
+
+def luminance(img: np.ndarray) -> np.ndarray:
+    """Rec. 709 relative luminance ``Y = 0.2126 R + 0.7152 G + 0.0722 B`` of an HxWx3
+    linear image, as an HxW float64 array."""
+    return _as_image(img, "image") @ LUMINANCE_WEIGHTS
+
+
+def signed_error_map(x: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Signed error ``x - r`` per pixel and channel (HxWx3, float32)."""
+    xa, ra = _pair(x, r)
+    return (xa - ra).astype(np.float32)
+
+
+def abs_error_map(x: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Absolute error ``|x - r|`` per pixel and channel (HxWx3, float32)."""
+    xa, ra = _pair(x, r)
+    return np.abs(xa - ra).astype(np.float32)
+
+
+def squared_error_map(x: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Squared error ``(x - r)^2`` per pixel and channel (HxWx3, float32)."""
+    xa, ra = _pair(x, r)
+    return np.square(xa - ra).astype(np.float32)
+
+
+def _relmse_terms(xa: np.ndarray, ra: np.ndarray, eps: float) -> np.ndarray:
+    if not (math.isfinite(eps) and eps > 0):
+        raise PhongkitError(f"relMSE epsilon must be a positive number, got {eps}")
+    return np.square(xa - ra) / (np.square(ra) + eps)
+
+
+def relmse_map(x: np.ndarray, r: np.ndarray, eps: float = RELMSE_EPS) -> np.ndarray:
+    """Relative squared error ``(x - r)^2 / (r^2 + eps)`` per pixel and channel
+    (HxWx3, float32); ``eps = 1e-2`` by default."""
+    return _relmse_terms(*_pair(x, r), eps).astype(np.float32)
+
+
+# ------------------------------------------------------------------- scalar metrics
+
+
+def relmse(x: np.ndarray, r: np.ndarray, eps: float = RELMSE_EPS) -> float:
+    """Relative mean squared error ``mean((x - r)^2 / (r^2 + eps))`` over all pixels and
+    channels; ``eps = 1e-2`` by default (keeps dark reference pixels from dominating)."""
+    return float(_relmse_terms(*_pair(x, r), eps).mean())
+
+
+def mae(x: np.ndarray, r: np.ndarray) -> float:
+    """Mean absolute error ``mean(|x - r|)`` over all pixels and channels."""
+    xa, ra = _pair(x, r)
+    return float(np.abs(xa - ra).mean())
+
+
+def rmse(x: np.ndarray, r: np.ndarray) -> float:
+    """Root mean squared error ``sqrt(mean((x - r)^2))`` over all pixels and channels."""
+    xa, ra = _pair(x, r)
+    return float(np.sqrt(np.square(xa - ra).mean()))
+
+
+def psnr_db(x: np.ndarray, r: np.ndarray) -> float:
+    """Peak signal-to-noise ratio in dB of the displayed (sRGB-encoded) images.
+
+    ``PSNR = 10 log10(1 / mean((s(x) - s(r))^2))`` with ``s(v) = sRGB_OETF(clip(v, 0, 1))``
+    (colour-science ``cctf_encoding(..., function="sRGB")``) and peak 1; the mean runs
+    over all pixels and channels. Identical displayed images give ``math.inf``.
+    """
+    colour = _colour()
+    xa, ra = _pair(x, r)
+    with colour.domain_range_scale("reference"):
+        sx = colour.cctf_encoding(np.clip(xa, 0.0, 1.0), function="sRGB")
+        sr = colour.cctf_encoding(np.clip(ra, 0.0, 1.0), function="sRGB")
+    mse = float(np.square(sx - sr).mean())
+    return math.inf if mse == 0.0 else float(-10.0 * math.log10(mse))
+
+
+def flip(
+    x: np.ndarray, r: np.ndarray, *, exposure: tuple[float, float] | None = None
+) -> tuple[float, np.ndarray]:
+    """HDR-FLIP (Andersson et al. 2021) of ``x`` against the reference ``r``.
+
+    ``flip_evaluator.evaluate(r, x, "HDR")`` with the ACES tone mapper, FLIP's default
+    67 pixels per degree, and exposures pinned to ``exposure = (start, stop)`` stops
+    (default :data:`DEFAULT_FLIP_EXPOSURE` = (-3, 4)) so that scores compare across
+    images. HDR-FLIP is defined for non-negative radiance: negative values are clipped
+    to 0. Returns ``(mean, map)`` with the per-pixel error map HxW in [0, 1]; identical
+    images give 0.
+    """
+    import flip_evaluator  # deferred with the other heavy imports
+
+    xa, ra = _pair(x, r)
+    start, stop = _exposure_range(DEFAULT_FLIP_EXPOSURE if exposure is None else exposure)
+    ref32 = np.ascontiguousarray(np.maximum(ra, 0.0), dtype=np.float32)
+    test32 = np.ascontiguousarray(np.maximum(xa, 0.0), dtype=np.float32)
+    parameters = {"startExposure": start, "stopExposure": stop}
+    try:
+        error_map, mean, _ = flip_evaluator.evaluate(
+            ref32, test32, "HDR", applyMagma=False, parameters=parameters
+        )
+    except SystemExit as exc:  # flip-evaluator's way of rejecting arguments
+        raise PhongkitError(f"flip-evaluator rejected its arguments (exit {exc.code})") from None
+    return float(mean), np.asarray(error_map, dtype=np.float32).reshape(xa.shape[:2])
+
+
+def _exposure_range(exposure: object) -> tuple[float, float]:
+    """Validate ``(start, stop)``: flip-evaluator kills the process on a reversed range."""
+    try:
+        start, stop = (float(v) for v in exposure)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise PhongkitError(
+            f"FLIP exposure must be a (start, stop) pair of numbers, got {exposure!r}"
+        ) from None
+    if not (math.isfinite(start) and math.isfinite(stop) and start <= stop):
+        raise PhongkitError(
+            f"FLIP exposure range must be finite with start <= stop, got ({start}, {stop})"
+        )
+    return start, stop
+
+
+def delta_e2000(
+    x: np.ndarray, r: np.ndarray, *, scale: float | None = None
+) -> tuple[float, float, np.ndarray]:
+    """CIEDE2000 colour difference per pixel (colour-science), with its mean and 95th pct.
+
+    Both images are multiplied by the same ``scale`` and converted linear sRGB -> XYZ ->
+    CIE L*a*b* (D65 white, CIE 1931 2 degree observer), then
+    ``dE = CIEDE2000(Lab(scale * x), Lab(scale * r))``. Default
+    ``scale = 1 / P99(Y(r))``: the reference's 99th-percentile luminance becomes
+    Lab's white (L* = 100), so light sources seen directly do not decide the scale. If
+    that percentile is 0, the largest luminance of either image is used instead, and 1
+    if both are black. Returns ``(mean, p95, map)`` with the HxW map; identical images
+    give 0.
+    """
+    colour = _colour()
+    xa, ra = _pair(x, r)
+    if scale is None:
+        scale = _default_lab_scale(xa, ra)
+    elif not (math.isfinite(scale) and scale > 0):
+        raise PhongkitError(f"CIEDE2000 scale must be a positive number, got {scale}")
+    white = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
+    with colour.domain_range_scale("reference"):
+        lab_x, lab_r = (
+            colour.XYZ_to_Lab(
+                colour.RGB_to_XYZ(img * scale, "sRGB", apply_cctf_decoding=False), white
+            )
+            for img in (xa, ra)
+        )
+        de = np.asarray(colour.delta_E(lab_x, lab_r, method="CIE 2000"), dtype=np.float64)
+    return float(de.mean()), float(np.percentile(de, 95)), de.astype(np.float32)
+
+
+def _default_lab_scale(xa: np.ndarray, ra: np.ndarray) -> float:
+    """``1 / P99(Y(r))``, else ``1 / max(Y(x), Y(r))``, else 1 (see :func:`delta_e2000`)."""
+    y_ref, y_x = ra @ LUMINANCE_WEIGHTS, xa @ LUMINANCE_WEIGHTS
+    for level in (np.percentile(y_ref, 99), max(y_ref.max(), y_x.max())):
+        if level > 0:
+            return 1.0 / float(level)
+    return 1.0
+
+
+# --------------------------------------------------------------------- statistics
+
+
+@dataclass(frozen=True)
+class ZTestResult:
+    """Outcome of :func:`z_test`.
+
+    Attributes:
+        passed: ``fraction_passed >= pass_fraction``.
+        fraction_passed: fraction of pixel-channels whose p-value exceeds ``significance``.
+        z_map: per pixel-channel z statistic (same shape as the images).
+        p_min: the smallest two-sided p-value.
+        significance: the Sidak-corrected per-test level ``1 - (1 - alpha)^(1/n)``.
+        n: number of pixel-channels tested.
+    """
+
+    passed: bool
+    fraction_passed: float
+    z_map: np.ndarray = field(repr=False, compare=False)
+    p_min: float
+    significance: float
+    n: int
+
+
+def _variance(value: object, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """A variance argument (None = exact, scalar, or array of ``shape``) as float64."""
+    if value is None:
+        return np.zeros(shape)
+    var = _as_finite(value, what)
+    if var.ndim != 0 and var.shape != shape:
+        raise PhongkitError(f"{what} must be a scalar or have shape {shape}, got {var.shape}")
+    if (var < 0).any():
+        raise PhongkitError(f"{what} has negative values; it must be a variance")
+    return np.broadcast_to(var, shape)
+
+
+def z_test(
+    a: np.ndarray,
+    b: np.ndarray,
+    var_a: np.ndarray | float | None,
+    var_b: np.ndarray | float | None,
+    *,
+    alpha: float = 0.01,
+    pass_fraction: float = 0.9975,
+    min_var: float = 1e-8,
+) -> ZTestResult:
+    """Per pixel-channel two-sided z-test that two independent unbiased estimates agree.
+
+    ``var_a`` and ``var_b`` are the variances *of the estimates* (of the pixel means,
+    i.e. per-sample variance / spp), per pixel-channel or scalar; ``None`` or 0 marks an
+    exact image. With ``n`` pixel-channels::
+
+        z = |a - b| / sqrt(max(var_a + var_b, min_var))
+        p = 2 (1 - Phi(z))                         (scipy.stats.norm)
+        significance = 1 - (1 - alpha)^(1/n)       (Sidak correction)
+        passed = mean(p > significance) >= pass_fraction
+
+    This is the acceptance rule of Mitsuba 3's own render tests (alpha 0.01, 99.75 %),
+    with the variance of both sides instead of the reference's only. It assumes
+    independent pixels (use a box reconstruction filter). ``min_var`` keeps pixels with
+    zero estimated variance (e.g. black in both) from producing infinite z.
+    """
+    from scipy.stats import norm  # deferred: ~1 s import
+
+    aa, ba = _as_finite(a, "first estimate"), _as_finite(b, "second estimate")
+    check_same_shape(aa, ba, names=("first estimate", "second estimate"))
+    if aa.size == 0:
+        raise PhongkitError("z-test needs at least one pixel")
+    if not 0 < alpha < 1 or not 0 < pass_fraction <= 1 or not min_var > 0:
+        raise PhongkitError(
+            "z-test needs 0 < alpha < 1, 0 < pass_fraction <= 1 and min_var > 0, got "
+            f"alpha={alpha}, pass_fraction={pass_fraction}, min_var={min_var}"
+        )
+    var = _variance(var_a, aa.shape, "var_a") + _variance(var_b, aa.shape, "var_b")
+    z = np.abs(aa - ba) / np.sqrt(np.maximum(var, min_var))
+    p = 2.0 * norm.sf(z)
+    n = int(aa.size)
+    significance = float(-np.expm1(np.log1p(-alpha) / n))  # 1 - (1 - alpha)^(1/n), exactly
+    fraction = float((p > significance).mean())
+    return ZTestResult(
+        passed=fraction >= pass_fraction,
+        fraction_passed=fraction,
+        z_map=z,
+        p_min=float(p.min()),
+        significance=significance,
+        n=n,
+    )
+
+
+def mean_relative_standard_error(
+    mean: np.ndarray, var_of_mean: np.ndarray, eps: float = RSE_EPS
+) -> float:
+    """Noise level of an estimate: ``mean_pixels(sd(Y) / max(|Y|, eps))``.
+
+    ``Y`` is the luminance of ``mean`` (HxWx3). ``var_of_mean`` is the variance of the
+    estimate: HxW is taken as the variance of ``Y`` itself; HxWx3 per-channel variances
+    give ``sd(Y) = sum_c w_c sqrt(var_c)`` (``w`` = Rec. 709 weights), exact for fully
+    correlated channels, as path-traced channels nearly are, and otherwise an upper
+    bound. ``eps = 1e-3`` keeps black pixels finite. 0.01 means "1 % noise".
+    """
+    y = luminance(mean)
+    var = _as_finite(var_of_mean, "variance")
+    if (var < 0).any():
+        raise PhongkitError("variance has negative values")
+    if var.shape == y.shape:
+        sd_y = np.sqrt(var)
+    elif var.shape == y.shape + (3,):
+        sd_y = np.sqrt(var) @ LUMINANCE_WEIGHTS
+    else:
+        raise PhongkitError(
+            f"variance must have shape {y.shape} or {y.shape + (3,)}, got {var.shape}"
+        )
+    if not (math.isfinite(eps) and eps > 0):
+        raise PhongkitError(f"relative-error epsilon must be a positive number, got {eps}")
+    return float((sd_y / np.maximum(np.abs(y), eps)).mean())
+
+
+# ------------------------------------------------------------------------ summary
+
+
+def summary(x: np.ndarray, r: np.ndarray) -> dict[str, float | None]:
+    """All scalar metrics of ``x`` against ``r`` with their defaults, JSON-ready.
+
+    Keys: ``relmse`` (eps 1e-2), ``mae``, ``rmse``, ``psnr_db`` (``None`` when the
+    displayed images are identical, i.e. infinite PSNR, which JSON cannot hold),
+    ``flip`` (HDR-FLIP mean, exposures (-3, 4)), ``delta_e2000_mean`` and
+    ``delta_e2000_p95`` (scale 1 / P99 of the reference's luminance).
+    """
+    xa, ra = _pair(x, r)
+    psnr = psnr_db(xa, ra)
+    de_mean, de_p95, _ = delta_e2000(xa, ra)
+    return {
+        "relmse": relmse(xa, ra),
+        "mae": mae(xa, ra),
+        "rmse": rmse(xa, ra),
+        "psnr_db": None if math.isinf(psnr) else psnr,
+        "flip": flip(xa, ra)[0],
+        "delta_e2000_mean": de_mean,
+        "delta_e2000_p95": de_p95,
+    }
