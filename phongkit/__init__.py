@@ -1,0 +1,21 @@
+"""phongkit: what does the local Phong model leave out of the rendering equation?
+
+    import phongkit as pk
+    scene = pk.load_scene("cornell_box", res=128)
+    img = pk.render(scene, "local", spp=64, seed=0)
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("phongkit")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.1.0"
+
+from .backend import init  # noqa: E402
+from .errors import PhongkitError  # noqa: E402
+from .render import TECHNIQUES, Image, render  # noqa: E402
+from .scenes import Scene, bundled_scenes, load_scene  # noqa: E402
+
+__all__ = ["init", "load_scene", "render", "bundled_scenes", "Image", "Scene",
+           "TECHNIQUES", "PhongkitError", "__version__"]

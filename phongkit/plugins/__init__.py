@@ -1,14 +1,31 @@
 """phongkit's Mitsuba plugins: the ``phong`` BSDF and the ``local_phong`` integrator.
 
-They know nothing of the comparison built on them. Mitsuba registers plugins
-per variant: call :func:`register_all` after every ``mi.set_variant``
-(``phongkit.init`` does).
+They know nothing of the comparison built on them. Their classes derive from
+the *active* variant's ``mi.BSDF`` / ``mi.SamplingIntegrator``, so the modules
+are (re)imported for each variant by :func:`register_all`, which
+``phongkit.init`` calls after every variant switch.
 """
 
-from . import local_phong, phong_bsdf
+from __future__ import annotations
+
+import importlib
+import sys
+
+#: The local_phong integrator's AOVs, each an RGB triple. The first four sum to
+#: the image; ``ka`` is the ambient reflectance, which the best-fit ambient needs.
+AOV_TERMS = ("ambient", "diffuse", "specular", "emission")
+AOV_NAMES = (*AOV_TERMS, "ka")
+FORMS = ("physical", "classic", "flat")
+AREA_LIGHT_MODES = ("sample", "point")
+LOBES = ("phong", "blinn")
+
+_MODULES = ("phong_bsdf", "local_phong")  # in dependency order
 
 
 def register_all() -> None:
-    """Register the plugins for the active Mitsuba variant."""
-    phong_bsdf.register()
-    local_phong.register()
+    """(Re)define the plugin classes for the active variant and register them."""
+    for name in _MODULES:
+        qualified = f"{__name__}.{name}"
+        module = sys.modules.get(qualified)
+        module = importlib.reload(module) if module else importlib.import_module(qualified)
+        module.register()

@@ -7,14 +7,9 @@ import math
 import drjit as dr
 import mitsuba as mi
 
+from . import AOV_NAMES, AREA_LIGHT_MODES, FORMS
 from .phong_bsdf import PhongBSDF
 
-FORMS = ("physical", "classic", "flat")
-AREA_LIGHT_MODES = ("sample", "point")
-#: The integrator's AOVs, each an RGB triple. The first four sum to the image;
-#: ``ka`` is the ambient reflectance, which the best-fit ambient needs.
-AOV_TERMS = ("ambient", "diffuse", "specular", "emission")
-AOV_NAMES = (*AOV_TERMS, "ka")
 #: Per-light overrides of the classic model: ``<rgb name="Id_KEY" .../>`` for the
 #: emitter whose id is KEY (the slides' nine light coefficients).
 OVERRIDE_PREFIXES = ("Ia_", "Id_", "Is_")
@@ -116,6 +111,19 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
                 if key.startswith(prefix) and len(key) > len(prefix):
                     self.overrides[prefix][key[len(prefix):]] = _color(props.get(key), key)
         self._validate()
+
+    @property
+    def config(self) -> dict:
+        """The properties this integrator was built from, as a ``load_dict`` mapping."""
+        config = {
+            "type": "local_phong", "form": self.form, "shadows": self.shadows,
+            "area_lights": self.area_lights, "hide_emitters": self.hide_emitters,
+            "aovs": self.aovs, "kc": self.kc, "kl": self.kl, "kq": self.kq,
+            "ambient": _rgb(self.Ia),
+        }
+        for prefix, per_light in self.overrides.items():
+            config.update({prefix + key: _rgb(value) for key, value in per_light.items()})
+        return config
 
     def _validate(self) -> None:
         if self.form not in FORMS:
@@ -320,6 +328,9 @@ def _area_light_as_point(emitter: mi.Emitter, si: mi.SurfaceInteraction3f,
 # ----------------------------------------------------------------------
 
 def _color(value: object, name: str) -> list[float]:
+    if isinstance(value, mi.Texture):  # an <rgb> given through load_dict
+        value = value.eval(dr.zeros(mi.SurfaceInteraction3f))
+        value = [value[i][0] for i in range(3)]
     try:
         values = [float(v) for v in value] if hasattr(value, "__len__") else [float(value)] * 3
     except (TypeError, ValueError):
@@ -327,6 +338,10 @@ def _color(value: object, name: str) -> list[float]:
     if len(values) != 3 or any(not math.isfinite(v) or v < 0 for v in values):
         _reject(f"{name} must be three finite values >= 0, got {values}")
     return values
+
+
+def _rgb(values: list[float]) -> dict:
+    return {"type": "rgb", "value": list(values)}
 
 
 def _reject(problem: str) -> None:

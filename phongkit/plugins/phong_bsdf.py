@@ -7,7 +7,7 @@ import math
 import drjit as dr
 import mitsuba as mi
 
-LOBES = ("phong", "blinn")
+from . import LOBES
 
 
 def blinn_lobe_max_albedo(alpha: float) -> float:
