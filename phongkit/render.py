@@ -96,3 +96,28 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     return Image(rgb=np.ascontiguousarray(pixels[..., :3]), technique=technique, spp=spp,
                  seed=seed, variant=mi.variant(), scene_name=scene.name,
                  scene_hash=scene.content_hash, aovs=aovs, time_s=elapsed)
+
+
+def render_passes(scene: Scene, technique: str, *, spp: int, passes: int,
+                  seed: int = 0) -> tuple[Image, np.ndarray]:
+    """Render ``passes`` independent images (seeds seed, seed+1, ...) of ``spp`` each.
+
+    Returns their mean (an Image of passes*spp samples, AOVs averaged too) and the
+    per-pixel-channel variance of that mean, estimated from the spread of the passes:
+    var_mean = sum_k (x_k - mean)^2 / (passes (passes - 1)).
+    """
+    if isinstance(passes, bool) or not isinstance(passes, int) or passes < 2:
+        raise PhongkitError(f"passes must be an integer >= 2 to estimate a variance, "
+                            f"got {passes!r}")
+    images = [render(scene, technique, spp=spp, seed=seed + k) for k in range(passes)]
+    stack = np.stack([img.rgb for img in images]).astype(np.float64)
+    mean = stack.mean(axis=0)
+    var_of_mean = stack.var(axis=0, ddof=1) / passes
+    aovs = {name: np.mean([img.aovs[name] for img in images], axis=0, dtype=np.float64)
+            .astype(np.float32) for name in images[0].aovs}
+    first = images[0]
+    combined = Image(rgb=mean.astype(np.float32), technique=technique, spp=spp * passes,
+                     seed=seed, variant=first.variant, scene_name=first.scene_name,
+                     scene_hash=first.scene_hash, aovs=aovs,
+                     time_s=sum(img.time_s for img in images))
+    return combined, var_of_mean.astype(np.float32)

@@ -221,7 +221,9 @@ def _set_child(parent: ET.Element, tag: str, name: str, value: str) -> None:
 
 
 def _load_xml(xml: str, path: Path, params: dict[str, str]) -> mi.Scene:
-    resolver = mi.Thread.thread().file_resolver()
+    # Relative mesh/texture paths resolve against the scene's folder, as load_file does.
+    resolver = mi.file_resolver()
+    saved = [str(resolver[i]) for i in range(len(resolver))]
     resolver.prepend(str(path.parent))
     try:
         return mi.load_string(xml, **params)
@@ -229,7 +231,9 @@ def _load_xml(xml: str, path: Path, params: dict[str, str]) -> mi.Scene:
         raise PhongkitError(f"cannot load scene {path}: {clean_mitsuba_error(e, path)}") \
             from None
     finally:
-        resolver.remove(str(path.parent))
+        resolver.clear()
+        for entry in saved:
+            resolver.append(entry)
 
 
 def clean_mitsuba_error(error: Exception, path: Path | None = None) -> str:

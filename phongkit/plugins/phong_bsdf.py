@@ -92,12 +92,12 @@ class PhongBSDF(mi.BSDF):
         super().__init__(props)
         name = props.id() or "phong"
         for key in ("diffuse_reflectance", "specular_reflectance", "ambient_reflectance"):
-            if props.has_property(key):
+            if key in props:
                 _check_raw_value(name, key, props.get(key))
         self.kd = props.get_texture("diffuse_reflectance", 0.5)
         self.ks = props.get_texture("specular_reflectance", 0.2)
         self.ka = (props.get_texture("ambient_reflectance")
-                   if props.has_property("ambient_reflectance") else self.kd)
+                   if "ambient_reflectance" in props else self.kd)
         self.alpha = float(props.get("exponent", 30.0))
         self.lobe = str(props.get("lobe", "phong"))
 
@@ -230,8 +230,9 @@ class PhongBSDF(mi.BSDF):
         bs.sampled_component = dr.select(pick_specular, mi.UInt32(1), mi.UInt32(0))
         bs.sampled_type = dr.select(pick_specular, mi.UInt32(+mi.BSDFFlags.GlossyReflection),
                                     mi.UInt32(+mi.BSDFFlags.DiffuseReflection))
-        weight = dr.select(active, value / dr.select(active, pdf, 1), 0)
-        return bs, weight
+        # A purely diffuse phong (ks = 0) cancels exactly to kd, as Mitsuba's diffuse does.
+        weight = dr.select(p_s == 0, self.kd.eval(si, active), value / dr.select(active, pdf, 1))
+        return bs, dr.select(active, weight, 0)
 
     # ------------------------------------------------------------------
     #  What the rest of Mitsuba (and the local integrator) asks of a BSDF

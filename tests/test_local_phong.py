@@ -1,0 +1,240 @@
+"""The local_phong integrator: analytic radiance, agreement with Mitsuba's path tracer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import AREA, FLOOR_AND_BOX, POINT, SPOT, SUN
+
+import phongkit as pk
+from phongkit import metrics
+from phongkit.plugins import AOV_TERMS
+from phongkit.render import render_passes
+
+# ----------------------------------------------------------------------
+#  Analytic case: a phong plane under one point light, seen from straight above
+# ----------------------------------------------------------------------
+
+KD, KS, KA, ALPHA, IA, I, H = 0.5, 0.3, 0.4, 20.0, 0.1, 5.0, 1.5
+HALF_WIDTH, RES = 1.0, 16
+
+PLANE = f"""
+  <integrator type="local_phong">
+    <string name="form" value="{{form}}"/>
+    <rgb name="ambient" value="{IA}"/>
+  </integrator>
+  <sensor type="orthographic">
+    <transform name="to_world">
+      <lookat origin="0, 0, 5" target="0, 0, 0" up="0, 1, 0"/><scale value="{HALF_WIDTH}"/>
+    </transform>
+    <film type="hdrfilm"><integer name="width" value="{RES}"/><integer name="height" value="{RES}"/>
+      <rfilter type="box"/></film>
+    <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
+  </sensor>
+  <shape type="rectangle"><transform name="to_world"><scale value="3"/></transform>
+    <bsdf type="phong"><float name="diffuse_reflectance" value="{KD}"/>
+      <float name="specular_reflectance" value="{KS}"/>
+      <float name="ambient_reflectance" value="{KA}"/>
+      <float name="exponent" value="{ALPHA}"/></bsdf>
+  </shape>
+  <emitter type="point"><point name="position" value="0, 0, {H}"/>
+    <float name="intensity" value="{I}"/></emitter>
+"""
+
+
+def closed_form_radiance(form: str, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """DESIGN.md 3.1/3.2 on the plane z=0 with v = n = (0, 0, 1): r.l = n.l = cos."""
+    d2 = x**2 + y**2 + H**2
+    cos = H / np.sqrt(d2)
+    if form == "physical":
+        f_r = KD / np.pi + KS * (ALPHA + 2) / (2 * np.pi) * cos**ALPHA
+        return KA * IA + f_r * cos * I / d2
+    return KA * IA + (KD * cos * I + KS * cos**ALPHA * I) / (np.pi * d2)
+
+
+def pixel_statistics(form: str, sub: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and variance of the closed form over each pixel's footprint.
+
+    A box-filtered pixel averages the radiance at uniformly random points of its
+    footprint, so with N samples it estimates the mean with variance var / N.
+    """
+    edges = np.linspace(-HALF_WIDTH, HALF_WIDTH, RES * sub + 1)
+    centres = (edges[:-1] + edges[1:]) / 2
+    x, y = np.meshgrid(centres, centres)
+    radiance = closed_form_radiance(form, x, y).reshape(RES, sub, RES, sub)
+    return radiance.mean(axis=(1, 3)), radiance.var(axis=(1, 3))
+
+
+@pytest.mark.parametrize("form", ["physical", "classic"])
+def test_plane_matches_closed_form(tmp_path, form):
+    path = tmp_path / "plane.xml"
+    path.write_text(f'<scene version="3.0.0">{PLANE.format(form=form)}</scene>')
+    spp = 64
+    image = pk.render(pk.load_scene(path), "local", spp=spp, seed=1)
+    mean, var = pixel_statistics(form)
+    # The scene is symmetric about the light's foot, so the image orientation does not matter.
+    expected = np.repeat(mean[..., None], 3, axis=-1)
+    var_of_mean = np.repeat(var[..., None], 3, axis=-1) / spp
+    result = metrics.z_test(image.rgb, expected, var_of_mean, None)
+    assert result.passed, result
+    np.testing.assert_allclose(image.rgb, expected, rtol=0.06)  # and close in absolute terms
+    # The ambient AOV is exactly ka * Ia.
+    np.testing.assert_allclose(image.aovs["ambient"], KA * IA, rtol=1e-6)
+
+
+def test_closed_form_check_can_fail(tmp_path):
+    """The same check rejects a light 3 % too bright."""
+    path = tmp_path / "plane.xml"
+    path.write_text(f'<scene version="3.0.0">{PLANE.format(form="physical")}</scene>'
+                    .replace(f'value="{I}"', f'value="{I * 1.03}"'))
+    image = pk.render(pk.load_scene(path), "local", spp=64, seed=1)
+    mean, var = pixel_statistics("physical")
+    expected = np.repeat(mean[..., None], 3, axis=-1)
+    var_of_mean = np.repeat(var[..., None], 3, axis=-1) / 64
+    assert not metrics.z_test(image.rgb, expected, var_of_mean, None).passed
+
+
+# ----------------------------------------------------------------------
+#  Validation against Mitsuba: local_shadowed == path at max_depth=2
+# ----------------------------------------------------------------------
+
+ONE_LIGHT = {
+    "point": POINT.format(id="key", pos="1, 3, 1", I="10"),
+    "spot": SPOT,
+    "directional": SUN,
+}
+
+
+@pytest.mark.parametrize("light", list(ONE_LIGHT))
+def test_shadowed_equals_path_depth2_bitwise(make_scene, light):
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + ONE_LIGHT[light], res=48))
+    ours = pk.render(scene, "local_shadowed", spp=4, seed=7)
+    mitsuba = pk.render(scene, "direct", spp=4, seed=7)
+    assert ours.rgb.mean() > 0.01
+    np.testing.assert_array_equal(ours.rgb, mitsuba.rgb)
+
+
+def _z_test_shadowed_vs_direct(scene: pk.Scene, spp: int, passes: int) -> metrics.ZTestResult:
+    ours, var_ours = render_passes(scene, "local_shadowed", spp=spp, passes=passes, seed=0)
+    theirs, var_theirs = render_passes(scene, "direct", spp=spp, passes=passes, seed=100)
+    return metrics.z_test(ours.rgb, theirs.rgb, var_ours, var_theirs)
+
+
+def test_shadowed_agrees_with_path_several_lights(make_scene):
+    lights = (POINT.format(id="a", pos="1, 3, 1", I="6") + POINT.format(id="b", pos="-2, 2, 0",
+              I="4") + SPOT)
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + lights, res=24))
+    result = _z_test_shadowed_vs_direct(scene, spp=16, passes=8)
+    assert result.passed, result
+
+
+def test_shadowed_agrees_with_path_area_light(make_scene):
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + AREA, res=24))
+    result = _z_test_shadowed_vs_direct(scene, spp=16, passes=8)
+    assert result.passed, result
+
+
+def test_z_test_catches_a_missing_light(make_scene):
+    """The validation can fail: drop one of two lights from the local render."""
+    both = FLOOR_AND_BOX + POINT.format(id="a", pos="1, 3, 1", I="6") + SPOT
+    one = FLOOR_AND_BOX + POINT.format(id="a", pos="1, 3, 1", I="6")
+    full = pk.load_scene(make_scene(both, name="both", res=24))
+    partial = pk.load_scene(make_scene(one, name="one", res=24))
+    ours, var_ours = render_passes(partial, "local_shadowed", spp=16, passes=4)
+    theirs, var_theirs = render_passes(full, "direct", spp=16, passes=4, seed=50)
+    assert not metrics.z_test(ours.rgb, theirs.rgb, var_ours, var_theirs).passed
+
+
+# ----------------------------------------------------------------------
+#  Shadows, forms, AOVs
+# ----------------------------------------------------------------------
+
+def test_local_at_least_shadowed_and_larger_in_shadow(make_scene):
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + POINT.format(id="key", pos="1, 3, 1",
+                                                                   I="10"), res=48))
+    local = pk.render(scene, "local", spp=4, seed=3).rgb
+    shadowed = pk.render(scene, "local_shadowed", spp=4, seed=3).rgb
+    # Up to float rounding: the film develops images with AOVs 1 ulp differently.
+    assert np.all(local >= shadowed * (1 - 1e-6))
+    in_shadow = (shadowed.sum(-1) < 1e-6) & (local.sum(-1) > 0.05)
+    assert in_shadow.mean() > 0.01  # the box casts a visible shadow on the floor (1.7 %)
+
+
+@pytest.mark.parametrize("light", ["point", "spot"])
+def test_classic_and_physical_diffuse_terms_identical(make_scene, light):
+    integrator = '<integrator type="local_phong"><string name="form" value="{}"/></integrator>'
+    body = FLOOR_AND_BOX + ONE_LIGHT[light]
+    physical = pk.load_scene(make_scene(body, name="p", integrator=integrator.format("physical")))
+    classic = pk.load_scene(make_scene(body, name="c", integrator=integrator.format("classic")))
+    diffuse_p = pk.render(physical, "local", spp=2).aovs["diffuse"]
+    diffuse_c = pk.render(classic, "local", spp=2).aovs["diffuse"]
+    assert diffuse_p.max() > 0.05
+    np.testing.assert_allclose(diffuse_c, diffuse_p, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("form", ["physical", "classic", "flat"])
+def test_aovs_sum_to_image(make_scene, form):
+    integrator = (f'<integrator type="local_phong"><string name="form" value="{form}"/>'
+                  '<rgb name="ambient" value="0.05"/></integrator>')
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + AREA + SPOT, integrator=integrator,
+                                     origin="0, 1.2, 4", target="0, 0.9, 0"))
+    image = pk.render(scene, "local", spp=4)
+    total = sum(image.aovs[name] for name in AOV_TERMS)
+    np.testing.assert_allclose(total, image.rgb, rtol=1e-5, atol=1e-6)
+    if form != "flat":
+        assert image.aovs["emission"].max() > 1  # the area light is seen by the camera
+        assert image.aovs["specular"].max() > 0
+
+
+def test_flat_form_is_kd(make_scene):
+    integrator = '<integrator type="local_phong"><string name="form" value="flat"/></integrator>'
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + SUN, integrator=integrator))
+    rgb = pk.render(scene, "local", spp=1).rgb
+    allowed = np.array([[0.6, 0.5, 0.4], [0.7, 0.7, 0.7], [0.0, 0.0, 0.0]], dtype=np.float32)
+    distance = np.abs(rgb.reshape(-1, 1, 3) - allowed[None]).max(-1).min(-1)
+    assert distance.max() < 1e-6  # every pixel is exactly a kd (or background)
+    assert (np.abs(rgb - allowed[0]).max(-1) < 1e-6).mean() > 0.3
+
+
+def test_area_light_point_mode_close_to_sampling_far_away(make_scene):
+    """Collapsing a small, distant area light to a point barely changes the image."""
+    small_far = AREA.replace('<scale value="0.5"/>', '<scale value="0.1"/>').replace(
+        'radiance" value="8"', 'radiance" value="200"')
+    integrator = ('<integrator type="local_phong"><string name="area_lights" value="{}"/>'
+                  '</integrator>')
+    sampled = pk.load_scene(make_scene(FLOOR_AND_BOX + small_far, name="s",
+                                       integrator=integrator.format("sample")))
+    point = pk.load_scene(make_scene(FLOOR_AND_BOX + small_far, name="p",
+                                     integrator=integrator.format("point")))
+    a = pk.render(sampled, "local", spp=64).rgb
+    b = pk.render(point, "local", spp=4).rgb
+    assert b.mean() > 0.05
+    assert abs(a.mean() - b.mean()) / b.mean() < 0.02
+
+
+def test_per_light_overrides(make_scene):
+    """Id_/Is_ replace the light's intensity in one term; Ia_ adds to the ambient."""
+    base = ('<integrator type="local_phong"><string name="form" value="classic"/>{}'
+            '</integrator>')
+    body = FLOOR_AND_BOX + POINT.format(id="key", pos="1, 3, 1", I="10")
+    plain = pk.render(pk.load_scene(make_scene(body, name="a", integrator=base.format(""))),
+                      "local", spp=2)
+    changed = pk.render(pk.load_scene(make_scene(body, name="b", integrator=base.format(
+        '<rgb name="Id_key" value="20, 10, 0"/><rgb name="Ia_key" value="0.1"/>'))), "local",
+        spp=2)
+    np.testing.assert_allclose(changed.aovs["specular"], plain.aovs["specular"], rtol=1e-6)
+    ratio = changed.aovs["diffuse"].sum((0, 1)) / plain.aovs["diffuse"].sum((0, 1))
+    np.testing.assert_allclose(ratio, [2.0, 1.0, 0.0], atol=1e-5)
+    np.testing.assert_allclose(changed.aovs["ambient"], 0.1 * changed.aovs["ka"], rtol=1e-6)
+
+
+def test_environment_light_and_any_bsdf(make_scene):
+    """Physical form with Mitsuba BSDFs and a constant environment: finite, plausible."""
+    body = """
+      <emitter type="constant"><rgb name="radiance" value="1"/></emitter>
+      <shape type="sphere"><bsdf type="roughplastic"/></shape>
+      <shape type="sphere"><point name="center" value="1.5, 0, 0"/><float name="radius" value="0.5"/>
+        <bsdf type="roughconductor"/></shape>"""
+    scene = pk.load_scene(make_scene(body, origin="0, 0, 5", target="0, 0, 0"))
+    local = pk.render(scene, "local", spp=16).rgb
+    assert np.isfinite(local).all() and local.mean() > 0.1
