@@ -9,6 +9,7 @@ are (re)imported for each variant by :func:`register_all`, which
 from __future__ import annotations
 
 import importlib
+import math
 import sys
 
 #: The local_phong integrator's AOVs, each an RGB triple. The first four sum to
@@ -18,6 +19,23 @@ AOV_NAMES = (*AOV_TERMS, "ka")
 FORMS = ("physical", "classic", "flat")
 AREA_LIGHT_MODES = ("sample", "point")
 LOBES = ("phong", "blinn")
+
+def blinn_lobe_max_albedo(alpha: float) -> float:
+    """Largest directional albedo of the Blinn lobe ``(alpha+8)/(8 pi) (n.h)^alpha``.
+
+    The (alpha+8)/(8 pi) factor only approximates the true normalisation, so
+    the lobe reflects slightly more than it receives near normal incidence
+    (up to ~7.5 % at alpha ~ 10). The maximum is at normal incidence, where
+    v = n, n.h = cos(theta/2) and, with u = cos(theta/2),
+
+        A = (alpha+8) * [2 u^(alpha+4)/(alpha+4) - u^(alpha+2)/(alpha+2)]  for u in [1/sqrt 2, 1]
+    """
+
+    def antiderivative(u: float) -> float:
+        return 2 * u ** (alpha + 4) / (alpha + 4) - u ** (alpha + 2) / (alpha + 2)
+
+    return (alpha + 8) * (antiderivative(1.0) - antiderivative(math.sqrt(0.5)))
+
 
 _MODULES = ("phong_bsdf", "local_phong")  # in dependency order
 

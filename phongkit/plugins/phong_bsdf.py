@@ -7,24 +7,7 @@ import math
 import drjit as dr
 import mitsuba as mi
 
-from . import LOBES
-
-
-def blinn_lobe_max_albedo(alpha: float) -> float:
-    """Largest directional albedo of the Blinn lobe ``(alpha+8)/(8 pi) (n.h)^alpha``.
-
-    The (alpha+8)/(8 pi) factor only approximates the true normalisation, so
-    the lobe reflects slightly more than it receives near normal incidence
-    (up to ~7.5 % at alpha ~ 10). The maximum is at normal incidence, where
-    v = n, n.h = cos(theta/2) and, with u = cos(theta/2),
-
-        A = (alpha+8)/4 * [2 u^(alpha+4)/(alpha+4) - u^(alpha+2)/(alpha+2)]  for u in [1/sqrt 2, 1]
-    """
-
-    def antiderivative(u: float) -> float:
-        return 2 * u ** (alpha + 4) / (alpha + 4) - u ** (alpha + 2) / (alpha + 2)
-
-    return (alpha + 8) / 4 * (antiderivative(1.0) - antiderivative(math.sqrt(0.5)))
+from . import LOBES, blinn_lobe_max_albedo
 
 
 class PhongBSDF(mi.BSDF):
