@@ -22,7 +22,7 @@ AUTO_VARIANTS = ("cuda_ad_rgb", "llvm_ad_rgb")
 #: LLVM 14, 15 and 16 (measured); 19 works. 17 and 18 were not available to test.
 MIN_LLVM_MAJOR = 17
 
-LLVM_FIX = "install a newer one with: apt-get update && apt-get install -y libllvm19"
+LLVM_FIX = "install libLLVM 19 with: apt-get update && apt-get install -y libllvm19"
 
 _registered_for: str | None = None
 
@@ -39,7 +39,10 @@ def check_llvm() -> None:
     override = os.environ.get("DRJIT_LIBLLVM_PATH")
     where = f" (DRJIT_LIBLLVM_PATH={override})" if override else ""
     if version is None:
-        raise PhongkitError(f"Dr.Jit found no libLLVM{where}; {LLVM_FIX}")
+        if override:
+            raise PhongkitError(f"Dr.Jit could not use the libLLVM at DRJIT_LIBLLVM_PATH="
+                                f"{override}; unset it or {LLVM_FIX}")
+        raise PhongkitError(f"Dr.Jit found no libLLVM; {LLVM_FIX}")
     if version[0] < MIN_LLVM_MAJOR:
         found = ".".join(map(str, version))
         raise PhongkitError(

@@ -239,6 +239,11 @@ def _load_xml(xml: str, path: Path, params: dict[str, str]) -> mi.Scene:
 def clean_mitsuba_error(error: Exception, path: Path | None = None) -> str:
     """Mitsuba's nested error text -> one readable line."""
     text = str(error)
+    # A Python plugin's exception arrives with its traceback: keep only the message.
+    if "Traceback (most recent call last):" in text:
+        before, _, trace = text.partition("Traceback (most recent call last):")
+        message = re.findall(r"^\w*(?:Error|Exception): (.*)$", trace, re.M)
+        text = before + (message[-1] if message else trace.strip().splitlines()[-1])
     text = re.sub(r"\[[\w./-]+:\d+\]\s*", "", text)
     if path is not None:
         text = text.replace("At string", f"in {path.name}").replace(

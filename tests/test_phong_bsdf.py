@@ -31,8 +31,9 @@ def test_chi2_sampling_matches_pdf(lobe, alpha, theta):
     assert test.run(), test.messages
 
 
-def test_chi2_detects_a_wrong_pdf():
+def test_chi2_detects_a_wrong_pdf(tmp_path, monkeypatch):
     """The chi-square check can fail: pretend the lobe is sharper than it is."""
+    monkeypatch.chdir(tmp_path)  # a failing test writes chi2_data.py into the working folder
     from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
 
     sample, _ = BSDFAdapter("phong", phong(exponent=20.0, specular_reflectance=0.5,

@@ -1,0 +1,150 @@
+"""`phongkit render` and the one-line errors of the CLI; the LLVM check."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import FLOOR_AND_BOX, POINT
+
+from phongkit.cli import main
+from phongkit.exr import read_exr
+
+LIGHT = POINT.format(id="key", pos="1, 3, 1", I="10")
+
+
+def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
+    with pytest.raises(SystemExit) as info:
+        main(args)
+    out, err = capsys.readouterr()
+    return info.value.code, out, err
+
+
+def assert_one_line_error(code: int, err: str, *needles: str) -> None:
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("phongkit: error: ")
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+
+
+def test_render_writes_float32_exr_with_provenance(make_scene, tmp_path, capsys):
+    scene = make_scene(FLOOR_AND_BOX + LIGHT)
+    out = tmp_path / "out" / "local.exr"
+    code, stdout, _ = run_cli(["render", str(scene), "-t", "local", "--spp", "2",
+                               "--res", "24x16", "-o", str(out)], capsys)
+    assert code == 0 and str(out) in stdout
+    image = read_exr(out)
+    assert image.rgb.shape == (16, 24, 3) and image.rgb.dtype == np.float32
+    assert image.rgb.max() > 0.01
+    assert set(image.aovs) >= {"ambient", "diffuse", "specular", "emission"}
+    assert image.attributes["technique"] == "local" and image.attributes["spp"] == 2
+    assert image.attributes["variant"].endswith("_rgb") and image.attributes["scene_hash"]
+    assert list(out.parent.iterdir()) == [out]  # no temporary files left beside it
+
+
+def test_help(capsys):
+    code, out, _ = run_cli(["--help"], capsys)
+    assert code == 0 and "render" in out and "scenes" in out
+
+
+@pytest.mark.parametrize(("args", "needles"), [
+    (["render", "no_such_scene", "-t", "local"], ["unknown scene 'no_such_scene'"]),
+    (["render", "missing.xml", "-t", "local"], ["missing.xml does not exist"]),
+    (["render", "{scene}", "-t", "phong"], ["unknown technique 'phong'", "local_shadowed"]),
+    (["render", "{scene}", "-t", "local", "--spp", "0"], ["spp must be a positive integer"]),
+    (["render", "{scene}", "-t", "local", "--spp", "-4"], ["spp must be a positive integer"]),
+    (["render", "{scene}", "-t", "local", "--res", "0x10"], ["resolution 0x10"]),
+    (["render", "{scene}", "-t", "local", "--res", "big"], ["resolution 'big'"]),
+    (["render", "{scene}", "-t", "local", "-o", "{file}/x.exr"], ["is not a folder"]),
+    (["render", "{scene}"], ["Missing option '-t'"]),
+    (["render", "{malformed}", "-t", "local"], ["not well-formed XML"]),
+    (["render", "{unknown_plugin}", "-t", "local"], ["Plugin \"nosuchbsdf\" not found"]),
+    (["render", "{missing_mesh}", "-t", "local"], ["gone.ply", "file not found"]),
+    (["render", "{bad_material}", "-t", "local"], ["would create energy"]),
+    (["render", "{bad_integrator}", "-t", "local"], ["form must be one of"]),
+])
+def test_bad_input_is_one_line_exit_2(make_scene, tmp_path, capsys, args, needles):
+    paths = {
+        "scene": make_scene(FLOOR_AND_BOX + LIGHT),
+        "file": tmp_path / "a_file",
+        "malformed": tmp_path / "malformed.xml",
+        "unknown_plugin": make_scene('<shape type="sphere"><bsdf type="nosuchbsdf"/></shape>',
+                                     name="unknown"),
+        "missing_mesh": make_scene('<shape type="ply"><string name="filename" '
+                                   'value="gone.ply"/></shape>', name="mesh"),
+        "bad_material": make_scene('<shape type="sphere"><bsdf type="phong"><float '
+                                   'name="diffuse_reflectance" value="0.9"/></bsdf></shape>',
+                                   name="material"),
+        "bad_integrator": make_scene(LIGHT, name="integrator", integrator=(
+            '<integrator type="local_phong"><string name="form" value="gouraud"/></integrator>')),
+    }
+    paths["file"].write_text("not a folder")
+    paths["malformed"].write_text('<scene version="3.0.0"><shape type="sphere">')
+    out_dir = tmp_path / "outputs"
+    out_dir.mkdir()
+    args = [a.format(**paths) for a in args]
+    if "-o" not in args:
+        args += ["-o", str(out_dir / "x.exr")]
+    code, _, err = run_cli(args, capsys)
+    assert_one_line_error(code, err, *needles)
+    assert list(out_dir.iterdir()) == []  # nothing half-written
+
+
+def test_interrupted_render_leaves_no_file(make_scene, tmp_path, capsys, monkeypatch):
+    import importlib
+
+    render_module = importlib.import_module("phongkit.render")  # the module, not pk.render
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(render_module.mi, "render", interrupted)
+    out = tmp_path / "x.exr"
+    with pytest.raises(SystemExit) as info:
+        main(["render", str(make_scene(FLOOR_AND_BOX + LIGHT)), "-t", "local", "-o", str(out)])
+    assert info.value.code == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert not out.exists()
+
+
+# ----------------------------------------------------------------------
+#  LLVM detection: a process that would crash in Dr.Jit gets one line instead
+# ----------------------------------------------------------------------
+
+def _cli_subprocess(tmp_path: Path, env_extra: dict) -> subprocess.CompletedProcess:
+    scene = tmp_path / "s.xml"
+    from conftest import scene_xml
+
+    scene.write_text(scene_xml(LIGHT))
+    env = {**os.environ, **env_extra}
+    return subprocess.run([sys.executable, "-m", "phongkit.cli", "render", str(scene), "-t",
+                           "local", "--variant", "llvm_ad_rgb", "-o", str(tmp_path / "o.exr")],
+                          capture_output=True, text=True, env=env, timeout=120)
+
+
+def test_missing_llvm_is_reported_with_the_fix(tmp_path):
+    result = _cli_subprocess(tmp_path, {"DRJIT_LIBLLVM_PATH": str(tmp_path / "libLLVM-none.so")})
+    assert result.returncode == 2, result.stderr
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith("phongkit: error: Dr.Jit could not use the libLLVM at")
+    assert "apt-get install -y libllvm19" in last
+
+
+OLD_LLVM = sorted(p for p in Path("/usr/lib/x86_64-linux-gnu").glob("libLLVM-1[56].so.1")
+                  if p.resolve().exists())
+
+
+@pytest.mark.skipif(not OLD_LLVM, reason="no libLLVM 15/16 on this machine to test with")
+def test_too_old_llvm_is_reported_with_the_fix(tmp_path):
+    result = _cli_subprocess(tmp_path, {"DRJIT_LIBLLVM_PATH": str(OLD_LLVM[0])})
+    assert result.returncode == 2, result.stderr
+    last = result.stderr.strip().splitlines()[-1]
+    assert "crashes its LLVM backend" in last and "apt-get install -y libllvm19" in last
+    assert not (tmp_path / "o.exr").exists()
