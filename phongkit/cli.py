@@ -66,8 +66,10 @@ def scenes_command() -> None:
 @click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
               help="Output EXR (default: SCENE_TECHNIQUE.exr).")
 @click.option("--variant", default=None, help="Mitsuba variant (default: cuda, else llvm).")
+@click.option("--materials", type=click.Choice(["original", "phong"]), default="original",
+              show_default=True, help="Keep the scene's BSDFs or use Phong stand-ins.")
 def render_command(scene: str, technique: str, spp: int | None, seed: int, res: str | None,
-                   output: str | None, variant: str | None) -> None:
+                   output: str | None, variant: str | None, materials: str) -> None:
     """Render SCENE with one TECHNIQUE and write a float32 EXR."""
     from .render import TECHNIQUES, render
     from .scenes import check_spp, load_scene
@@ -79,26 +81,149 @@ def render_command(scene: str, technique: str, spp: int | None, seed: int, res: 
         check_spp(spp)
     resolution = _resolution(res)
     out = Path(output) if output else Path(f"{Path(scene).stem}_{technique}.exr")
-    _check_writable(out)
-    loaded = load_scene(scene, res=resolution, variant=variant)
+    _check_folder_writable(out.parent if str(out.parent) else Path("."))
+    loaded = load_scene(scene, res=resolution, variant=variant, materials=materials)
     image = render(loaded, technique, spp=spp, seed=seed)
     written = image.save(out)
     click.echo(f"{written}  ({technique}, {image.resolution[0]}x{image.resolution[1]}, "
                f"{image.spp} spp, {image.time_s:.2f} s)")
 
 
-def _check_writable(path: Path) -> None:
-    """Fail before rendering if the output cannot be written."""
-    parent = path.parent if str(path.parent) else Path(".")
-    existing = parent
+class TerminalProgress:
+    """The progress/log facility the CLI hands down: one updating line on stderr."""
+
+    def __init__(self, quiet: bool = False) -> None:
+        self.quiet = quiet
+        self.interactive = sys.stderr.isatty()
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if self.quiet:
+            return
+        bar = "#" * int(20 * done / max(total, 1))
+        line = f"  {stage:<34} [{bar:<20}] {done}/{total}"
+        if self.interactive:
+            click.echo("\r" + line + ("\n" if done >= total else ""), err=True, nl=False)
+        elif done >= total:
+            click.echo(line, err=True)
+
+    def warn(self, message: str) -> None:
+        click.echo(f"phongkit: warning: {message}", err=True)
+
+
+def _route_warnings(progress: TerminalProgress) -> None:
+    """phongkit's warnings become one 'phongkit: warning:' line each."""
+    import warnings
+
+    from .cache import PhongkitWarning
+
+    def show(message, category, *args, **kwargs):  # noqa: ANN001 - warnings' own signature
+        if issubclass(category, PhongkitWarning):
+            progress.warn(str(message))
+
+    warnings.showwarning = show
+    warnings.simplefilter("always", PhongkitWarning)
+
+
+def _cache_from_options(no_cache: bool, cache_dir: str | None):  # noqa: ANN202
+    from .cache import ReferenceCache
+
+    return None if no_cache else ReferenceCache(cache_dir)
+
+
+def comparison_options(command):  # noqa: ANN001, ANN201 - a click decorator
+    """The options shared by `compare` and `report`."""
+    for option in reversed([
+        click.option("--spp", type=int, default=None,
+                     help="Samples per pixel of the local renders (default: the scene's)."),
+        click.option("--global-spp", type=int, default=None,
+                     help="Samples per pixel of the path-traced references (default 16x spp)."),
+        click.option("--noise", type=float, default=None, metavar="REL",
+                     help="Render the global reference until its mean relative standard "
+                          "error is at most REL (e.g. 0.02)."),
+        click.option("--seed", type=int, default=0, show_default=True),
+        click.option("--res", default=None, metavar="WxH", help="Resolution override."),
+        click.option("--materials", type=click.Choice(["original", "phong"]),
+                     default="original", show_default=True,
+                     help="Keep the scene's BSDFs or replace them by Phong stand-ins."),
+        click.option("--variant", default=None, help="Mitsuba variant."),
+        click.option("--no-cache", is_flag=True, help="Do not read or write the reference cache."),
+        click.option("--cache-dir", default=None, help="Reference cache folder "
+                     "(default: $XDG_CACHE_HOME/phongkit)."),
+        click.option("--quiet", "-q", is_flag=True, help="No progress display."),
+        click.option("--json", "as_json", is_flag=True, help="Print metrics.json to stdout."),
+    ]):
+        command = option(command)
+    return command
+
+
+def run_comparison(scene: str, options: dict, progress: TerminalProgress):  # noqa: ANN201
+    """Load SCENE and compare it with the shared options; returns the Comparison."""
+    from .compare import compare
+    from .scenes import check_spp, load_scene
+
+    for name in ("spp", "global_spp"):
+        if options[name] is not None:
+            check_spp(options[name], f"--{name.replace('_', '-')}")
+    if options["global_spp"] is not None and options["noise"] is not None:
+        raise PhongkitError("give either --global-spp or --noise, not both")
+    if options["noise"] is not None and not 0 < options["noise"] < 1:
+        raise PhongkitError(f"--noise must be a relative standard error in (0, 1), got "
+                            f"{options['noise']}; e.g. --noise 0.02 for 2 %")
+    cache = _cache_from_options(options["no_cache"], options["cache_dir"])
+    loaded = load_scene(scene, res=_resolution(options["res"]), variant=options["variant"],
+                        materials=options["materials"])
+    return compare(loaded, spp=options["spp"], global_spp=options["global_spp"],
+                   noise=options["noise"], seed=options["seed"], cache=cache,
+                   progress=progress)
+
+
+@cli.command("compare")
+@click.argument("scene")
+@click.option("-o", "--output", default=None, type=click.Path(file_okay=False),
+              help="Output folder (default: reports/SCENE).")
+@comparison_options
+def compare_command(scene: str, output: str | None, **options: object) -> None:
+    """Render SCENE locally and globally; write EXRs, terms/ and metrics.json."""
+    import json
+
+    progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
+    _route_warnings(progress)
+    out = Path(output) if output else Path("reports") / Path(scene).stem
+    _check_folder_writable(out)
+    comparison = run_comparison(scene, options, progress)
+    comparison.save(out)
+    if options["as_json"]:
+        click.echo(json.dumps(comparison.metrics, indent=2))
+    elif not options["quiet"]:
+        _print_summary(comparison.metrics, out)
+    if comparison.validation_passed is False:
+        progress.warn("validation failed: local_shadowed does not match Mitsuba's direct "
+                      "illumination (see metrics.json)")
+        sys.exit(EXIT_OVER_THRESHOLD)
+
+
+def _print_summary(m: dict, out: Path) -> None:
+    d, v = m["decomposition"], m["validation"]["local_shadowed_vs_direct"]
+    status = {True: "passed", False: "FAILED", None: "not applicable"}[v["passed"]]
+    click.echo(f"{m['scene']}: the local model leaves out {100 * d['indirect_fraction']:.1f} % "
+               f"of the light as interreflection and leaks "
+               f"{100 * d['shadow_leak_fraction']:.1f} % through shadows")
+    click.echo(f"  validation (local_shadowed vs Mitsuba direct, {v['method']}): {status}, "
+               f"relMSE {v['relmse']:.3g}")
+    lg = m["local_vs_global"]
+    click.echo(f"  local vs global: relMSE {lg['relmse']:.4f}, FLIP {lg['flip']:.3f}, "
+               f"CIEDE2000 {lg['delta_e2000_mean']:.2f}; best ambient "
+               f"{', '.join(f'{c:.3f}' for c in m['best_ambient'])}")
+    click.echo(f"  wrote {out}/")
+
+
+def _check_folder_writable(path: Path) -> None:
+    existing = path
     while not existing.exists():
         existing = existing.parent
-    if not existing.is_dir():
-        raise PhongkitError(f"cannot write {path}: {existing} is not a folder; "
-                            "choose another output path")
-    if not os.access(existing, os.W_OK):
-        raise PhongkitError(f"cannot write {path}: {existing} is not writable; "
-                            "choose another output path")
+    if not existing.is_dir() or not os.access(existing, os.W_OK):
+        raise PhongkitError(f"cannot write into {path}: {existing} is not a writable folder; "
+                            "choose another output folder with -o")
 
 
 def main(argv: list[str] | None = None) -> None:

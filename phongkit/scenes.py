@@ -19,6 +19,7 @@ import mitsuba as mi
 
 from . import backend
 from .errors import PhongkitError
+from .materials import MATERIAL_MODES, replace_materials
 
 #: Where the bundled scenes live (the repository's top-level ``scenes/``);
 #: PHONGKIT_SCENES points elsewhere.
@@ -45,6 +46,7 @@ class Scene:
     params: dict = field(default_factory=dict)
     content_hash: str = ""
     variant: str = ""
+    materials: str = "original"
 
     @property
     def has_single_delta_light(self) -> bool:
@@ -95,14 +97,19 @@ def resolve_scene_path(name_or_path: str | os.PathLike) -> Path:
 def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
                res: int | tuple[int, int] | None = None, spp: int | None = None,
                rfilter: str | None = None, variant: str | None = None,
-               **overrides: object) -> Scene:
+               materials: str = "original", **overrides: object) -> Scene:
     """Load a bundled scene or a Mitsuba XML file.
 
     ``res`` (N or (W, H)) and ``spp`` override the file's film and sampler;
     other keyword arguments set the file's ``<default name=...>`` parameters.
     ``rfilter`` forces a reconstruction filter (default: the file's, else box).
+    ``materials="phong"`` replaces every BSDF by its Phong stand-in
+    (:mod:`phongkit.materials`), for the local and the global renders alike.
     """
     backend.init(variant)
+    if materials not in MATERIAL_MODES:
+        raise PhongkitError(f"materials must be one of {', '.join(MATERIAL_MODES)}, "
+                            f"got {materials!r}")
     path = resolve_scene_path(name_or_path)
     resolution = None if res is None else parse_resolution(res)
     if spp is not None:
@@ -135,6 +142,8 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
                                 f"its <default> parameters: {known}")
         params[key] = _xml_value(value)
 
+    if materials == "phong":
+        replace_materials(root, path.name)
     chosen_filter = _patch_sensor(root, path, resolution, spp, rfilter)
     xml = ET.tostring(root, encoding="unicode")
     mi_scene = _load_xml(xml, path, params)
@@ -149,7 +158,7 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
         spp=int(sensor.sampler().sample_count()),
         rfilter=chosen_filter, local_config=dict(local_config), params=params,
         content_hash=_content_hash(path, xml, params),
-        variant=mi.variant(),
+        variant=mi.variant(), materials=materials,
     )
 
 

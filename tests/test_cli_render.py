@@ -62,7 +62,7 @@ def test_help(capsys):
     (["render", "{scene}", "-t", "local", "--spp", "-4"], ["spp must be a positive integer"]),
     (["render", "{scene}", "-t", "local", "--res", "0x10"], ["resolution 0x10"]),
     (["render", "{scene}", "-t", "local", "--res", "big"], ["resolution 'big'"]),
-    (["render", "{scene}", "-t", "local", "-o", "{file}/x.exr"], ["is not a folder"]),
+    (["render", "{scene}", "-t", "local", "-o", "{file}/x.exr"], ["is not a writable folder"]),
     (["render", "{scene}"], ["Missing option '-t'"]),
     (["render", "{malformed}", "-t", "local"], ["not well-formed XML"]),
     (["render", "{unknown_plugin}", "-t", "local"], ["Plugin \"nosuchbsdf\" not found"]),

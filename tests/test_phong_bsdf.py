@@ -174,3 +174,27 @@ def test_invalid_material_is_one_clean_line_from_load_scene(make_scene):
         pk.load_scene(make_scene(body))
     message = str(info.value)
     assert "\n" not in message and "would create energy" in message and "kd + ks" in message
+
+
+def test_twosided_reflects_from_behind_like_the_front():
+    one = mi.load_dict(phong(exponent=15.0, specular_reflectance=0.4))
+    two = mi.load_dict(phong(exponent=15.0, specular_reflectance=0.4, twosided=True))
+    wi, wo = _random_directions(500, 4), _random_directions(500, 5)
+    si = dr.zeros(mi.SurfaceInteraction3f, 500)
+    si.wi = wi
+    front = np.array(two.eval(mi.BSDFContext(), si, wo))
+    np.testing.assert_array_equal(front, np.array(one.eval(mi.BSDFContext(), si, wo)))
+    si.wi = mi.Vector3f(wi.x, wi.y, -wi.z)
+    back = np.array(two.eval(mi.BSDFContext(), si, mi.Vector3f(wo.x, wo.y, -wo.z)))
+    np.testing.assert_array_equal(back, front)
+    assert np.array(one.eval(mi.BSDFContext(), si, mi.Vector3f(wo.x, wo.y, -wo.z))).max() == 0
+
+
+def test_twosided_chi2_from_behind():
+    from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
+
+    sample, pdf = BSDFAdapter("phong", phong(exponent=20.0, specular_reflectance=0.5,
+                                             twosided=True), wi=[0.6, 0.0, -0.8])
+    test = ChiSquareTest(domain=SphericalDomain(), sample_func=sample, pdf_func=pdf,
+                         sample_dim=3)
+    assert test.run(), test.messages

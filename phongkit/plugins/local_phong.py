@@ -270,14 +270,12 @@ def _diffuse_reflectance(bsdf: mi.BSDF, si: mi.SurfaceInteraction3f,
 def _classic_reflectance(bsdf: mi.BSDF, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
                          active: mi.Bool) -> tuple[mi.Color3f, mi.Color3f]:
     """(kd max(0, n.l), ks max(0, r.v)^alpha); no highlight for non-phong BSDFs."""
-    cos_i, cos_o = mi.Frame3f.cos_theta(si.wi), mi.Frame3f.cos_theta(wo)
-    front = active & (cos_i > 0) & (cos_o > 0)
-    kd_cos = bsdf.eval_diffuse_reflectance(si, front) * cos_o
     if isinstance(bsdf, PhongBSDF):
-        ks_spec = bsdf.ks.eval(si, front) * bsdf.classic_specular(si.wi, wo)
-    else:
-        ks_spec = mi.Color3f(0)
-    return dr.select(front, kd_cos, 0), dr.select(front, ks_spec, 0)
+        return bsdf.classic_terms(si, wo, active)
+    cos_o = mi.Frame3f.cos_theta(wo)
+    front = active & (mi.Frame3f.cos_theta(si.wi) > 0) & (cos_o > 0)
+    kd_cos = bsdf.eval_diffuse_reflectance(si, front) * cos_o
+    return dr.select(front, kd_cos, 0), mi.Color3f(0)
 
 
 # ----------------------------------------------------------------------

@@ -36,6 +36,10 @@ class PhongBSDF(mi.BSDF):
        - |string|
        - ``phong`` (mirror direction :math:`r`) or ``blinn`` (half vector :math:`h`).
          (Default: ``phong``)
+     * - twosided
+       - |bool|
+       - Reflect on both sides of the surface, like Mitsuba's ``twosided`` wrapper, but
+         visible to the local integrator's ``classic`` form. (Default: |false|)
 
     The energy-normalised, reciprocal modified Phong model of Lafortune & Willems
     (1994), with l the direction to the light, v the direction to the viewer,
@@ -48,8 +52,8 @@ class PhongBSDF(mi.BSDF):
 
         f_r = k_d / \pi + k_s (\alpha+8)/(8\pi) \max(0, n \cdot h)^\alpha      \text{(blinn)}
 
-    ``eval`` returns :math:`f_r \cos\theta_o`, as every Mitsuba BSDF does. One-sided:
-    wrap it in ``twosided`` for thin surfaces seen from both sides.
+    ``eval`` returns :math:`f_r \cos\theta_o`, as every Mitsuba BSDF does. One-sided
+    unless ``twosided`` is set.
 
     Energy: constant values with :math:`k_d + k_s > 1` in any channel are rejected at load
     time. For the ``blinn`` lobe the bound uses the lobe's true maximum albedo
@@ -83,6 +87,7 @@ class PhongBSDF(mi.BSDF):
                    if "ambient_reflectance" in props else self.kd)
         self.alpha = float(props.get("exponent", 30.0))
         self.lobe = str(props.get("lobe", "phong"))
+        self.twosided = bool(props.get("twosided", False))
 
         if not (self.alpha > 0 and math.isfinite(self.alpha)):
             _reject(name, f"exponent must be a finite number > 0, got {self.alpha}",
@@ -92,8 +97,9 @@ class PhongBSDF(mi.BSDF):
                     "use lobe=\"phong\" or lobe=\"blinn\"")
         self._check_energy(name)
 
-        diffuse = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
-        glossy = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
+        sides = mi.BSDFFlags.FrontSide | (mi.BSDFFlags.BackSide if self.twosided else 0)
+        diffuse = mi.BSDFFlags.DiffuseReflection | sides
+        glossy = mi.BSDFFlags.GlossyReflection | sides
         self.m_components = [diffuse, glossy]
         self.m_flags = diffuse | glossy
 
@@ -133,6 +139,23 @@ class PhongBSDF(mi.BSDF):
             return dr.power(dr.maximum(dr.normalize(wi + wo).z, 0), self.alpha)
         return dr.power(dr.maximum(dr.dot(mi.reflect(wi), wo), 0), self.alpha)
 
+    def to_front(self, wi: mi.Vector3f, wo: mi.Vector3f) -> tuple[mi.Vector3f, mi.Vector3f]:
+        """Mirror both directions to the front side when a two-sided surface is seen from
+        behind; a one-sided surface keeps them (and reflects nothing from behind)."""
+        if not self.twosided:
+            return wi, wo
+        side = dr.select(wi.z < 0, -1.0, 1.0)
+        return mi.Vector3f(wi.x, wi.y, wi.z * side), mi.Vector3f(wo.x, wo.y, wo.z * side)
+
+    def classic_terms(self, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+                      active: mi.Bool) -> tuple[mi.Color3f, mi.Color3f]:
+        """The slides' (kd max(0, n.l), ks max(0, r.v)^alpha), for the local integrator."""
+        wi, wo = self.to_front(si.wi, wo)
+        front = active & (mi.Frame3f.cos_theta(wi) > 0) & (mi.Frame3f.cos_theta(wo) > 0)
+        kd_cos = self.kd.eval(si, front) * mi.Frame3f.cos_theta(wo)
+        ks_spec = self.ks.eval(si, front) * self.classic_specular(wi, wo)
+        return dr.select(front, kd_cos, 0), dr.select(front, ks_spec, 0)
+
     def _lobe_weights(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f,
                       active: mi.Bool) -> tuple[mi.Float, mi.Float]:
         """Probability of sampling each lobe: proportional to mean(kd) and mean(ks)."""
@@ -166,7 +189,7 @@ class PhongBSDF(mi.BSDF):
 
     def eval_pdf(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
                  active: bool = True) -> tuple[mi.Color3f, mi.Float]:
-        wi = si.wi
+        wi, wo = self.to_front(si.wi, wo)
         cos_i, cos_o = mi.Frame3f.cos_theta(wi), mi.Frame3f.cos_theta(wo)
         active = active & (cos_i > 0) & (cos_o > 0)
 
@@ -185,7 +208,7 @@ class PhongBSDF(mi.BSDF):
 
     def sample(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, sample1: mi.Float,
                sample2: mi.Point2f, active: bool = True) -> tuple[mi.BSDFSample3f, mi.Color3f]:
-        wi = si.wi
+        wi, _ = self.to_front(si.wi, si.wi)
         active = active & (mi.Frame3f.cos_theta(wi) > 0)
         p_d, p_s = self._lobe_weights(ctx, si, active)
         pick_specular = sample1 < p_s
@@ -201,7 +224,7 @@ class PhongBSDF(mi.BSDF):
             wo_specular = 2 * dr.dot(wi, h) * h - wi
         else:
             wo_specular = mi.Frame3f(mi.reflect(wi)).to_world(lobe_dir)
-        wo = dr.select(pick_specular, wo_specular, wo_diffuse)
+        _, wo = self.to_front(si.wi, dr.select(pick_specular, wo_specular, wo_diffuse))
 
         value, pdf = self.eval_pdf(ctx, si, wo, active)
         active = active & (pdf > 0)

@@ -1,0 +1,86 @@
+"""Throughput of the local Phong integrator against Mitsuba's own, in one process.
+
+    python benchmarks/bench_integrators.py [SCENE] [--res 256] [--spp 16] [--runs 5]
+                                           [--rfilter box|gaussian]
+
+Every integrator renders the same scene, film and spp; each is run once to
+compile its kernel (Dr.Jit caches it) and then ``--runs`` times; the median
+time gives Msamples/s. Results are printed as ratios, with the targets:
+``local`` >= 0.9x ``path`` max_depth=1 (the same primary ray and film: the floor)
+and >= 1.0x Mitsuba ``direct``; ``local_shadowed`` >= 0.9x ``direct``.
+Exit status 1 if a target is missed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+
+import drjit as dr
+import mitsuba as mi
+
+import phongkit as pk
+from phongkit.render import integrator_dict
+
+#: (label, ratio numerator, denominator, minimum)
+TARGETS = [
+    ("local / path(max_depth=1)", "local", "path_1", 0.9),
+    ("local / direct", "local", "direct", 1.0),
+    ("local_shadowed / direct", "local_shadowed", "direct", 0.9),
+]
+
+
+def time_render(scene: mi.Scene, integrator: mi.Integrator, spp: int, runs: int) -> float:
+    mi.render(scene, integrator=integrator, spp=spp, seed=0)  # compile and cache the kernel
+    dr.sync_thread()
+    times = []
+    for run in range(runs):
+        start = time.perf_counter()
+        image = mi.render(scene, integrator=integrator, spp=spp, seed=run + 1)
+        dr.eval(image)
+        dr.sync_thread()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("scene", nargs="?", default="cornell_box")
+    parser.add_argument("--res", type=int, default=256)
+    parser.add_argument("--spp", type=int, default=16)
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--rfilter", default="box", choices=["box", "gaussian"])
+    args = parser.parse_args()
+
+    scene = pk.load_scene(args.scene, res=args.res, rfilter=args.rfilter)
+    integrators = {
+        "local": integrator_dict(scene, "local"),
+        "local_shadowed": integrator_dict(scene, "local_shadowed"),
+        "direct": integrator_dict(scene, "direct"),
+        "path_1": {"type": "path", "max_depth": 1},
+        "path_2": {"type": "path", "max_depth": 2},
+        "path_-1": {"type": "path", "max_depth": -1},
+    }
+    samples = args.res * args.res * args.spp
+    print(f"{scene.name}, {args.res}x{args.res}, {args.spp} spp, {args.rfilter} filter, "
+          f"{mi.variant()}, median of {args.runs}")
+    rate = {}
+    for name, config in integrators.items():
+        seconds = time_render(scene.mi_scene, mi.load_dict(config), args.spp, args.runs)
+        rate[name] = samples / seconds / 1e6
+        print(f"  {name:<16} {rate[name]:8.2f} Msamples/s  ({seconds * 1e3:7.1f} ms)")
+
+    missed = 0
+    print("ratios:")
+    for label, num, den, minimum in TARGETS:
+        ratio = rate[num] / rate[den]
+        ok = ratio >= minimum
+        missed += not ok
+        print(f"  {label:<28} {ratio:5.2f}x  (target >= {minimum}x) {'ok' if ok else 'MISSED'}")
+    return 1 if missed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
