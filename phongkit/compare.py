@@ -33,7 +33,8 @@ from .scenes import Scene, check_spp
 #: progress(stage, done, total): called as work advances; the CLI draws it.
 Progress = Callable[[str, int, int], None]
 
-DEFAULT_PASSES = 4
+#: Independent passes per image: their spread is the per-pixel variance (passes - 1 dof).
+DEFAULT_PASSES = 8
 DEFAULT_GLOBAL_SPP_FACTOR = 16
 MAX_GLOBAL_SPP = 65536
 #: Seed offsets keep the path-traced passes independent of the local ones.
@@ -45,7 +46,8 @@ FORMULAS = {
     "psnr_db": "10 log10(1 / mean((srgb(x) - srgb(r))^2)), images clamped to [0, 1]",
     "flip": "HDR-FLIP mean, exposures pinned to [-3, 4] stops",
     "delta_e2000": "CIEDE2000 of linear sRGB -> XYZ -> Lab (D65), both scaled by 1/P99(Y_ref)",
-    "z_test": "|a - b| / sqrt(var_a + var_b), two-sided, alpha 0.01 with Sidak correction, "
+    "z_test": "|a - b| / sqrt(var_a + var_b), two-sided Student-t with passes - 1 dof "
+              "(variances estimated from the passes), alpha 0.01 with Sidak correction, "
               "passes if >= 99.75 % of pixel-channels pass",
     "global_mrse": "mean over pixels of sd(Y) / max(Y, 1e-3) of the global reference",
     "fractions": "sum of luminance Y (Rec. 709) of the term / sum Y(global)",
@@ -146,14 +148,15 @@ def _reference(scene: Scene, technique: str, *, spp_per_pass: int, passes: int, 
     total = passes
     while True:
         images.append(render(scene, technique, spp=spp_per_pass, seed=seed + len(images)))
-        mean, variance = _combine(images, technique) if len(images) >= 2 else (images[0], None)
+        mean, variance = (_combine(images, technique) if len(images) >= 2
+                          else (images[0], np.zeros_like(images[0].rgb)))
         if noise is None:
             progress(technique, len(images), total)
             if len(images) >= passes:
                 break
             continue
         achieved = (metrics.mean_relative_standard_error(mean.rgb, variance)
-                    if variance is not None else math.inf)
+                    if len(images) >= 2 else math.inf)
         progress(f"{technique} (noise {achieved:.4f} -> {noise})", len(images),
                  max(len(images) + 1, 2))
         if len(images) >= 2 and achieved <= noise:
@@ -239,7 +242,8 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
 
     # ---------------- validation: local_shadowed vs Mitsuba direct ----------------
     start = time.perf_counter()
-    validation = _validate(scene, form, shadowed, direct, variances, local_pass, seed)
+    validation = _validate(scene, form, shadowed, direct, variances, local_pass, seed, passes,
+                           cache)
     timings["validation"] = time.perf_counter() - start
     if validation["passed"] is False:
         warnings.warn(f"{scene.name}: validation failed: local_shadowed does not agree with "
@@ -290,7 +294,8 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
 
 
 def _validate(scene: Scene, form: str, shadowed: Image, direct: Image,
-              variances: dict[str, np.ndarray], local_pass: int, seed: int) -> dict:
+              variances: dict[str, np.ndarray], local_pass: int, seed: int,
+              passes: int, cache: ReferenceCache | None) -> dict:
     """local_shadowed vs direct: bitwise for one delta light, else a per-pixel z-test."""
     relmse = metrics.relmse(shadowed.rgb, direct.rgb)
     if form != "physical":
@@ -300,7 +305,8 @@ def _validate(scene: Scene, form: str, shadowed: Image, direct: Image,
     if scene.has_single_delta_light:
         # Deterministic per camera ray: the same seed gives the same pixels as `path`.
         ours = render(scene, "local_shadowed", spp=local_pass, seed=seed)
-        theirs = render(scene, "direct", spp=local_pass, seed=seed)
+        theirs, _ = _reference(scene, "direct", spp_per_pass=local_pass, passes=1, seed=seed,
+                               cache=cache, progress=_silent)
         difference = np.abs(ours.rgb - theirs.rgb)
         scale = np.maximum(np.abs(theirs.rgb), 1e-6)
         return {"applicable": True, "method": "bitwise (one delta light, same seed)",
@@ -308,9 +314,11 @@ def _validate(scene: Scene, form: str, shadowed: Image, direct: Image,
                 "relmse": relmse, "relmse_same_seed": metrics.relmse(ours.rgb, theirs.rgb),
                 "max_abs_diff": float(difference.max()),
                 "identical_pixels": float((difference == 0).mean())}
+    # Both variances come from `passes` independent passes: a t-test, not a z-test.
     z = metrics.z_test(shadowed.rgb, direct.rgb, variances["local_shadowed"],
-                       variances["direct"])
-    return {"applicable": True, "method": "per-pixel z-test", "passed": bool(z.passed),
+                       variances["direct"], dof=passes - 1)
+    return {"applicable": True, "method": f"per-pixel t-test ({passes - 1} dof)",
+            "passed": bool(z.passed),
             "relmse": relmse, "fraction_passed": z.fraction_passed, "p_min": z.p_min,
             "significance": z.significance}
 

@@ -311,6 +311,7 @@ def z_test(
     alpha: float = 0.01,
     pass_fraction: float = 0.9975,
     min_var: float = 1e-8,
+    dof: float | None = None,
 ) -> ZTestResult:
     """Per pixel-channel two-sided z-test that two independent unbiased estimates agree.
 
@@ -327,8 +328,14 @@ def z_test(
     with the variance of both sides instead of the reference's only. It assumes
     independent pixels (use a box reconstruction filter). ``min_var`` keeps pixels with
     zero estimated variance (e.g. black in both) from producing infinite z.
+
+    ``dof``: when the variances are *estimated* from a few independent passes, the
+    statistic follows Student's t, not a normal law, and its tails at Sidak-corrected
+    levels are much heavier (P(|t_3| > 5) = 1.5 %); give the degrees of freedom
+    (passes - 1; for two estimated sides the smaller of the two, a conservative Welch
+    bound) and the p-values come from ``scipy.stats.t``.
     """
-    from scipy.stats import norm  # deferred: ~1 s import
+    from scipy.stats import norm, t  # deferred: ~1 s import
 
     aa, ba = _as_finite(a, "first estimate"), _as_finite(b, "second estimate")
     check_same_shape(aa, ba, names=("first estimate", "second estimate"))
@@ -341,7 +348,9 @@ def z_test(
         )
     var = _variance(var_a, aa.shape, "var_a") + _variance(var_b, aa.shape, "var_b")
     z = np.abs(aa - ba) / np.sqrt(np.maximum(var, min_var))
-    p = 2.0 * norm.sf(z)
+    if dof is not None and not dof > 0:
+        raise PhongkitError(f"z-test degrees of freedom must be > 0, got {dof}")
+    p = 2.0 * (norm.sf(z) if dof is None else t.sf(z, dof))
     n = int(aa.size)
     significance = float(-np.expm1(np.log1p(-alpha) / n))  # 1 - (1 - alpha)^(1/n), exactly
     fraction = float((p > significance).mean())

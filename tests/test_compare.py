@@ -1,0 +1,237 @@
+"""compare: the decomposition, its validation, noise-aware references and the cache."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+from conftest import AREA, FLOOR_AND_BOX, POINT
+
+import phongkit as pk
+from phongkit import metrics
+from phongkit.cache import PhongkitWarning, ReferenceCache
+from phongkit.cli import main
+from phongkit.compare import compare
+from phongkit.exr import read_exr
+
+LIGHT = POINT.format(id="key", pos="1, 3, 1", I="10")
+AMBIENT = '<integrator type="local_phong"><rgb name="ambient" value="0.05"/></integrator>'
+
+
+@pytest.fixture(scope="module")
+def cornell(tmp_path_factory):
+    scene = pk.load_scene("cornell_box", res=32)
+    comparison = compare(scene, spp=8, global_spp=256)
+    out = comparison.save(tmp_path_factory.mktemp("cornell"))
+    return comparison, out
+
+
+def test_cornell_box_decomposition(cornell):
+    comparison, _ = cornell
+    m = comparison.metrics
+    validation = m["validation"]["local_shadowed_vs_direct"]
+    assert validation["passed"] is True and validation["method"].startswith("bitwise")
+    d = m["decomposition"]
+    # A closed white box: a large share of the light arrives after several bounces.
+    assert 0.2 < d["indirect_fraction"] < 0.8
+    assert 0.001 < d["shadow_leak_fraction"] < 0.2
+    assert 0 < d["shadowed_pixel_fraction"] < 0.5
+    assert d["ambient_fraction"] > 0
+    for key in ("relmse", "mae", "psnr_db", "flip", "delta_e2000_mean"):
+        assert np.isfinite(m["local_vs_global"][key])
+    assert len(m["best_ambient"]) == 3 and min(m["best_ambient"]) >= 0
+    assert m["spp"] == {"local": 8, "global": 256, "direct": 256}
+
+
+def test_error_is_the_sum_of_the_terms(cornell):
+    t = cornell[0].terms
+    np.testing.assert_allclose(t.error, t.shadow + t.ambient - t.interreflection + t.model,
+                               atol=1e-6)
+
+
+def test_written_files_reproduce_the_metrics(cornell):
+    comparison, out = cornell
+    on_disk = json.loads((out / "metrics.json").read_text())
+    for name in ("local.exr", "local_shadowed.exr", "direct.exr", "global.exr",
+                 "terms/ambient.exr", "terms/shadow.exr", "terms/interreflection.exr",
+                 "terms/error.exr"):
+        assert (out / name).is_file()
+    local, global_ = read_exr(out / "local.exr"), read_exr(out / "global.exr")
+    assert metrics.relmse(local.rgb, global_.rgb) == pytest.approx(
+        on_disk["local_vs_global"]["relmse"], rel=1e-12)
+    assert "variance" in global_.aovs and global_.attributes["technique"] == "global"
+    assert on_disk["decomposition"] == comparison.metrics["decomposition"]
+    # terms/error.exr is local - global of the written images, to float32 rounding
+    error = read_exr(out / "terms" / "error.exr").rgb
+    np.testing.assert_allclose(error, local.rgb - global_.rgb, atol=1e-6)
+
+
+def test_best_ambient_closed_form(cornell):
+    """The fitted Ia minimises the squared error: nudging it either way does worse."""
+    comparison, _ = cornell
+    local = comparison.images["local"]
+    base = local.rgb - local.aovs["ambient"]
+    ka, target = local.aovs["ka"], comparison.images["global"].rgb
+    best = np.array(comparison.metrics["best_ambient"])
+
+    def sse(Ia: np.ndarray) -> float:
+        return float(((base + ka * Ia - target) ** 2).sum())
+
+    for delta in (0.01, -0.01):
+        assert sse(best) < sse(np.maximum(best + delta, 0))
+    fit = comparison.metrics["best_ambient_fit"]
+    assert fit["rmse_after"] <= fit["rmse_before"]
+
+
+def test_validation_by_z_test_with_an_area_light(make_scene):
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + AREA, res=24))
+    validation = compare(scene, spp=16, global_spp=64).metrics["validation"][
+        "local_shadowed_vs_direct"]
+    assert validation["method"].startswith("per-pixel t-test") and validation["passed"] is True
+
+
+def test_classic_form_validation_not_applicable(make_scene):
+    integrator = '<integrator type="local_phong"><string name="form" value="classic"/></integrator>'
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + LIGHT, integrator=integrator, res=16))
+    validation = compare(scene, spp=4, global_spp=16).metrics["validation"][
+        "local_shadowed_vs_direct"]
+    assert validation["passed"] is None and validation["applicable"] is False
+
+
+@pytest.mark.parametrize(("more", "less"), [("scattering", "sun")])
+def test_indirect_fraction_means_what_it_says(more, less):
+    """Facing high-albedo walls bounce more light than objects under the open sun."""
+    fractions = {}
+    for name in (more, less):
+        scene = pk.load_scene(name, res=24)
+        fractions[name] = compare(scene, spp=4, global_spp=64).metrics["decomposition"][
+            "indirect_fraction"]
+    assert fractions[more] > fractions[less] + 0.1, fractions
+
+
+# ----------------------------------------------------------------------
+#  Noise-aware references
+# ----------------------------------------------------------------------
+
+def test_noise_target_is_reached_and_falls_like_one_over_sqrt_spp(make_scene):
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + AREA, res=16))
+    achieved = {}
+    for target in (0.08, 0.04):
+        m = compare(scene, spp=4, global_spp=None, noise=target).metrics
+        assert m["noise"]["global_mrse"] <= target
+        achieved[m["spp"]["global"]] = m["noise"]["global_mrse"]
+    (spp_a, rse_a), (spp_b, rse_b) = sorted(achieved.items())
+    assert spp_b > spp_a
+    # Halving the target takes about 4x the samples; the error follows 1/sqrt(spp).
+    predicted = rse_a * np.sqrt(spp_a / spp_b)
+    assert 0.6 * predicted < rse_b < 1.5 * predicted
+
+
+# ----------------------------------------------------------------------
+#  The reference cache
+# ----------------------------------------------------------------------
+
+def _renders_counted(monkeypatch) -> list[str]:
+    import importlib
+
+    compare_module = importlib.import_module("phongkit.compare")
+    rendered: list[str] = []
+    original = compare_module.render
+
+    def counting(scene, technique, **kwargs):
+        rendered.append(technique)
+        return original(scene, technique, **kwargs)
+
+    monkeypatch.setattr(compare_module, "render", counting)
+    return rendered
+
+
+def test_cache_hit_renders_no_path_traced_image(make_scene, tmp_path, monkeypatch):
+    cache = ReferenceCache(tmp_path / "cache")
+    path = make_scene(FLOOR_AND_BOX + LIGHT, res=16)
+    first = compare(pk.load_scene(path), spp=4, global_spp=16, cache=cache)
+    rendered = _renders_counted(monkeypatch)
+    second = compare(pk.load_scene(path), spp=4, global_spp=16, cache=cache)
+    assert not {"direct", "global"} & set(rendered)
+    assert cache.hits == 3  # global, direct and the same-seed direct of the validation
+    np.testing.assert_array_equal(first.images["global"].rgb, second.images["global"].rgb)
+    # another spp, or a changed scene, renders again
+    compare(pk.load_scene(path), spp=4, global_spp=32, cache=cache)
+    assert "global" in rendered
+    rendered.clear()
+    path.write_text(path.read_text().replace('value="10"', 'value="11"'))
+    compare(pk.load_scene(path), spp=4, global_spp=16, cache=cache)
+    assert "global" in rendered
+
+
+def test_cache_key_follows_mesh_content(tmp_path):
+    from test_materials import INDEPENDENT, OBJ_QUAD
+
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "quad.obj").write_text(OBJ_QUAD)
+    path = tmp_path / "s.xml"
+    path.write_text(INDEPENDENT.format(extra=""))
+    before = pk.load_scene(path).content_hash
+    (tmp_path / "meshes" / "quad.obj").write_text(OBJ_QUAD.replace("v 1 0 1", "v 1 0.2 1"))
+    assert pk.load_scene(path).content_hash != before
+
+
+def test_corrupt_cache_entry_is_reported_and_rendered_again(make_scene, tmp_path):
+    cache = ReferenceCache(tmp_path / "cache")
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + LIGHT, res=16))
+    compare(scene, spp=4, global_spp=16, cache=cache)
+    for entry in (tmp_path / "cache").glob("*.exr"):
+        data = entry.read_bytes()
+        entry.write_bytes(data[: len(data) // 2])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        again = compare(scene, spp=4, global_spp=16, cache=cache)
+    assert any(issubclass(w.category, PhongkitWarning) and "corrupt" in str(w.message)
+               for w in caught)
+    assert np.isfinite(again.images["global"].rgb).all() and cache.hits == 0
+
+
+# ----------------------------------------------------------------------
+#  The CLI
+# ----------------------------------------------------------------------
+
+def test_compare_cli_writes_everything(make_scene, tmp_path, capsys):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as info:
+        main(["compare", str(make_scene(FLOOR_AND_BOX + LIGHT, integrator=AMBIENT, res=16)),
+              "-o", str(out), "--spp", "4", "--global-spp", "16", "--no-cache", "--json"])
+    assert info.value.code == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed == json.loads((out / "metrics.json").read_text())
+    for key in ("scene", "variant", "resolution", "spp", "seed", "validation",
+                "local_vs_global", "decomposition", "best_ambient", "timings_s"):
+        assert key in printed
+    assert not list(out.glob(".phongkit-*"))  # the staging folder is gone
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--noise", "0"], "--noise must be"),
+    (["--noise", "-0.1"], "--noise must be"),
+    (["--spp", "0"], "--spp must be a positive integer"),
+    (["--global-spp", "16", "--noise", "0.1"], "either --global-spp or --noise"),
+    (["--cache-dir", "{file}/cache"], "cache folder"),
+    (["-o", "{file}/out"], "not a writable folder"),
+])
+def test_compare_bad_input(make_scene, tmp_path, capsys, args, needle):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    scene = make_scene(FLOOR_AND_BOX + LIGHT, res=8)
+    args = [a.format(file=a_file) for a in args]
+    with pytest.raises(SystemExit) as info:
+        main(["compare", str(scene), "-q", *args])
+    err = capsys.readouterr().err.strip()
+    assert info.value.code == 2 and len(err.splitlines()) == 1 and needle in err, err
+
+
+def test_scene_without_lights(make_scene, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["compare", str(make_scene(FLOOR_AND_BOX, res=8)), "-q", "--no-cache"])
+    err = capsys.readouterr().err.strip()
+    assert info.value.code == 2 and "has no lights" in err
