@@ -3,6 +3,8 @@
     import phongkit as pk
     scene = pk.load_scene("cornell_box", res=128)
     img = pk.render(scene, "local", spp=64, seed=0)
+    cmp = pk.compare(scene, spp=64, global_spp=1024)
+    cmp.save("out/")
 """
 
 from importlib.metadata import PackageNotFoundError, version
@@ -13,9 +15,10 @@ except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.1.0"
 
 from .backend import init  # noqa: E402
+from .compare import Comparison, compare  # noqa: E402
 from .errors import PhongkitError  # noqa: E402
 from .render import TECHNIQUES, Image, render  # noqa: E402
 from .scenes import Scene, bundled_scenes, load_scene  # noqa: E402
 
-__all__ = ["init", "load_scene", "render", "bundled_scenes", "Image", "Scene",
-           "TECHNIQUES", "PhongkitError", "__version__"]
+__all__ = ["init", "load_scene", "render", "compare", "bundled_scenes", "Image", "Scene",
+           "Comparison", "TECHNIQUES", "PhongkitError", "__version__"]
