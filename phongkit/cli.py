@@ -8,12 +8,12 @@ written to a temporary name and renamed into place.
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
 import click
 
+from .compare import check_output_folder
 from .errors import PhongkitError
 
 EXIT_OK, EXIT_OVER_THRESHOLD, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -81,7 +81,7 @@ def render_command(scene: str, technique: str, spp: int | None, seed: int, res: 
         check_spp(spp)
     resolution = _resolution(res)
     out = Path(output) if output else Path(f"{Path(scene).stem}_{technique}.exr")
-    _check_folder_writable(out.parent if str(out.parent) else Path("."))
+    check_output_folder(out.parent if str(out.parent) else Path("."))
     loaded = load_scene(scene, res=resolution, variant=variant, materials=materials)
     image = render(loaded, technique, spp=spp, seed=seed)
     written = image.save(out)
@@ -189,7 +189,7 @@ def compare_command(scene: str, output: str | None, **options: object) -> None:
     progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
     _route_warnings(progress)
     out = Path(output) if output else Path("reports") / Path(scene).stem
-    _check_folder_writable(out)
+    check_output_folder(out)
     comparison = run_comparison(scene, options, progress)
     comparison.save(out)
     if options["as_json"]:
@@ -215,15 +215,6 @@ def _print_summary(m: dict, out: Path) -> None:
                f"CIEDE2000 {lg['delta_e2000_mean']:.2f}; best ambient "
                f"{', '.join(f'{c:.3f}' for c in m['best_ambient'])}")
     click.echo(f"  wrote {out}/")
-
-
-def _check_folder_writable(path: Path) -> None:
-    existing = path
-    while not existing.exists():
-        existing = existing.parent
-    if not existing.is_dir() or not os.access(existing, os.W_OK):
-        raise PhongkitError(f"cannot write into {path}: {existing} is not a writable folder; "
-                            "choose another output folder with -o")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -80,7 +80,7 @@ class Comparison:
         moved into place, so an interrupted save leaves no half-written file.
         """
         out = Path(directory)
-        _check_output_folder(out)
+        check_output_folder(out)
         out.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=".phongkit-", dir=out))
         try:
@@ -108,7 +108,8 @@ class Comparison:
         return out
 
 
-def _check_output_folder(out: Path) -> None:
+def check_output_folder(out: Path) -> None:
+    """Fail before any work if nothing can be written into ``out``."""
     existing = out
     while not existing.exists():
         existing = existing.parent
