@@ -303,8 +303,9 @@ def _validate(scene: Scene, form: str, shadowed: Image, direct: Image,
         return {"applicable": False, "passed": None, "relmse": relmse, "method": "none",
                 "note": f"validation applies to the physical form only; the {form} form "
                         "differs from the physical BRDF by design (see the model term)"}
-    if scene.has_single_delta_light:
-        # Deterministic per camera ray: the same seed gives the same pixels as `path`.
+    if scene.has_single_delta_light and not scene.variant.startswith("scalar"):
+        # Deterministic per camera ray: the same seed gives the same pixels as `path`
+        # (in the JIT variants; scalar ones hand out camera samples differently).
         ours = render(scene, "local_shadowed", spp=local_pass, seed=seed)
         theirs, _ = _reference(scene, "direct", spp_per_pass=local_pass, passes=1, seed=seed,
                                cache=cache, progress=_silent)

@@ -37,6 +37,17 @@ def blinn_lobe_max_albedo(alpha: float) -> float:
     return (alpha + 8) * (antiderivative(1.0) - antiderivative(math.sqrt(0.5)))
 
 
+def rgb_values(value: object) -> list[float]:
+    """Three Python floats from a colour of any variant (scalar, or the first SIMD lane)."""
+    import numpy as np
+
+    array = np.asarray(value, dtype=np.float64)
+    if array.ndim == 0:
+        return [float(array)] * 3
+    array = array.reshape(array.shape[0], -1)[:, 0]
+    return [float(v) for v in (array if array.size == 3 else np.repeat(array[:1], 3))]
+
+
 _MODULES = ("phong_bsdf", "local_phong")  # in dependency order
 
 

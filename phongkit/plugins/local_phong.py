@@ -7,7 +7,7 @@ import math
 import drjit as dr
 import mitsuba as mi
 
-from . import AOV_NAMES, AREA_LIGHT_MODES, FORMS
+from . import AOV_NAMES, AREA_LIGHT_MODES, FORMS, rgb_values
 from .phong_bsdf import PhongBSDF
 
 #: Per-light overrides of the classic model: ``<rgb name="Id_KEY" .../>`` for the
@@ -153,15 +153,18 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True, active=active)
         hit = active & si.is_valid()
         valid = hit | (mi.Bool(not self.hide_emitters and scene.environment() is not None))
-        bsdf = si.bsdf(ray)
 
         # ---------------- emission L_e ----------------
         Le = mi.Color3f(0)
-        if not self.hide_emitters:
-            Le = si.emitter(scene).eval(si, active)
+        emitter_hit = si.emitter(scene)
+        if not self.hide_emitters and emitter_hit is not None:  # None: a scalar-variant miss
+            Le = emitter_hit.eval(si, active)
+        if isinstance(hit, bool) and not hit:  # a scalar-variant miss (si.bsdf would crash)
+            return Le, valid, [0.0] * len(self.aov_names())
+        bsdf = si.bsdf(ray)
 
         # ---------------- ambient k_a I_a ----------------
-        ka = dr.select(hit, dr.dispatch(bsdf, _ambient_reflectance, si, hit), 0)
+        ka = dr.select(hit, _dispatch(bsdf, _ambient_reflectance, si, hit), 0)
         Ia = self.Ia + sum((mi.Color3f(c) for c in self.overrides["Ia_"].values()),
                            mi.Color3f(0))
         ambient = ka * Ia
@@ -169,7 +172,7 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         diffuse, specular, direct = mi.Color3f(0), mi.Color3f(0), mi.Color3f(0)
         if self.form == "flat":
             Le, ambient = mi.Color3f(0), mi.Color3f(0)
-            diffuse = direct = dr.select(hit, dr.dispatch(bsdf, _diffuse_reflectance, si, hit), 0)
+            diffuse = direct = dr.select(hit, _dispatch(bsdf, _diffuse_reflectance, si, hit), 0)
         else:
             # ---------------- sum over the lights (unrolled into one kernel) -------------
             for emitter in scene.emitters():
@@ -232,7 +235,7 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
             I_a = E_l * (d2 / (self.kc + self.kl * ds.dist + self.kq * d2))
         Id_l = I_a * self._override_scale("Id_", emitter)
         Is_l = I_a * self._override_scale("Is_", emitter)
-        kd_cos, ks_spec = dr.dispatch(bsdf, _classic_reflectance, si, wo, active)
+        kd_cos, ks_spec = _dispatch(bsdf, _classic_reflectance, si, wo, active)
         diffuse_l = kd_cos * Id_l * dr.inv_pi
         specular_l = ks_spec * Is_l * dr.inv_pi
         return diffuse_l, specular_l, diffuse_l + specular_l
@@ -253,6 +256,14 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
 # ----------------------------------------------------------------------
 #  Per-material look-ups, dispatched over the BSDFs a ray can hit
 # ----------------------------------------------------------------------
+
+def _dispatch(bsdf: mi.BSDFPtr | mi.BSDF, function, *args):  # noqa: ANN001, ANN202
+    """Call ``function(bsdf_instance, *args)`` for every BSDF a lane hit (one kernel);
+    in scalar variants ``bsdf`` is that one instance already."""
+    if isinstance(bsdf, mi.BSDF):
+        return function(bsdf, *args)
+    return dr.dispatch(bsdf, function, *args)
+
 
 def _ambient_reflectance(bsdf: mi.BSDF, si: mi.SurfaceInteraction3f,
                          active: mi.Bool) -> mi.Color3f:
@@ -287,11 +298,7 @@ def _emitter_intensity(emitter: mi.Emitter) -> list[float]:
     params = mi.traverse(emitter)
     for key in ("intensity.value", "irradiance.value", "radiance.value"):
         if key in params:
-            value = params[key]
-            try:
-                return [float(value[i][0]) for i in range(3)]
-            except TypeError:
-                return [float(value[0])] * 3
+            return rgb_values(params[key])
     raise ValueError(f"local_phong: cannot override the intensity of emitter "
                      f"'{emitter.id()}' (a textured or environment light)")
 
@@ -328,7 +335,7 @@ def _area_light_as_point(emitter: mi.Emitter, si: mi.SurfaceInteraction3f,
 def _color(value: object, name: str) -> list[float]:
     if isinstance(value, mi.Texture):  # an <rgb> given through load_dict
         value = value.eval(dr.zeros(mi.SurfaceInteraction3f))
-        value = [value[i][0] for i in range(3)]
+        value = rgb_values(value)
     try:
         values = [float(v) for v in value] if hasattr(value, "__len__") else [float(value)] * 3
     except (TypeError, ValueError):

@@ -7,7 +7,7 @@ import math
 import drjit as dr
 import mitsuba as mi
 
-from . import LOBES, blinn_lobe_max_albedo
+from . import LOBES, blinn_lobe_max_albedo, rgb_values
 
 
 class PhongBSDF(mi.BSDF):
@@ -299,7 +299,7 @@ def _max_value(texture: mi.Texture) -> list[float] | None:
             return None
     si = dr.zeros(mi.SurfaceInteraction3f)
     value = texture.eval(si)
-    return [float(value[i][0]) for i in range(3)]
+    return rgb_values(value)
 
 
 def register() -> None:
