@@ -37,6 +37,8 @@ Progress = Callable[[str, int, int], None]
 DEFAULT_PASSES = 8
 DEFAULT_GLOBAL_SPP_FACTOR = 16
 MAX_GLOBAL_SPP = 65536
+#: Scenes with up to this many lights get the shadow term split per light.
+MAX_LIGHTS_SPLIT = 8
 #: Seed offsets keep the path-traced passes independent of the local ones.
 SEED_OFFSETS = {"local": 0, "local_shadowed": 0, "direct": 1_000_003, "global": 2_000_029}
 FORMULAS = {
@@ -286,6 +288,10 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
         "formulas": FORMULAS,
         "versions": _versions(),
     }
+    if 1 < len(scene.mi_scene.emitters()) <= MAX_LIGHTS_SPLIT:
+        start_lights = time.perf_counter()
+        report["decomposition"]["per_light"] = _per_light(scene, global_, local_pass, passes, seed)
+        timings["per_light"] = time.perf_counter() - start_lights
     timings["metrics"] = time.perf_counter() - start
     report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
     if cache is not None:
@@ -323,6 +329,29 @@ def _validate(scene: Scene, form: str, shadowed: Image, direct: Image,
             "passed": bool(z.passed),
             "relmse": relmse, "fraction_passed": z.fraction_passed, "p_min": z.p_min,
             "significance": z.significance}
+
+
+def _per_light(scene: Scene, global_: Image, spp: int, passes: int, seed: int) -> list[dict]:
+    """Each light's direct share and the part of it the local model leaks through shadows.
+
+    S_l = (local_l - A) - local_shadowed_l, rendered with light l alone and the passes
+    and seeds of the full local renders, so that sum_l S_l = S for delta lights.
+    """
+    total = float(metrics.luminance(global_.rgb).sum()) or float("nan")
+    rows = []
+    for index, emitter in enumerate(scene.mi_scene.emitters()):
+        local_l, _ = render_passes(scene, "local", spp=spp, passes=passes, seed=seed,
+                                   light=index)
+        shadowed_l, _ = render_passes(scene, "local_shadowed", spp=spp, passes=passes,
+                                      seed=seed, light=index)
+        leak = (local_l.rgb - local_l.aovs["ambient"]) - shadowed_l.rgb
+        rows.append({
+            "light": emitter.id() or f"#{index}",
+            "index": index,
+            "direct_fraction": float(metrics.luminance(shadowed_l.rgb).sum()) / total,
+            "shadow_leak_fraction": float(metrics.luminance(leak).sum()) / total,
+        })
+    return rows
 
 
 def _versions() -> dict[str, str]:

@@ -55,9 +55,17 @@ class Image:
         return write_exr(path, self.rgb, aovs=self.aovs, attributes=self.metadata)
 
 
-def integrator_dict(scene: Scene, technique: str) -> dict:
-    """The integrator that renders ``technique`` on ``scene``, as a load_dict mapping."""
+def integrator_dict(scene: Scene, technique: str, light: int | None = None) -> dict:
+    """The integrator that renders ``technique`` on ``scene``, as a load_dict mapping.
+
+    ``light`` restricts a local technique to one emitter (its index in the scene).
+    """
     local = {"type": "local_phong", **scene.local_config}
+    if light is not None:
+        if technique not in ("local", "local_shadowed"):
+            raise PhongkitError(f"only the local techniques can be restricted to one light, "
+                                f"not {technique!r}")
+        local["light"] = light
     hide = bool(local.get("hide_emitters", False))
     if technique == "local":
         return {**local, "shadows": False, "aovs": True}
@@ -72,13 +80,16 @@ def integrator_dict(scene: Scene, technique: str) -> dict:
 
 
 def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
-           seed: int = 0) -> Image:
-    """Render ``scene`` with ``technique`` (one Dr.Jit kernel launch)."""
+           seed: int = 0, light: int | None = None) -> Image:
+    """Render ``scene`` with ``technique`` (one Dr.Jit kernel launch).
+
+    ``light``: render a local technique with only that emitter (index in the scene).
+    """
     backend.ensure_ready()
     if scene.variant != mi.variant():
         raise PhongkitError(f"scene was loaded in variant {scene.variant} but "
                             f"{mi.variant()} is active; load it again after switching")
-    config = integrator_dict(scene, technique)
+    config = integrator_dict(scene, technique, light)
     spp = scene.spp if spp is None else check_spp(spp)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise PhongkitError(f"seed must be an integer >= 0, got {seed!r}")
@@ -99,7 +110,7 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
 
 
 def render_passes(scene: Scene, technique: str, *, spp: int, passes: int,
-                  seed: int = 0) -> tuple[Image, np.ndarray]:
+                  seed: int = 0, light: int | None = None) -> tuple[Image, np.ndarray]:
     """Render ``passes`` independent images (seeds seed, seed+1, ...) of ``spp`` each.
 
     Returns their mean (an Image of passes*spp samples, AOVs averaged too) and the
@@ -109,7 +120,8 @@ def render_passes(scene: Scene, technique: str, *, spp: int, passes: int,
     if isinstance(passes, bool) or not isinstance(passes, int) or passes < 2:
         raise PhongkitError(f"passes must be an integer >= 2 to estimate a variance, "
                             f"got {passes!r}")
-    images = [render(scene, technique, spp=spp, seed=seed + k) for k in range(passes)]
+    images = [render(scene, technique, spp=spp, seed=seed + k, light=light)
+              for k in range(passes)]
     stack = np.stack([img.rgb for img in images]).astype(np.float64)
     mean = stack.mean(axis=0)
     var_of_mean = stack.var(axis=0, ddof=1) / passes

@@ -235,3 +235,17 @@ def test_scene_without_lights(make_scene, capsys):
         main(["compare", str(make_scene(FLOOR_AND_BOX, res=8)), "-q", "--no-cache"])
     err = capsys.readouterr().err.strip()
     assert info.value.code == 2 and "has no lights" in err
+
+
+def test_shadow_term_split_per_light(make_scene):
+    lights = POINT.format(id="left", pos="-1.5, 2.5, 0.5", I="6") + POINT.format(
+        id="right", pos="1.5, 2.5, 0.5", I="6")
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + lights, res=24))
+    comparison = compare(scene, spp=8, global_spp=32)
+    d = comparison.metrics["decomposition"]
+    rows = {row["light"]: row for row in d["per_light"]}
+    assert set(rows) == {"left", "right"}
+    assert all(row["shadow_leak_fraction"] > 0 for row in rows.values())
+    # delta lights: the per-light shadow terms add up to the whole one
+    assert sum(r["shadow_leak_fraction"] for r in rows.values()) == pytest.approx(
+        d["shadow_leak_fraction"], rel=1e-4)

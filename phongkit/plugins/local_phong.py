@@ -60,6 +60,10 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
      * - hide_emitters
        - |bool|
        - Hide directly visible emitters. (Default: |false|)
+     * - light
+       - |int|
+       - Sum only the light with this index in ``scene.emitters()`` (-1: all). Used to
+         split the shadow term per light. (Default: -1)
      * - aovs
        - |bool|
        - Output the AOVs below. Without them the film develops the image exactly as it
@@ -101,6 +105,7 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         self.area_lights = str(props.get("area_lights", "sample"))
         self.hide_emitters = bool(props.get("hide_emitters", False))
         self.aovs = bool(props.get("aovs", True))
+        self.light = int(props.get("light", -1))
         self.kc = float(props.get("kc", 0.0))
         self.kl = float(props.get("kl", 0.0))
         self.kq = float(props.get("kq", 1.0))
@@ -118,7 +123,7 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         config = {
             "type": "local_phong", "form": self.form, "shadows": self.shadows,
             "area_lights": self.area_lights, "hide_emitters": self.hide_emitters,
-            "aovs": self.aovs, "kc": self.kc, "kl": self.kl, "kq": self.kq,
+            "aovs": self.aovs, "light": self.light, "kc": self.kc, "kl": self.kl, "kq": self.kq,
             "ambient": _rgb(self.Ia),
         }
         for prefix, per_light in self.overrides.items():
@@ -175,7 +180,13 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
             diffuse = direct = dr.select(hit, _dispatch(bsdf, _diffuse_reflectance, si, hit), 0)
         else:
             # ---------------- sum over the lights (unrolled into one kernel) -------------
-            for emitter in scene.emitters():
+            emitters = scene.emitters()
+            if self.light >= len(emitters):
+                _reject(f"light index {self.light} is out of range: the scene has "
+                        f"{len(emitters)} emitters")
+            for index, emitter in enumerate(emitters):
+                if self.light >= 0 and index != self.light:
+                    continue
                 ds, E_l = self._sample_light(emitter, si, sampler.next_2d(), hit)
                 if self.shadows:
                     occluded = scene.ray_test(si.spawn_ray_to(ds.p), hit)
