@@ -217,6 +217,89 @@ def _print_summary(m: dict, out: Path) -> None:
     click.echo(f"  wrote {out}/")
 
 
+@cli.command("report")
+@click.argument("scenes", nargs=-1)
+@click.option("-o", "--output", default="reports", show_default=True,
+              type=click.Path(file_okay=False),
+              help="Output folder: one page per scene in OUTPUT/SCENE/, an index with several.")
+@comparison_options
+def report_command(scenes: tuple[str, ...], output: str, **options: object) -> None:
+    """Compare each SCENE (default: cornell_box) and write an HTML report.
+
+    Writes OUTPUT/SCENE/index.html beside the comparison's EXRs and metrics.json, and
+    with several scenes OUTPUT/index.html linking them. Exit 0 ok; 1 a scene's
+    validation failed; 2 bad input: an unwritable folder, or a scene that failed to
+    load or compare (the other scenes still get their pages; the index lists it).
+    """
+    import json
+    import shlex
+
+    from .report import write_report
+    from .scenes import DEFAULT_SCENE
+
+    ctx = click.get_current_context()
+    scenes = scenes or (DEFAULT_SCENE,)
+    progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
+    _route_warnings(progress)
+    out = Path(output)
+    check_output_folder(out)
+
+    # The command line that regenerates these pages: every option that differs from its
+    # default (display-only flags left out), the output folder always.
+    args = ["phongkit", "report", *scenes, "-o", output]
+    for param in ctx.command.params:
+        value = ctx.params.get(param.name)
+        if (isinstance(param, click.Argument) or param.name in ("output", "quiet", "as_json")
+                or value is None or value == param.default or value is False):
+            continue
+        flag = max(param.opts, key=len)
+        args += [flag] if value is True else [flag, str(value)]
+    command = shlex.join(args)
+
+    class SceneProgress(TerminalProgress):
+        """With several scenes, every progress line names its scene."""
+
+        scene = ""
+
+        def __call__(self, stage: str, done: int, total: int) -> None:
+            super().__call__(f"{self.scene}: {stage}" if self.scene else stage, done, total)
+
+    progress = SceneProgress(quiet=progress.quiet)
+    comparisons, failures = [], {}
+    for scene in scenes:
+        progress.scene = Path(scene).stem if len(scenes) > 1 else ""
+        try:
+            comparisons.append(run_comparison(scene, options, progress))
+        except PhongkitError as e:
+            if len(scenes) == 1:
+                raise
+            failures[scene] = str(e)
+            progress.warn(f"{scene}: {e}")
+    if not comparisons:
+        messages = set(failures.values())
+        raise PhongkitError(messages.pop() if len(messages) == 1 else "no scene could be "
+                            "compared: " + "; ".join(f"{s}: {e}" for s, e in failures.items()))
+    progress.scene = ""
+    page = write_report(comparisons, out, failures=failures, command=command, progress=progress)
+
+    if options["as_json"]:
+        metrics = [c.metrics for c in comparisons]
+        click.echo(json.dumps(metrics[0] if len(scenes) == 1 else metrics, indent=2))
+    else:
+        if not options["quiet"]:
+            for comparison in comparisons:
+                _print_summary(comparison.metrics, out / comparison.scene.name)
+        click.echo(page.resolve().as_uri())
+    if failures:
+        raise PhongkitError(f"{len(failures)} of {len(scenes)} scenes failed "
+                            f"({', '.join(failures)}); the others' pages and the errors are "
+                            f"on {page.resolve().as_uri()}")
+    if any(c.validation_passed is False for c in comparisons):
+        progress.warn("validation failed: local_shadowed does not match Mitsuba's direct "
+                      "illumination (see the report)")
+        sys.exit(EXIT_OVER_THRESHOLD)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: turns every user-fixable problem into one line and exit code 2."""
     try:

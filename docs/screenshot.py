@@ -1,0 +1,77 @@
+"""Make docs/report.png, the README's screenshot of a real report on the default scene.
+
+    phongkit report                      # reports/cornell_box/index.html, default settings
+    python docs/screenshot.py            # headless chromium -> docs/report.png (< 400 KB)
+
+A development tool, not part of the package: it needs Debian's chromium and Pillow
+(a dependency of matplotlib).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+from PIL import Image
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def balanced_palette(image: Image.Image, colours: int, tile: int = 64,
+                     per_tile: int = 16) -> Image.Image:
+    """A palette from the distinct colours of every tile of the image, each counted once."""
+    import numpy as np
+
+    pixels = np.asarray(image)
+    pool = []
+    for y in range(0, pixels.shape[0], tile):
+        for x in range(0, pixels.shape[1], tile):
+            part = Image.fromarray(pixels[y:y + tile, x:x + tile]).quantize(
+                per_tile, method=Image.Quantize.MEDIANCUT)
+            palette = np.array(part.getpalette()[:3 * per_tile]).reshape(-1, 3)
+            used = np.unique(np.asarray(part))
+            pool.append(palette[used[used < len(palette)]])
+    distinct = np.unique(np.concatenate(pool), axis=0).astype(np.uint8)
+    return Image.fromarray(distinct[None]).quantize(colours, method=Image.Quantize.MEDIANCUT)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("page", nargs="?", default=ROOT / "reports/cornell_box/index.html",
+                        type=Path)
+    parser.add_argument("-o", "--output", default=ROOT / "docs/report.png", type=Path)
+    parser.add_argument("--window", default="1280,2400", help="browser window W,H")
+    parser.add_argument("--crop", type=int, default=1860, help="keep the top N pixels")
+    parser.add_argument("--width", type=int, default=1000, help="width of the PNG")
+    parser.add_argument("--colours", type=int, default=256, help="palette size")
+    args = parser.parse_args()
+
+    profile = tempfile.mkdtemp(prefix="phongkit-chromium-")
+    shot = Path(profile) / "shot.png"
+    try:
+        subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu",
+                        "--disable-quic", "--no-first-run", "--disable-background-networking",
+                        "--disable-component-update", "--disable-sync", "--hide-scrollbars",
+                        f"--user-data-dir={profile}", f"--window-size={args.window}",
+                        f"--screenshot={shot}", args.page.resolve().as_uri()],
+                       check=True, timeout=120, capture_output=True)
+        image = Image.open(shot).convert("RGB")
+        image = image.crop((0, 0, image.width, min(args.crop, image.height)))
+        height = round(image.height * args.width / image.width)
+        image = image.resize((args.width, height), Image.LANCZOS)
+        # A palette PNG keeps it small; a palette drawn from every part of the page (not
+        # dominated by the white background) and dithering keep the renders free of bands.
+        image = image.quantize(palette=balanced_palette(image, args.colours),
+                               dither=Image.Dither.FLOYDSTEINBERG)
+        args.output.parent.mkdir(parents=True, exist_ok=True)
+        image.save(args.output, optimize=True)
+    finally:
+        shutil.rmtree(profile, ignore_errors=True)
+    print(f"{args.output}  {args.width}x{height}  {args.output.stat().st_size // 1024} KB")
+
+
+if __name__ == "__main__":
+    main()

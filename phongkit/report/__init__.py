@@ -1,0 +1,418 @@
+"""The comparison as an HTML page: ``write_report(comparisons, out_dir)``.
+
+The report presents finished comparisons and never renders (DESIGN.md 5). For each
+comparison it writes ``out_dir/<scene>/``: the comparison's own files
+(:meth:`~phongkit.compare.Comparison.save`: the EXRs, ``terms/*.exr``, ``metrics.json``),
+``images/*.png`` and ``*.svg`` made from them, and ``index.html``. With more than one scene
+(or a failed one) it also writes ``out_dir/index.html`` linking the pages, with a bar plot
+of every scene's energy fractions and the scenes that failed with their errors.
+
+The pages are static and self-contained: CSS and the small viewer script are inline, the
+pictures lie beside the page, nothing is fetched from the network. Every number taken
+from ``metrics.json`` carries ``data-metric="<dotted key>"`` and ``data-value="<its JSON>"``
+so that tools (and the tests) can check the page against the file.
+
+Every file is written into a temporary folder beside its destination and then renamed
+into place, the page last: an interrupted report leaves no half-written file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import shutil
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from markupsafe import Markup, escape
+
+from .. import __version__
+from ..errors import PhongkitError
+from . import images as im
+
+if TYPE_CHECKING:  # the report only reads finished comparisons
+    from ..compare import Comparison
+
+__all__ = ["write_report", "write_scene_page", "write_index", "regenerate_command"]
+
+Progress = Callable[[str, int, int], None]
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+CSS = Path(__file__).resolve().parent / "report.css"
+
+#: The decomposition row, in the order a reader adds them up: E = S + A - R (+ M).
+TERM_ROWS = (
+    ("ambient", "ambient A", "A = ka \u00b7 Ia", "the local model's stand-in for bounced light",
+     "decomposition.ambient_fraction"),
+    ("shadow", "shadow S (leaked light)", "S = (local \u2212 A) \u2212 local_shadowed",
+     "direct light the local model lets through occluders",
+     "decomposition.shadow_leak_fraction"),
+    ("interreflection", "interreflection R", "R = global \u2212 direct",
+     "light after more than one bounce, missing from the local model",
+     "decomposition.indirect_fraction"),
+    ("error", "error E", "E = local \u2212 global = S + A \u2212 R + M",
+     "what is left: red where local is too bright, blue where too dark", None),
+)
+MODEL_ROW = ("model", "model M", "M = local_shadowed \u2212 direct",
+             "the classic form's own difference from the physical BRDF",
+             "decomposition.model_fraction")
+
+FILE_NOTES = {
+    "local": "local Phong render (AOVs ambient, diffuse, specular, emission, ka; variance)",
+    "local_shadowed": "local Phong with shadow rays, no ambient (variance)",
+    "direct": "Mitsuba path, max_depth=2 (variance)",
+    "global": "Mitsuba path, max_depth=-1: the reference (variance)",
+    "terms/ambient": "term A", "terms/shadow": "term S", "terms/interreflection": "term R",
+    "terms/error": "term E = local \u2212 global", "terms/model": "term M",
+}
+
+
+# ======================================================================
+#  Public API
+# ======================================================================
+
+def write_report(comparisons: Sequence[Comparison], out_dir: str | os.PathLike, *,
+                 failures: dict[str, str] | None = None, command: str | None = None,
+                 progress: Progress | None = None) -> Path:
+    """Write one page per comparison into ``out_dir/<scene>/`` and, when there are
+    several scenes (failures included), ``out_dir/index.html``.
+
+    ``failures`` maps a scene (as the user named it) to the error that stopped it; they
+    are listed on the index. ``command`` is the command line that regenerates the report
+    (shown on every page; default: one derived from the comparisons' settings). Returns
+    the page to open: the index when there is one, else the scene's page.
+    """
+    failures = dict(failures or {})
+    comparisons = list(comparisons)
+    if not comparisons and not failures:
+        raise PhongkitError("write_report needs at least one comparison")
+    out = Path(out_dir)
+    _check_writable(out)
+    command = command or regenerate_command(comparisons, out)
+    names = _unique_names(comparisons)
+    with_index = len(comparisons) + len(failures) > 1
+    pages = []
+    for i, (comparison, name) in enumerate(zip(comparisons, names)):
+        if progress:
+            progress(f"report {name}", i, len(comparisons))
+        pages.append(write_scene_page(comparison, out / name, command=command,
+                                      index_href="../index.html" if with_index else None))
+    if progress:
+        progress("report", len(comparisons), len(comparisons))
+    if with_index:
+        return write_index(comparisons, out, pages=pages, failures=failures, command=command)
+    return pages[0]
+
+
+def write_scene_page(comparison: Comparison, directory: str | os.PathLike, *,
+                     command: str | None = None, index_href: str | None = None) -> Path:
+    """Save ``comparison`` into ``directory`` and write its page there; returns the page."""
+    out = Path(directory)
+    _check_writable(out)
+    comparison.save(out)
+    m = comparison.metrics
+    command = command or regenerate_command([comparison], out.parent)
+    with _staging(out) as staging:
+        context = _scene_context(comparison, staging)
+        context.update(command=command, cwd=os.getcwd(), index_href=index_href)
+        _write_text(staging / "index.html", _render("scene.html", context, m))
+    return out / "index.html"
+
+
+def write_index(comparisons: Sequence[Comparison], out_dir: str | os.PathLike, *,
+                pages: Sequence[Path] | None = None, failures: dict[str, str] | None = None,
+                command: str | None = None) -> Path:
+    """The index page linking every scene's page, with the energy-fraction bars and
+    the failed scenes and their errors."""
+    out = Path(out_dir)
+    _check_writable(out)
+    comparisons = list(comparisons)
+    names = _unique_names(comparisons)
+    pages = list(pages) if pages is not None else [out / n / "index.html" for n in names]
+    rows = []
+    for comparison, name, page in zip(comparisons, names, pages):
+        m = comparison.metrics
+        href = Path(os.path.relpath(page, out)).as_posix()
+        rows.append({"name": name, "href": href, "folder": Path(href).parent.as_posix(),
+                     "thumb": Path(href).parent.as_posix() + "/images/global.png",
+                     "m": _metric_function(m),
+                     "validation": _validation(m)})
+    with _staging(out) as staging:
+        plot = None
+        if comparisons:
+            plot = "fractions.svg"
+            _write_text(staging / plot, im.fractions_svg(
+                names, [c.metrics["decomposition"] for c in comparisons]))
+        context = {"rows": rows, "failures": failures or {}, "plot": plot,
+                   "command": command or regenerate_command(comparisons, out),
+                   "cwd": os.getcwd(), "version": __version__,
+                   "n_total": len(rows) + len(failures or {})}
+        _write_text(staging / "index.html", _render("index.html", context, None))
+    return out / "index.html"
+
+
+def regenerate_command(comparisons: Sequence[Comparison], out_dir: str | os.PathLike) -> str:
+    """A ``phongkit report`` command line that renders these comparisons again."""
+    args = ["phongkit", "report"]
+    args += [str(c.metrics.get("scene_path") or c.scene.path) for c in comparisons]
+    args += ["-o", str(out_dir)]
+    if comparisons:
+        m = comparisons[0].metrics
+        w, h = m["resolution"]
+        args += ["--res", f"{w}x{h}", "--spp", str(m["spp"]["local"])]
+        target = (m.get("noise") or {}).get("target")
+        args += ["--noise", str(target)] if target else ["--global-spp", str(m["spp"]["global"])]
+        args += ["--seed", str(m["seed"]), "--variant", str(m["variant"])]
+        if getattr(comparisons[0].scene, "materials", "original") != "original":
+            args += ["--materials", comparisons[0].scene.materials]
+    return shlex.join(args)
+
+
+# ======================================================================
+#  The scene page
+# ======================================================================
+
+def _scene_context(comparison: Comparison, staging: Path) -> dict:
+    """Write the scene's pictures into ``staging`` and return the template's context."""
+    from .. import metrics as mx
+
+    m = comparison.metrics
+    local, global_ = comparison.images["local"], comparison.images["global"]
+    exposure = im.exposure_for(global_.rgb)
+    h, w = global_.rgb.shape[:2]
+    pictures = staging / "images"
+
+    def radiance(name: str, rgb: np.ndarray) -> str:
+        im.write_png(pictures / f"{name}.png", im.srgb8(rgb, exposure))
+        return f"images/{name}.png"
+
+    def false_colour(name: str, values: np.ndarray, scale: im.ColourScale) -> str:
+        im.write_png(pictures / f"{name}.png", scale.to_rgba8(values))
+        return f"images/{name}.png"
+
+    # ---------------- local | global | difference ----------------
+    src = {t: radiance(t, comparison.images[t].rgb) for t in comparison.images}
+    error = comparison.terms.error
+    abs_map = np.abs(error).mean(axis=2)
+    signed_y = im.luminance(error)
+    _, flip_map = mx.flip(local.rgb, global_.rgb)
+    de_mean, de_p95, de_map = mx.delta_e2000(local.rgb, global_.rgb)
+    differences = []
+    for key, label, values, scale in (
+        ("abs", "|local \u2212 global|", abs_map, im.ColourScale(
+            im.MAGNITUDE_CMAP, 0.0, im.magnitude_limit(abs_map),
+            f"mean over R, G, B of |local \u2212 global|, linear radiance; 0 to the "
+            f"{im.SIGNED_PERCENTILE:g}th percentile")),
+        ("signed", "Y(local \u2212 global)", signed_y, im.ColourScale(
+            im.DIVERGING_CMAP, -im.signed_limit([signed_y]), im.signed_limit([signed_y]),
+            f"luminance of local \u2212 global; symmetric \u00b1 the "
+            f"{im.SIGNED_PERCENTILE:g}th percentile of |Y|; red: local too bright")),
+        ("flip", "HDR-FLIP", flip_map, im.ColourScale(
+            im.MAGNITUDE_CMAP, 0.0, 1.0, "HDR-FLIP per pixel, 0 (no visible difference) to 1")),
+        ("de2000", "CIEDE2000", de_map, im.ColourScale(
+            im.MAGNITUDE_CMAP, 0.0, im.magnitude_limit(de_map),
+            f"CIEDE2000 per pixel; 0 to the {im.SIGNED_PERCENTILE:g}th percentile")),
+    ):
+        differences.append({"key": key, "label": label, "scale": scale,
+                            "src": false_colour(f"diff_{key}", values, scale)})
+
+    # ---------------- the decomposition row: one signed scale for all terms ----------------
+    rows = list(TERM_ROWS) + ([MODEL_ROW] if m.get("form", "physical") != "physical" else [])
+    term_maps = {key: im.luminance(getattr(comparison.terms, key)) for key, *_ in rows}
+    limit = im.signed_limit(list(term_maps.values()))
+    term_scale = im.ColourScale(
+        im.DIVERGING_CMAP, -limit, limit,
+        f"luminance Y of each term, linear radiance; one symmetric scale \u00b1{limit:.3g} "
+        f"for the row: the {im.SIGNED_PERCENTILE:g}th percentile of |Y| over all its terms; "
+        "red positive, blue negative, white zero")
+    terms = [{"key": key, "title": title, "formula": formula, "note": note, "metric": metric,
+              "src": false_colour(f"term_{key}", term_maps[key], term_scale)}
+             for key, title, formula, note, metric in rows]
+
+    # ---------------- the Phong terms of the local render ----------------
+    phong = []
+    for aov, title, formula in (
+        ("ambient", "ambient", "ka \u00b7 Ia"),
+        ("diffuse", "diffuse", "kd/\u03c0 \u00b7 max(0, n\u00b7l) \u00b7 E"),
+        ("specular", "specular", "ks (\u03b1+2)/(2\u03c0) max(0, r\u00b7v)^\u03b1 "
+                                 "max(0, n\u00b7l) E"),
+        ("emission", "emission", "Le"),
+    ):
+        values = local.aovs.get(aov)
+        if values is None or (aov == "emission" and not np.any(values)):
+            continue
+        share = float(im.luminance(values).sum() / max(im.luminance(local.rgb).sum(), 1e-30))
+        phong.append({"key": aov, "title": title, "formula": formula, "share": share,
+                      "src": radiance(f"phong_{aov}", values)})
+    if m.get("form") == "classic":
+        phong[1]["formula"] = "a(d)/\u03c0 \u00b7 kd max(0, n\u00b7l) Id"
+        phong[2]["formula"] = "a(d)/\u03c0 \u00b7 ks max(0, r\u00b7v)^\u03b1 Is"
+
+    # ---------------- plots ----------------
+    _write_text(staging / "images" / "histogram.svg", im.error_histogram_svg(
+        signed_y, de_map, de_mean=de_mean, de_p95=de_p95))
+
+    files = [{"href": href, "key": key, "note": FILE_NOTES.get(key, "")}
+             for key, href in m.get("files", {}).items()]
+    files.append({"href": "metrics.json", "key": "metrics.json",
+                  "note": "every number on this page, with formulas and settings"})
+    return {
+        "m": _metric_function(m), "metrics": m, "name": comparison.scene.name,
+        "description": _scene_description(comparison), "validation": _validation(m),
+        "exposure": exposure, "width": w, "height": h, "src": src,
+        "differences": differences, "terms": terms, "term_scale": term_scale,
+        "phong": phong, "histogram": "images/histogram.svg", "files": files,
+        "materials": getattr(comparison.scene, "materials", "original"),
+        "metric_rows": _metric_rows(m), "version": __version__,
+    }
+
+
+def _metric_rows(m: dict) -> list[dict]:
+    f = m.get("formulas", {})
+    return [
+        {"label": "relMSE", "key": "local_vs_global.relmse", "fmt": "sig4",
+         "formula": f.get("relmse", "")},
+        {"label": "MAE", "key": "local_vs_global.mae", "fmt": "sig4", "formula": f.get("mae", "")},
+        {"label": "RMSE", "key": "local_vs_global.rmse", "fmt": "sig4",
+         "formula": f.get("rmse", "")},
+        {"label": "PSNR (dB)", "key": "local_vs_global.psnr_db", "fmt": "db",
+         "formula": f.get("psnr_db", "")},
+        {"label": "HDR-FLIP mean", "key": "local_vs_global.flip", "fmt": "sig4",
+         "formula": f.get("flip", "")},
+        {"label": "CIEDE2000 mean", "key": "local_vs_global.delta_e2000_mean", "fmt": "sig4",
+         "formula": f.get("delta_e2000", "")},
+        {"label": "CIEDE2000 95th pct", "key": "local_vs_global.delta_e2000_p95", "fmt": "sig4",
+         "formula": "95th percentile of the same per-pixel CIEDE2000"},
+    ]
+
+
+def _validation(m: dict) -> dict:
+    v = m["validation"]["local_shadowed_vs_direct"]
+    state = {True: "passed", False: "failed", None: "not applicable"}[v.get("passed")]
+    return {"state": state, "css": state.replace(" ", "-"), "method": v.get("method", ""),
+            "note": v.get("note", ""), "values": v}
+
+
+def _scene_description(comparison: Comparison) -> str:
+    try:
+        from ..scenes import _description
+
+        return _description(Path(comparison.scene.path))
+    except (ImportError, OSError, UnicodeDecodeError):
+        return ""
+
+
+# ======================================================================
+#  Numbers with their metrics.json key
+# ======================================================================
+
+def lookup(metrics: dict, key: str) -> object:
+    """``metrics["a"]["b"][0]`` for ``key = "a.b.0"``."""
+    value: object = metrics
+    for part in key.split("."):
+        value = value[int(part)] if isinstance(value, list) else value[part]  # type: ignore[index]
+    return value
+
+
+def format_value(value: object, fmt: str = "sig") -> str:
+    if value is None:
+        return {"db": "\u221e (identical)"}.get(fmt, "\u2013")
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        v = float(value)
+        if fmt in ("pct", "pct2"):
+            text = f"{100 * v:.{1 if fmt == 'pct' else 2}f}"
+            return text.lstrip("-") if float(text) == 0 else text  # no "-0.0 %"
+        if fmt == "db":
+            return f"{v:.2f}"
+        if fmt == "time":
+            return f"{v:.2f}"
+        if fmt == "int":
+            return f"{int(v)}"
+        if fmt == "fix3":
+            return f"{v:.3f}"
+        if fmt == "sig4":
+            return f"{v:.4g}"
+        return f"{v:.3g}"
+    return str(value)
+
+
+def _metric_function(m: dict, prefix: str = "") -> Callable[..., Markup]:
+    """m(key, fmt) -> <span data-metric=key data-value=json>formatted</span>."""
+
+    def metric(key: str, fmt: str = "sig", unit: str = "") -> Markup:
+        value = lookup(m, key)
+        text = format_value(value, fmt)
+        unit_attr = Markup(' data-unit="%"') if fmt in ("pct", "pct2") else Markup("")
+        suffix = escape(unit) if unit else (Markup("\u202f%") if fmt in ("pct", "pct2") else "")
+        return Markup('<span class="num" data-metric="{}" data-value="{}"{}>{}{}</span>').format(
+            prefix + key, json.dumps(value), unit_attr, text, suffix)
+
+    return metric
+
+
+# ======================================================================
+#  Files
+# ======================================================================
+
+def _render(template: str, context: dict, metrics: dict | None) -> str:
+    import jinja2
+
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)),
+                             autoescape=jinja2.select_autoescape(["html"]),
+                             trim_blocks=True, lstrip_blocks=True,
+                             undefined=jinja2.StrictUndefined)
+    env.filters["fmt"] = format_value
+    env.globals["css"] = Markup(CSS.read_text(encoding="utf-8"))
+    return env.get_template(template).render(**context)
+
+
+def _write_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+
+
+def _check_writable(out: Path) -> None:
+    from ..compare import check_output_folder  # the check Comparison.save makes, shared
+
+    check_output_folder(out)
+
+
+class _staging:
+    """Write into a temporary folder inside ``out``; on success move every file into
+    place (``index.html`` last); on failure or interruption remove it."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = out
+
+    def __enter__(self) -> Path:
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.path = Path(tempfile.mkdtemp(prefix=".phongkit-report-", dir=self.out))
+        return self.path
+
+    def __exit__(self, kind, value, traceback) -> None:  # noqa: ANN001
+        try:
+            if kind is None:
+                files = sorted((p for p in self.path.rglob("*") if p.is_file()),
+                               key=lambda p: (p.name == "index.html", str(p)))
+                for path in files:
+                    target = self.out / path.relative_to(self.path)
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    os.replace(path, target)
+        finally:
+            shutil.rmtree(self.path, ignore_errors=True)
+
+
+def _unique_names(comparisons: Sequence[Comparison]) -> list[str]:
+    names: list[str] = []
+    for comparison in comparisons:
+        base = comparison.scene.name or "scene"
+        name, k = base, 2
+        while name in names:
+            name, k = f"{base}-{k}", k + 1
+        names.append(name)
+    return names
