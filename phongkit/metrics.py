@@ -62,7 +62,7 @@ RSE_EPS = 1e-3
 DEFAULT_FLIP_EXPOSURE = (-3.0, 4.0)
 
 
-def _colour() -> ModuleType:
+def colour_science() -> ModuleType:
     """colour-science, imported on first use (~2 s) without its global side effect:
     importing it switches numpy's print options to ``legacy="1.13"``; they are restored."""
     options = np.get_printoptions()
@@ -173,7 +173,7 @@ def psnr_db(x: np.ndarray, r: np.ndarray) -> float:
     (colour-science ``cctf_encoding(..., function="sRGB")``) and peak 1; the mean runs
     over all pixels and channels. Identical displayed images give ``math.inf``.
     """
-    colour = _colour()
+    colour = colour_science()
     xa, ra = _pair(x, r)
     with colour.domain_range_scale("reference"):
         sx = colour.cctf_encoding(np.clip(xa, 0.0, 1.0), function="sRGB")
@@ -239,7 +239,7 @@ def delta_e2000(
     if both are black. Returns ``(mean, p95, map)`` with the HxW map; identical images
     give 0.
     """
-    colour = _colour()
+    colour = colour_science()
     xa, ra = _pair(x, r)
     if scale is None:
         scale = _default_lab_scale(xa, ra)

@@ -62,11 +62,11 @@ def bundled_scenes() -> dict[str, str]:
     """Bundled scene names and the one-line description each file opens with."""
     scenes = {}
     for path in sorted(SCENES_DIR.glob("*.xml")):
-        scenes[path.stem] = _description(path)
+        scenes[path.stem] = scene_description(path)
     return scenes
 
 
-def _description(path: Path) -> str:
+def scene_description(path: Path) -> str:
     match = re.search(r"<!--(.*?)-->", path.read_text(encoding="utf-8"), re.S)
     if not match:
         return ""

@@ -298,9 +298,9 @@ def _validation(m: dict) -> dict:
 
 def _scene_description(comparison: Comparison) -> str:
     try:
-        from ..scenes import _description
+        from ..scenes import scene_description
 
-        return _description(Path(comparison.scene.path))
+        return scene_description(Path(comparison.scene.path))
     except (ImportError, OSError, UnicodeDecodeError):
         return ""
 

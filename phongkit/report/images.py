@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..metrics import LUMINANCE_WEIGHTS, _colour
+from ..metrics import LUMINANCE_WEIGHTS, colour_science
 
 #: The global render's 97th-percentile luminance is shown at this display value (before sRGB).
 #: (The 99th lands on the Cornell box's ceiling hot spot and leaves the room dim.)
@@ -71,7 +71,7 @@ def exposure_for(global_rgb: np.ndarray) -> Exposure:
 
 def srgb8(rgb: np.ndarray, exposure: Exposure) -> np.ndarray:
     """Linear HxWx3 radiance -> uint8 sRGB for display."""
-    colour = _colour()
+    colour = colour_science()
     linear = np.clip(np.asarray(rgb, dtype=np.float64) * exposure.scale, 0.0, 1.0)
     with colour.domain_range_scale("reference"):
         encoded = colour.cctf_encoding(linear, function="sRGB")
