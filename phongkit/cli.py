@@ -300,6 +300,97 @@ def report_command(scenes: tuple[str, ...], output: str, **options: object) -> N
         sys.exit(EXIT_OVER_THRESHOLD)
 
 
+@cli.command("diff")
+@click.argument("reference", type=click.Path(dir_okay=False))
+@click.argument("test", type=click.Path(dir_okay=False))
+@click.option("--metric", default="abs", show_default=True,
+              help="abs | rel | relmse (per pixel) or mean_relmse | mae | rmse | psnr | flip "
+                   "| delta_e (global); see phongkit.testing.")
+@click.option("--fail", type=float, default=None,
+              help="Failure threshold (default: the metric's, 1e-6 for abs as idiff).")
+@click.option("--failpercent", type=float, default=0.0, show_default=True,
+              help="Allow this % of pixels over --fail (per-pixel metrics).")
+@click.option("--hardfail", type=float, default=None,
+              help="Fail if any pixel's error exceeds this (per-pixel metrics).")
+@click.option("--warn", type=float, default=None,
+              help="Warning threshold (default: 1e-6 for per-pixel metrics as idiff, none "
+                   "for global ones).")
+@click.option("--warnpercent", type=float, default=0.0, show_default=True,
+              help="Allow this % of pixels over --warn.")
+@click.option("--hardwarn", type=float, default=None,
+              help="Warn if any pixel's error exceeds this.")
+@click.option("-o", "--output", type=click.Path(file_okay=False), default=None,
+              help="Write actual.exr, reference.exr and difference.exr into this folder.")
+def diff_command(reference: str, test: str, metric: str, fail: float | None,
+                 failpercent: float, hardfail: float | None, warn: float | None,
+                 warnpercent: float, hardwarn: float | None, output: str | None) -> None:
+    """Compare TEST.exr with REFERENCE.exr: print the metrics and a verdict.
+
+    Exit codes as OpenImageIO idiff: 0 pass, 1 warning, 2 failure, 3 size or channel
+    mismatch, 4 file error (missing, truncated, not an EXR).
+    """
+    import math
+
+    import numpy as np
+
+    from . import metrics as m
+    from . import testing
+    from .errors import ExrFileError, ImageMismatchError
+    from .exr import read_exr
+
+    try:
+        ref_image, test_image = read_exr(reference), read_exr(test)
+        name = testing._resolve_metric(metric)
+        if warn is None and name in testing.PER_PIXEL_METRICS:
+            warn = testing.PER_PIXEL_METRICS["abs"][1]
+        result = testing.compare_images(test_image, ref_image, metric=name, fail=fail,
+                                        failpercent=failpercent, hardfail=hardfail,
+                                        warn=warn, warnpercent=warnpercent,
+                                        hardwarn=hardwarn)
+    except ExrFileError as e:
+        click.echo(f"phongkit: error: {e}", err=True)
+        sys.exit(4)
+    except ImageMismatchError as e:
+        click.echo(f"phongkit: error: {e}", err=True)
+        sys.exit(3)
+
+    height, width = result.actual.shape[:2]
+    click.echo(f"reference {reference}\ntest      {test}\n{width}x{height} pixels")
+    a, r = result.actual, result.reference
+    if result.n_nonfinite:
+        click.echo(f"  {result.n_nonfinite} pixels are NaN or infinite: metrics undefined")
+    else:
+        s = m.summary(a, r)
+        psnr = "inf (identical)" if s["psnr_db"] is None else f"{s['psnr_db']:.2f} dB"
+        diff = np.abs(a - r).max(axis=2)
+        y, x = np.unravel_index(int(np.argmax(diff)), diff.shape)
+        rows = [("relMSE", f"{s['relmse']:.6g}   (eps {m.RELMSE_EPS:g})"),
+                ("MAE", f"{s['mae']:.6g}"), ("RMSE", f"{s['rmse']:.6g}"),
+                ("PSNR", f"{psnr}   (sRGB-encoded, clamped)"),
+                ("FLIP", f"{s['flip']:.6g}   (HDR, mean)"),
+                ("CIEDE2000", f"{s['delta_e2000_mean']:.4g} mean, "
+                              f"{s['delta_e2000_p95']:.4g} p95"),
+                ("max |a-r|", f"{float(diff[y, x]):.6g} at (x={x}, y={y})")]
+        for label, value in rows:
+            click.echo(f"  {label:<10} {value}")
+    if result.kind == "per-pixel":
+        click.echo(f"  {result.n_over_fail} of {result.n_pixels} pixels "
+                   f"({result.percent_over_fail:.3g} %) have {result.metric} error > fail "
+                   f"{result.fail:.4g}")
+    elif not math.isnan(result.value):
+        click.echo(f"  {result.metric} = {result.value:.6g} (fail threshold {result.fail:.4g})")
+    if result.verdict != "ok":
+        click.echo(f"  {result.worst_pixel_text()}")
+    for reason in result.reasons if result.verdict != "ok" else ():
+        click.echo(f"  {reason}")
+    if output is not None:
+        files = testing.write_difference_images(result, output)
+        click.echo(f"  wrote {', '.join(p.name for p in files.values())} in {output}")
+    verdict = {"ok": "PASS", "warning": "WARNING", "failure": "FAILURE"}[result.verdict]
+    click.echo(verdict)
+    sys.exit({"ok": 0, "warning": 1, "failure": 2}[result.verdict])
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: turns every user-fixable problem into one line and exit code 2."""
     try:
