@@ -22,8 +22,9 @@ import hashlib
 import importlib.metadata
 import os
 import pathlib
+import sys
 import uuid
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Union
 
@@ -310,6 +311,24 @@ def _group_channels(
     return np.ascontiguousarray(rgb), aovs
 
 
+@contextlib.contextmanager
+def _native_output_silenced() -> Iterator[None]:
+    """Send the C library's writes to fds 1 and 2 to /dev/null for a moment."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)
+
+
 def read_exr(path: PathLike) -> ExrImage:
     """Read an EXR written by :func:`write_exr` (or any scanline/tiled RGB or Y EXR).
 
@@ -328,7 +347,8 @@ def read_exr(path: PathLike) -> ExrImage:
     if not OpenEXR.isOpenExrFile(str(src)):
         raise ExrFileError(f"{src}: not an OpenEXR file (bad magic number)")
     try:
-        exr = OpenEXR.File(str(src), separate_channels=True)
+        with _native_output_silenced():  # OpenEXR prints its own lines on corrupt files
+            exr = OpenEXR.File(str(src), separate_channels=True)
         if len(exr.parts) == 0:  # what OpenEXR makes of a truncated file
             raise ExrFileError(f"{src}: truncated or corrupt EXR (no readable image part)")
         header = exr.header()
