@@ -238,14 +238,14 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
                        ds: mi.DirectionSample3f, E_l: mi.Color3f, active: mi.Bool
                        ) -> tuple[mi.Color3f, mi.Color3f, mi.Color3f]:
         """a_l(d)/pi [kd max(0,n.l) Id_l + ks max(0,r.v)^alpha Is_l]."""
-        # E_l carries 1/d^2; the slides' a_l(d) replaces it (lights at infinity: none).
+        # aI_l = a_l(d) I_l: E_l carries 1/d^2, which a_l(d) replaces (none at infinity).
         if mi.has_flag(emitter.flags(), mi.EmitterFlags.Infinite):
-            I_a = E_l
+            aI_l = E_l
         else:
             d2 = ds.dist * ds.dist
-            I_a = E_l * (d2 / (self.kc + self.kl * ds.dist + self.kq * d2))
-        Id_l = I_a * self._override_scale("Id_", emitter)
-        Is_l = I_a * self._override_scale("Is_", emitter)
+            aI_l = E_l * (d2 / (self.kc + self.kl * ds.dist + self.kq * d2))
+        Id_l = aI_l * self._override_scale("Id_", emitter)
+        Is_l = aI_l * self._override_scale("Is_", emitter)
         kd_cos, ks_spec = _dispatch(bsdf, _classic_reflectance, si, wo, active)
         diffuse_l = kd_cos * Id_l * dr.inv_pi
         specular_l = ks_spec * Is_l * dr.inv_pi
