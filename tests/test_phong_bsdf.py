@@ -105,7 +105,23 @@ def test_diffuse_reflectance_and_traverse():
                                [0.2, 0.3, 0.4], rtol=1e-6)
     params = mi.traverse(bsdf)
     assert "diffuse_reflectance.value" in params and "specular_reflectance.value" in params
-    assert params.flags("diffuse_reflectance.value") & mi.ParamFlags.Differentiable == 0
+
+
+@pytest.mark.parametrize("key", ["diffuse_reflectance.value", "specular_reflectance.value"])
+def test_kd_and_ks_are_differentiable(key):
+    """d(f cos)/d(kd or ks) through Dr.Jit's AD: kd/pi cos and the lobe times cos."""
+    bsdf = mi.load_dict(phong(exponent=10.0, specular_reflectance=0.3))
+    params = mi.traverse(bsdf)
+    dr.enable_grad(params[key])
+    params.update()
+    si = dr.zeros(mi.SurfaceInteraction3f)
+    si.wi = mi.Vector3f(0.0, 0.0, 1.0)
+    value = bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(0.0, 0.0, 1.0))
+    dr.backward(dr.sum(value))
+    grad = np.array(dr.grad(params[key])).ravel()
+    # one grey value drives R, G and B: the summed value has three times the slope
+    per_channel = 1 / np.pi if key.startswith("diffuse") else 12 / (2 * np.pi)
+    np.testing.assert_allclose(grad, 3 * per_channel, rtol=1e-5)
 
 
 CORNELL_LIKE = """
