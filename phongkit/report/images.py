@@ -217,7 +217,7 @@ def fractions_svg(names: Sequence[str], decompositions: Sequence[dict]) -> str:
 
     n = len(names)
     with matplotlib.rc_context(_RC):
-        fig = Figure(figsize=(12.0, 1.0 + 0.8 * n))
+        fig = Figure(figsize=(12.0, 1.4 + 0.8 * n))
         ax = fig.subplots()
         height = 0.8 / len(FRACTION_BARS)
         for k, (key, label, colour) in enumerate(FRACTION_BARS):
@@ -232,7 +232,9 @@ def fractions_svg(names: Sequence[str], decompositions: Sequence[dict]) -> str:
         ax.invert_yaxis()
         ax.set_xlabel("% of the global render's light (luminance)")
         ax.axvline(0, color="black", lw=0.8)
-        ax.legend(frameon=False, loc="lower right", fontsize=8)
+        # above the axes, where no bar can run into it
+        ax.legend(frameon=False, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=3,
+                  fontsize=8)
         every = [100.0 * d.get(key, 0.0) for d in decompositions for key, _, _ in FRACTION_BARS]
         ax.set_xlim(min(0.0, 1.2 * min(every)), max(1.0, 1.12 * max(every)))
         fig.tight_layout()
