@@ -27,7 +27,7 @@ from .cache import PhongkitWarning, ReferenceCache
 from .decompose import Terms, best_ambient, decompose, fractions
 from .errors import PhongkitError
 from .exr import write_exr
-from .render import Image, render, render_passes
+from .render import Image, combine_passes, render, render_passes
 from .scenes import Scene, check_spp
 
 #: progress(stage, done, total): called as work advances; the CLI draws it.
@@ -151,7 +151,7 @@ def _reference(scene: Scene, technique: str, *, spp_per_pass: int, passes: int, 
     total = passes
     while True:
         images.append(render(scene, technique, spp=spp_per_pass, seed=seed + len(images)))
-        mean, variance = (_combine(images, technique) if len(images) >= 2
+        mean, variance = (combine_passes(images) if len(images) >= 2
                           else (images[0], np.zeros_like(images[0].rgb)))
         if noise is None:
             progress(technique, len(images), total)
@@ -172,17 +172,6 @@ def _reference(scene: Scene, technique: str, *, spp_per_pass: int, passes: int, 
     if cache is not None and key is not None:
         cache.store(key, mean.rgb, variance, mean.metadata)
     return mean, variance
-
-
-def _combine(images: list[Image], technique: str) -> tuple[Image, np.ndarray]:
-    stack = np.stack([img.rgb for img in images]).astype(np.float64)
-    n = len(images)
-    first = images[0]
-    mean = Image(rgb=stack.mean(axis=0).astype(np.float32), technique=technique,
-                 spp=sum(img.spp for img in images), seed=first.seed, variant=first.variant,
-                 scene_name=first.scene_name, scene_hash=first.scene_hash,
-                 time_s=sum(img.time_s for img in images))
-    return mean, (stack.var(axis=0, ddof=1) / n).astype(np.float32)
 
 
 # ----------------------------------------------------------------------

@@ -122,14 +122,21 @@ def render_passes(scene: Scene, technique: str, *, spp: int, passes: int,
                             f"got {passes!r}")
     images = [render(scene, technique, spp=spp, seed=seed + k, light=light)
               for k in range(passes)]
+    return combine_passes(images)
+
+
+def combine_passes(images: list[Image]) -> tuple[Image, np.ndarray]:
+    """Independent renders of one technique -> (their mean, the variance of that mean).
+
+    var_mean = sum_k (x_k - mean)^2 / (n (n - 1)); AOVs are averaged too.
+    """
     stack = np.stack([img.rgb for img in images]).astype(np.float64)
-    mean = stack.mean(axis=0)
-    var_of_mean = stack.var(axis=0, ddof=1) / passes
+    n = len(images)
     aovs = {name: np.mean([img.aovs[name] for img in images], axis=0, dtype=np.float64)
             .astype(np.float32) for name in images[0].aovs}
     first = images[0]
-    combined = Image(rgb=mean.astype(np.float32), technique=technique, spp=spp * passes,
-                     seed=seed, variant=first.variant, scene_name=first.scene_name,
-                     scene_hash=first.scene_hash, aovs=aovs,
-                     time_s=sum(img.time_s for img in images))
-    return combined, var_of_mean.astype(np.float32)
+    mean = Image(rgb=stack.mean(axis=0).astype(np.float32), technique=first.technique,
+                 spp=sum(img.spp for img in images), seed=first.seed, variant=first.variant,
+                 scene_name=first.scene_name, scene_hash=first.scene_hash, aovs=aovs,
+                 time_s=sum(img.time_s for img in images))
+    return mean, (stack.var(axis=0, ddof=1) / n).astype(np.float32)
