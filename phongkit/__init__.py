@@ -5,8 +5,16 @@
     img = pk.render(scene, "local", spp=64, seed=0)
     cmp = pk.compare(scene, spp=64, global_spp=1024)
     cmp.save("out/")
+
+The names below are imported on first use: ``import phongkit`` (and the pytest plugin,
+and the command line before it parses its arguments) does not load Mitsuba.
 """
 
+from __future__ import annotations
+
+import importlib
+import sys
+import types
 from importlib.metadata import PackageNotFoundError, version
 
 try:
@@ -14,11 +22,37 @@ try:
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.1.0"
 
-from .backend import init  # noqa: E402
-from .compare import Comparison, compare  # noqa: E402
-from .errors import PhongkitError  # noqa: E402
-from .render import TECHNIQUES, Image, render  # noqa: E402
-from .scenes import Scene, bundled_scenes, load_scene  # noqa: E402
+#: public name -> the module that defines it
+_EXPORTS = {
+    "init": "backend", "load_scene": "scenes", "bundled_scenes": "scenes", "Scene": "scenes",
+    "render": "render", "Image": "render", "TECHNIQUES": "render",
+    "compare": "compare", "Comparison": "compare", "PhongkitError": "errors",
+}
+__all__ = [*_EXPORTS, "__version__"]
 
-__all__ = ["init", "load_scene", "render", "compare", "bundled_scenes", "Image", "Scene",
-           "Comparison", "TECHNIQUES", "PhongkitError", "__version__"]
+
+def __getattr__(name: str) -> object:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'phongkit' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})
+
+
+class _Package(types.ModuleType):
+    """``pk.render`` and ``pk.compare`` are functions that live in modules of the same
+    name; importing those modules must not replace the functions by the modules (the
+    import system sets the package attribute of every submodule it loads)."""
+
+    def __setattr__(self, name: str, value: object) -> None:
+        if name in ("render", "compare") and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

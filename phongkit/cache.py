@@ -1,10 +1,12 @@
-"""A checksummed on-disk cache of path-traced references (mean + variance EXRs).
+"""A checksummed on-disk cache of path-traced references (an EXR per entry).
 
-Keys hash everything that changes a reference: the scene's content hash (XML,
-meshes, textures, overrides), technique, spp per pass, passes or noise target,
-seed, resolution, variant and the versions of phongkit, Mitsuba and Dr.Jit.
-Each entry is ``KEY.exr`` (RGB = mean, layer ``variance``) plus ``KEY.sha256``;
-an entry whose checksum does not match is reported and rendered again.
+Keys hash everything that changes a reference: the scene's content hash (every file
+Mitsuba read and the loaded scene's parameters, see :func:`phongkit.scenes.load_scene`),
+technique, spp per pass, passes or noise target, seed, resolution, variant and the
+versions of phongkit, Mitsuba and Dr.Jit. Each entry is ``KEY.exr`` (RGB plus any named
+AOV layers, e.g. ``variance``) and ``KEY.sha256`` beside it (``sha256sum -c`` format,
+:mod:`phongkit.files`). An entry whose checksum does not match, that cannot be read, or
+whose resolution is not the one asked for is reported with a warning and rendered again.
 """
 
 from __future__ import annotations
@@ -13,16 +15,16 @@ import hashlib
 import json
 import os
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
-from .errors import ExrFileError, PhongkitError
-from .exr import file_sha256, read_exr, write_exr
+from .errors import ExrFileError, PhongkitError, PhongkitWarning
+from .exr import ExrImage, read_exr, write_exr
+from .files import checksum_path, file_sha256, read_checksum, write_checksum
 
-
-class PhongkitWarning(UserWarning):
-    """Something a user should know, which does not stop the work."""
+__all__ = ["PhongkitWarning", "ReferenceCache", "default_cache_dir"]
 
 
 def default_cache_dir() -> Path:
@@ -48,7 +50,7 @@ class ReferenceCache:
 
     @staticmethod
     def key(**parts: object) -> str:
-        """A stable hash of the parts (JSON-serialisable values)."""
+        """A stable hash of the parts (JSON-serialisable values) and the versions."""
         import drjit
         import mitsuba
 
@@ -59,35 +61,45 @@ class ReferenceCache:
         text = json.dumps({**parts, "versions": versions}, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:32]
 
-    def _paths(self, key: str) -> tuple[Path, Path]:
-        return self.root / f"{key}.exr", self.root / f"{key}.sha256"
+    def path(self, key: str) -> Path:
+        """The entry's EXR (its checksum is :func:`phongkit.files.checksum_path` of it)."""
+        return self.root / f"{key}.exr"
 
-    def load(self, key: str) -> tuple[np.ndarray, np.ndarray, dict] | None:
-        """(mean, variance, attributes) of a cached reference, or None."""
-        exr, checksum = self._paths(key)
+    def load(self, key: str, *, resolution: tuple[int, int]) -> ExrImage | None:
+        """The cached reference (RGB, AOVs, attributes) of ``key``, or None on a miss.
+
+        ``resolution`` (W, H) is what the caller renders: an entry of another size is a
+        miss with a warning, as is a corrupt one; either is removed.
+        """
+        exr = self.path(key)
         if not exr.exists():
             self.misses += 1
             return None
         try:
-            expected = checksum.read_text().strip()
-            if file_sha256(exr) != expected:
+            if read_checksum(exr) != file_sha256(exr):
                 raise ExrFileError(f"checksum mismatch for {exr}")
             image = read_exr(exr)
-            variance = image.aovs["variance"]
-        except (OSError, KeyError, ExrFileError) as e:
-            warnings.warn(f"cache entry {exr.name} is corrupt ({e}); rendering it again",
-                          PhongkitWarning, stacklevel=2)
-            for path in (exr, checksum):
-                path.unlink(missing_ok=True)
-            self.misses += 1
-            return None
+        except (OSError, ExrFileError) as e:
+            return self._discard(exr, f"cache entry {exr.name} is corrupt ({e}); "
+                                      "rendering it again")
+        width, height = (int(v) for v in resolution)
+        if image.shape != (height, width):
+            return self._discard(exr, f"cache entry {exr.name} is {image.shape[1]}x"
+                                      f"{image.shape[0]}, not the {width}x{height} asked "
+                                      "for; rendering it again")
         self.hits += 1
-        return image.rgb, variance, image.attributes
+        return image
 
-    def store(self, key: str, mean: np.ndarray, variance: np.ndarray,
-              attributes: dict) -> None:
-        exr, checksum = self._paths(key)
-        write_exr(exr, mean, aovs={"variance": variance}, attributes=attributes)
-        tmp = checksum.with_suffix(".sha256.tmp")
-        tmp.write_text(file_sha256(exr) + "\n")
-        os.replace(tmp, checksum)
+    def _discard(self, exr: Path, message: str) -> None:
+        warnings.warn(message, PhongkitWarning, stacklevel=3)
+        for path in (exr, checksum_path(exr)):
+            path.unlink(missing_ok=True)
+        self.misses += 1
+        return None
+
+    def store(self, key: str, rgb: np.ndarray, aovs: Mapping[str, np.ndarray],
+              attributes: Mapping[str, object]) -> Path:
+        """Write an entry: ``rgb`` with any named ``aovs`` layers, then its checksum."""
+        exr = write_exr(self.path(key), rgb, aovs=dict(aovs), attributes=dict(attributes))
+        write_checksum(exr)
+        return exr

@@ -340,7 +340,7 @@ def diff_command(reference: str, test: str, metric: str, fail: float | None,
 
     try:
         ref_image, test_image = read_exr(reference), read_exr(test)
-        name = testing._resolve_metric(metric)
+        name = testing.resolve_metric(metric)
         if warn is None and name in testing.PER_PIXEL_METRICS:
             warn = testing.PER_PIXEL_METRICS["abs"][1]
         result = testing.compare_images(test_image, ref_image, metric=name, fail=fail,

@@ -139,9 +139,9 @@ def _reference(scene: Scene, technique: str, *, spp_per_pass: int, passes: int, 
                         passes=passes, noise=noise, max_spp=max_spp, seed=seed,
                         resolution=scene.resolution, variant=scene.variant,
                         rfilter=scene.rfilter)
-        hit = cache.load(key)
+        hit = cache.load(key, resolution=scene.resolution)
         if hit is not None:
-            rgb, variance, attributes = hit
+            rgb, variance, attributes = hit.rgb, hit.aovs["variance"], hit.attributes
             progress(f"{technique} (cached)", 1, 1)
             return Image(rgb=rgb, technique=technique, spp=int(attributes.get("spp", 0)),
                          seed=seed, variant=scene.variant, scene_name=scene.name,
@@ -170,7 +170,7 @@ def _reference(scene: Scene, technique: str, *, spp_per_pass: int, passes: int, 
                           PhongkitWarning, stacklevel=2)
             break
     if cache is not None and key is not None:
-        cache.store(key, mean.rgb, variance, mean.metadata)
+        cache.store(key, mean.rgb, {"variance": variance}, mean.metadata)
     return mean, variance
 
 

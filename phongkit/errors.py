@@ -15,3 +15,7 @@ class ExrFileError(PhongkitError):
 
 class ImageMismatchError(PhongkitError):
     """Two images that should be compared differ in size or channels."""
+
+
+class PhongkitWarning(UserWarning):
+    """Something a user should know, which does not stop the work."""

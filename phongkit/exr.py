@@ -10,20 +10,19 @@ File layout (DESIGN.md 4.3):
   always written); floats are stored as EXR ``double`` attributes, so they round-trip
   exactly, ints as 32-bit ``int``, strings as ``string``.
 
-Writes are atomic: the file is written under a temporary name in the destination
-directory and renamed over the destination, so an interrupted write (an error, a full
-disk, Ctrl-C) leaves the destination as it was and no partial file behind.
+Writes are atomic (:func:`phongkit.files.atomic_write`): the file is written under a
+temporary name in the destination directory and renamed over the destination, so an
+interrupted write (an error, a full disk, Ctrl-C) leaves the destination as it was and no
+partial file behind; a destination that is a FIFO, a device or a folder is refused.
 """
 
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import importlib.metadata
 import os
 import pathlib
 import sys
-import uuid
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Union
@@ -32,6 +31,7 @@ import numpy as np
 import OpenEXR
 
 from phongkit.errors import ExrFileError, ImageMismatchError, PhongkitError
+from phongkit.files import atomic_write, file_sha256
 
 __all__ = [
     "ATTRIBUTE_PREFIX",
@@ -247,33 +247,11 @@ def write_exr(
         **_encode_attributes(attributes),
     }
 
-    if dest.is_dir():
-        raise _cannot_write(dest, "it is a directory")
     try:
-        dest.parent.mkdir(parents=True, exist_ok=True)
-    except (FileExistsError, NotADirectoryError):
-        raise _cannot_write(dest, f"{dest.parent} is not a directory") from None
-    except OSError as exc:
-        raise _cannot_write(dest, f"cannot create {dest.parent} ({exc.strerror})") from None
-
-    tmp = dest.with_name(f".{dest.name}.{uuid.uuid4().hex[:12]}.tmp.exr")
-    try:
-        # O_EXCL claims the name; the mode honours the umask like a normal file would.
-        os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
-        _write_exr_file(header, channels, str(tmp))
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, dest)
-    except BaseException as exc:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        if isinstance(exc, OSError):
-            raise _cannot_write(dest, exc.strerror or str(exc)) from None
-        if isinstance(exc, RuntimeError):  # OpenEXR's encoder / I/O errors
-            detail = str(exc).splitlines()[0] if str(exc) else "OpenEXR write error"
-            raise _cannot_write(dest, detail) from None
-        raise
-    return dest
+        return atomic_write(dest, lambda tmp: _write_exr_file(header, channels, str(tmp)))
+    except RuntimeError as exc:  # OpenEXR's encoder / I/O errors
+        detail = str(exc).splitlines()[0] if str(exc) else "OpenEXR write error"
+        raise _cannot_write(dest, detail) from None
 
 
 # ----------------------------------------------------------------------------- read
@@ -372,18 +350,3 @@ def read_exr(path: PathLike) -> ExrImage:
         if key.startswith(ATTRIBUTE_PREFIX)
     }
     return ExrImage(rgb=rgb, aovs=aovs, attributes=attributes, path=src)
-
-
-# --------------------------------------------------------------------------- hashing
-
-
-def file_sha256(path: PathLike) -> str:
-    """Hex SHA-256 of a file's bytes (read in 1 MiB chunks); PhongkitError if unreadable."""
-    digest = hashlib.sha256()
-    try:
-        with open(path, "rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                digest.update(chunk)
-    except OSError as exc:
-        raise PhongkitError(f"cannot read {path} to checksum it: {exc.strerror}") from None
-    return digest.hexdigest()

@@ -53,7 +53,6 @@ message and again in a "phongkit image differences" section of the terminal summ
 
 from __future__ import annotations
 
-import os
 import re
 import shlex
 from pathlib import Path
@@ -159,10 +158,11 @@ class ReferenceChecker:
     def _write(self, path: Path, actual: object, variance: object) -> Path:
         import numpy as np
 
-        from phongkit.exr import file_sha256, write_exr
-        from phongkit.testing import _load
+        from phongkit.exr import write_exr
+        from phongkit.files import write_checksum
+        from phongkit.testing import load_image
 
-        rgb, meta, _ = _load(actual, "image")
+        rgb, meta, _ = load_image(actual, "image")
         attributes: dict[str, object] = {
             key: value for key, value in meta.items()
             if key in ("technique", "spp", "seed", "variant", "scene", "scene_hash")
@@ -181,33 +181,32 @@ class ReferenceChecker:
                                  f"{rgb.shape[:2]}), got {var.shape}")
             aovs["variance"] = var
         written = write_exr(path, rgb.astype(np.float32), aovs=aovs, attributes=attributes)
-        checksum = path.with_suffix(".sha256")
-        tmp = checksum.with_name(f".{checksum.name}.tmp")
-        tmp.write_text(f"{file_sha256(written)}  {path.name}\n")
-        os.replace(tmp, checksum)
+        write_checksum(written)
         self.config.stash[_WRITTEN].append(written)
         return written
 
     def _load_reference(self, name: str, path: Path):  # noqa: ANN202 - an ExrImage
         __tracebackhide__ = True
         from phongkit.errors import ExrFileError
-        from phongkit.exr import file_sha256, read_exr
+        from phongkit.exr import read_exr
+        from phongkit.files import checksum_path, file_sha256, read_checksum
 
         if not path.exists():
             pytest.fail(f"phongkit reference {name!r} does not exist: no {path}; create it "
                         f"with: {self.update_command()} (from {self.config.rootpath})",
                         pytrace=False)
-        checksum = path.with_suffix(".sha256")
+        checksum = checksum_path(path)
         if not checksum.is_file():
             pytest.fail(f"phongkit reference {path} has no checksum file {checksum.name}, so "
                         f"it cannot be trusted; {self._regenerate_hint()}", pytrace=False)
-        expected = checksum.read_text(encoding="utf-8", errors="replace").split()
+        expected = read_checksum(path)
         actual_sum = file_sha256(path)
-        if not expected or expected[0].lower() != actual_sum:
+        if expected != actual_sum:
+            says = f"says {expected[:16]}..." if expected else f"is not a checksum of {path.name}"
             pytest.fail(f"phongkit reference {path} is corrupt: its SHA-256 is "
-                        f"{actual_sum[:16]}... but {checksum.name} says "
-                        f"{(expected or ['(empty)'])[0][:16]}...; {self._regenerate_hint()}, "
-                        f"or restore both files from version control", pytrace=False)
+                        f"{actual_sum[:16]}... but {checksum.name} {says}; "
+                        f"{self._regenerate_hint()}, or restore both files from version "
+                        "control", pytrace=False)
         try:
             return read_exr(path)
         except ExrFileError as exc:

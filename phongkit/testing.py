@@ -144,6 +144,8 @@ __all__ = [
     "assert_images_close",
     "assert_unbiased",
     "compare_images",
+    "load_image",
+    "resolve_metric",
     "unbiased_test",
 ]
 
@@ -193,8 +195,11 @@ class ImageWarning(UserWarning):
 # ---------------------------------------------------------------------------- inputs
 
 
-def _load(value: ImageLike, what: str) -> tuple[np.ndarray, dict[str, object], dict]:
-    """(rgb float64 HxWx3, metadata, aovs) of an array, an image object or an EXR path."""
+def load_image(value: ImageLike,
+               what: str = "image") -> tuple[np.ndarray, dict[str, object], dict]:
+    """(rgb float64 HxWx3, metadata, aovs) of an array, an image object or an EXR path.
+
+    An HxW gray array becomes HxWx3; ``what`` names the image in error messages."""
     meta: dict[str, object] = {}
     aovs: dict = {}
     if isinstance(value, (str, os.PathLike)):
@@ -234,7 +239,8 @@ def _describe(value: ImageLike, meta: Mapping[str, object]) -> str:
     return type(value).__name__
 
 
-def _resolve_metric(metric: str) -> str:
+def resolve_metric(metric: str) -> str:
+    """A metric name or alias (``psnr_db``, ``ciede2000``, ...) -> its name in METRICS."""
     name = _ALIASES.get(str(metric).lower(), str(metric).lower())
     if name not in METRICS:
         raise PhongkitError(f"unknown metric {metric!r}; use one of {', '.join(METRICS)}")
@@ -269,7 +275,7 @@ def _error_map(metric: str, a: np.ndarray, r: np.ndarray, bad: np.ndarray) -> np
         err = metrics.flip(a0, r0)[1].astype(np.float64)
     elif metric == "delta_e":
         err = metrics.delta_e2000(a0, r0)[2].astype(np.float64)
-    else:  # pragma: no cover - guarded by _resolve_metric
+    else:  # pragma: no cover - guarded by resolve_metric
         raise AssertionError(metric)
     return np.where(bad, np.inf, err)
 
@@ -402,9 +408,9 @@ def compare_images(
     metric's default; ``warn=None`` and ``hardfail=None`` / ``hardwarn=None`` switch
     those checks off.
     """
-    name = _resolve_metric(metric)
-    a, meta_a, _ = _load(actual, "actual image")
-    r, meta_r, _ = _load(reference, "reference image")
+    name = resolve_metric(metric)
+    a, meta_a, _ = load_image(actual, "actual image")
+    r, meta_r, _ = load_image(reference, "reference image")
     check_same_shape(a, r, names=(f"actual ({_describe(actual, meta_a)})",
                                   f"reference ({_describe(reference, meta_r)})"))
     is_global = name in GLOBAL_METRICS
@@ -635,8 +641,8 @@ def unbiased_test(
 ) -> UnbiasedResult:
     """Mitsuba's per-pixel z-test of two Monte Carlo estimates; returns, never raises
     for a failed test (see :func:`assert_unbiased` for the arguments)."""
-    a, meta_a, _ = _load(actual, "actual image")
-    r, meta_r, aovs_r = _load(reference, "reference image")
+    a, meta_a, _ = load_image(actual, "actual image")
+    r, meta_r, aovs_r = load_image(reference, "reference image")
     check_same_shape(a, r, names=(f"actual ({_describe(actual, meta_a)})",
                                   f"reference ({_describe(reference, meta_r)})"))
     if reference_variance is None:

@@ -21,8 +21,6 @@ from __future__ import annotations
 import json
 import os
 import shlex
-import shutil
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -32,6 +30,7 @@ from markupsafe import Markup, escape
 
 from .. import __version__
 from ..errors import PhongkitError
+from ..files import atomic_write, check_output_tree, staged_folder
 from . import images as im
 
 if TYPE_CHECKING:  # the report only reads finished comparisons
@@ -372,39 +371,16 @@ def _render(template: str, context: dict, metrics: dict | None) -> str:
 
 
 def _write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text, encoding="utf-8")
+    atomic_write(path, text)
 
 
 def _check_writable(out: Path) -> None:
-    from ..compare import check_output_folder  # the check Comparison.save makes, shared
-
-    check_output_folder(out)
+    check_output_tree(out)
 
 
-class _staging:
-    """Write into a temporary folder inside ``out``; on success move every file into
-    place (``index.html`` last); on failure or interruption remove it."""
-
-    def __init__(self, out: Path) -> None:
-        self.out = out
-
-    def __enter__(self) -> Path:
-        self.out.mkdir(parents=True, exist_ok=True)
-        self.path = Path(tempfile.mkdtemp(prefix=".phongkit-report-", dir=self.out))
-        return self.path
-
-    def __exit__(self, kind, value, traceback) -> None:  # noqa: ANN001
-        try:
-            if kind is None:
-                files = sorted((p for p in self.path.rglob("*") if p.is_file()),
-                               key=lambda p: (p.name == "index.html", str(p)))
-                for path in files:
-                    target = self.out / path.relative_to(self.path)
-                    target.parent.mkdir(parents=True, exist_ok=True)
-                    os.replace(path, target)
-        finally:
-            shutil.rmtree(self.path, ignore_errors=True)
+def _staging(out: Path):  # noqa: ANN202 - a context manager yielding the staging folder
+    """Write into a staging folder inside ``out``, moved into place (index.html last)."""
+    return staged_folder(out, label="report")
 
 
 def _unique_names(comparisons: Sequence[Comparison]) -> list[str]:

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import atomic_write
 from ..metrics import LUMINANCE_WEIGHTS, colour_science
 
 #: The global render's 97th-percentile luminance is shown at this display value (before sRGB).
@@ -158,8 +159,9 @@ def write_png(path: Path, rgb8: np.ndarray) -> None:
     factor = display_factor(rgb8.shape)
     if factor > 1:
         rgb8 = np.repeat(np.repeat(rgb8, factor, axis=0), factor, axis=1)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    imsave(path, np.ascontiguousarray(rgb8), format="png")
+    buffer = io.BytesIO()
+    imsave(buffer, np.ascontiguousarray(rgb8), format="png")
+    atomic_write(path, buffer.getvalue())
 
 
 # ---------------------------------------------------------------------- plots (SVG)
