@@ -8,7 +8,9 @@ before Dr.Jit compiles a kernel and aborts the process.
 from __future__ import annotations
 
 import os
+import re
 import warnings
+from collections.abc import Callable
 
 import drjit as dr
 import mitsuba as mi
@@ -88,6 +90,10 @@ def init(variant: str | None = None) -> str:
                             "use llvm_ad_rgb or cuda_ad_rgb")
     if variant.startswith("llvm"):
         check_llvm()
+    if variant.startswith("cuda") and not _cuda_works():
+        raise PhongkitError(f"variant {variant} needs a working NVIDIA GPU and CUDA driver, "
+                            "and Dr.Jit found none; use --variant llvm_ad_rgb (the default "
+                            "without a GPU)")
     if variant.startswith("scalar"):
         warnings.warn("scalar_rgb runs phongkit's Python plugins about 100x slower than "
                       "llvm_ad_rgb; use it only for tiny renders", stacklevel=2)
@@ -106,3 +112,29 @@ def ensure_ready() -> str:
     if _registered_for is None or _registered_for != mi.variant():
         return init()
     return _registered_for
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+
+
+class _LogAppender(mi.Appender):
+    """Mitsuba's log lines, without colour codes, to a function (the CLI's stderr)."""
+
+    def __init__(self, write: Callable[[str], None]) -> None:
+        super().__init__()
+        self._write = write
+
+    def append(self, level: mi.LogLevel, text: str) -> None:
+        self._write(_ANSI.sub("", text).rstrip())
+
+    def log_progress(self, *args: object) -> None:  # Mitsuba's progress bars: not wanted
+        pass
+
+
+def send_log_to(write: Callable[[str], None] | None) -> None:
+    """Send Mitsuba's log (warnings and errors; it prints them on stdout otherwise) to
+    ``write(line)``, or nowhere with ``None``: stdout stays free for results."""
+    logger = mi.logger()
+    logger.clear_appenders()
+    if write is not None:
+        logger.add_appender(_LogAppender(write))

@@ -1,24 +1,39 @@
 """The ``phongkit`` command line.
 
 Exit codes: 0 ok, 1 a comparison over its threshold, 2 bad input or usage (one
-line on stderr starting ``phongkit: error:``), 130 interrupted. ``phongkit
-diff`` follows idiff's codes instead. Nothing is half-written: every file is
-written to a temporary name and renamed into place.
+line on stderr starting ``phongkit: error:``), 130 interrupted (Ctrl-C), 143
+terminated (SIGTERM). ``phongkit diff`` follows idiff's codes instead (its file and
+usage errors are 4). Nothing is half-written: every file is written to a temporary
+name and renamed into place, a tree of files from a staging folder; the output is
+checked before the first render. Results go to stdout (``--json``: nothing else),
+progress, warnings and Mitsuba's log to stderr.
+
+Nothing heavy is imported before :func:`main` has installed its signal handlers:
+Ctrl-C while Mitsuba loads is an interruption like any other.
 """
 
 from __future__ import annotations
 
+import signal
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import click
 
-from .compare import check_output_folder
 from .errors import PhongkitError
 
-EXIT_OK, EXIT_OVER_THRESHOLD, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
-# click >= 8.2 raises this when a group is called without a command (help was shown).
-_NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", click.exceptions.Exit)
+EXIT_OK, EXIT_OVER_THRESHOLD, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
+#: ``phongkit diff``'s codes (OpenImageIO idiff).
+DIFF_EXIT = {"ok": 0, "warning": 1, "failure": 2, "mismatch": 3, "file": 4}
+#: Alpha channels must agree to idiff's default tolerance (the metrics are on R, G, B).
+ALPHA_TOLERANCE = 1e-6
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that every clean-up runs (staging folders, temporary
+    files); the CLI exits with 143 instead of 130."""
 
 
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> None:
@@ -56,6 +71,55 @@ def scenes_command() -> None:
         click.echo(f"{name:<{width}}  {description}")
 
 
+# ----------------------------------------------------------------------
+#  Messages: progress, warnings and Mitsuba's log on stderr
+# ----------------------------------------------------------------------
+
+class TerminalProgress:
+    """The progress/log facility the CLI hands down: one updating line on stderr."""
+
+    def __init__(self, quiet: bool = False) -> None:
+        self.quiet = quiet
+        self.interactive = sys.stderr.isatty()
+        #: With several scenes, every progress line names its scene.
+        self.scene = ""
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if self.quiet:
+            return
+        stage = f"{self.scene}: {stage}" if self.scene else stage
+        bar = "#" * int(20 * done / max(total, 1))
+        line = f"  {stage:<34} [{bar:<20}] {done}/{total}"
+        if self.interactive:
+            click.echo("\r" + line + ("\n" if done >= total else ""), err=True, nl=False)
+        elif done >= total:
+            click.echo(line, err=True)
+
+    def warn(self, message: str) -> None:
+        click.echo(f"phongkit: warning: {message}", err=True)
+
+
+def _route_messages(progress: TerminalProgress) -> None:
+    """phongkit's warnings become one 'phongkit: warning:' line each; Mitsuba's log goes
+    to stderr (it would print on stdout, into --json output)."""
+    import warnings
+
+    from . import backend
+    from .errors import PhongkitWarning
+
+    def show(message, category, *args, **kwargs):  # noqa: ANN001 - warnings' own signature
+        if issubclass(category, PhongkitWarning):
+            progress.warn(str(message))
+
+    warnings.showwarning = show
+    warnings.simplefilter("always", PhongkitWarning)
+    backend.send_log_to(None if progress.quiet else lambda line: click.echo(line, err=True))
+
+
+# ----------------------------------------------------------------------
+#  render
+# ----------------------------------------------------------------------
+
 @cli.command("render")
 @click.argument("scene")
 @click.option("-t", "--technique", required=True,
@@ -71,58 +135,43 @@ def scenes_command() -> None:
 def render_command(scene: str, technique: str, spp: int | None, seed: int, res: str | None,
                    output: str | None, variant: str | None, materials: str) -> None:
     """Render SCENE with one TECHNIQUE and write a float32 EXR."""
+    from .files import check_output_tree
     from .render import TECHNIQUES, render
-    from .scenes import check_spp, load_scene
+    from .scenes import load_scene
+    from .validate import check_seed, check_spp
 
     if technique not in TECHNIQUES:
         raise PhongkitError(f"unknown technique {technique!r}; use one of "
                             f"{', '.join(TECHNIQUES)}")
-    if spp is not None:
-        check_spp(spp)
+    spp = None if spp is None else check_spp(spp, "--spp")
+    check_seed(seed, "--seed")
     resolution = _resolution(res)
     out = Path(output) if output else Path(f"{Path(scene).stem}_{technique}.exr")
-    check_output_folder(out.parent if str(out.parent) else Path("."))
+    check_output_tree(out.parent, [out.name])
+    _route_messages(TerminalProgress())
     loaded = load_scene(scene, res=resolution, variant=variant, materials=materials)
+    _check_render_budget(loaded, technique, spp or loaded.spp)
     image = render(loaded, technique, spp=spp, seed=seed)
     written = image.save(out)
     click.echo(f"{written}  ({technique}, {image.resolution[0]}x{image.resolution[1]}, "
                f"{image.spp} spp, {image.time_s:.2f} s)")
 
 
-class TerminalProgress:
-    """The progress/log facility the CLI hands down: one updating line on stderr."""
+def _check_render_budget(scene: object, technique: str, spp: int) -> None:
+    """Refuse a render too big for Mitsuba or this machine's memory, before allocating."""
+    import mitsuba as mi
 
-    def __init__(self, quiet: bool = False) -> None:
-        self.quiet = quiet
-        self.interactive = sys.stderr.isatty()
+    from .render import integrator_dict
+    from .validate import check_render_budget
 
-    def __call__(self, stage: str, done: int, total: int) -> None:
-        if self.quiet:
-            return
-        bar = "#" * int(20 * done / max(total, 1))
-        line = f"  {stage:<34} [{bar:<20}] {done}/{total}"
-        if self.interactive:
-            click.echo("\r" + line + ("\n" if done >= total else ""), err=True, nl=False)
-        elif done >= total:
-            click.echo(line, err=True)
-
-    def warn(self, message: str) -> None:
-        click.echo(f"phongkit: warning: {message}", err=True)
+    aovs = mi.load_dict(integrator_dict(scene, technique)).aov_names()
+    check_render_budget(scene.resolution, spp, channels=3 + len(aovs),
+                        what=f"rendering {technique}")
 
 
-def _route_warnings(progress: TerminalProgress) -> None:
-    """phongkit's warnings become one 'phongkit: warning:' line each."""
-    import warnings
-
-    from .cache import PhongkitWarning
-
-    def show(message, category, *args, **kwargs):  # noqa: ANN001 - warnings' own signature
-        if issubclass(category, PhongkitWarning):
-            progress.warn(str(message))
-
-    warnings.showwarning = show
-    warnings.simplefilter("always", PhongkitWarning)
-
+# ----------------------------------------------------------------------
+#  compare and report
+# ----------------------------------------------------------------------
 
 def _cache_from_options(no_cache: bool, cache_dir: str | None):  # noqa: ANN202
     from .cache import ReferenceCache
@@ -156,25 +205,59 @@ def comparison_options(command):  # noqa: ANN001, ANN201 - a click decorator
     return command
 
 
+#: Options that change nothing on disk: left out of the command that regenerates a report.
+_DISPLAY_OPTIONS = ("output", "quiet", "as_json")
+
+
+def comparison_files() -> list[str]:
+    """What :meth:`Comparison.save` writes into a comparison's folder."""
+    from .decompose import TERM_NAMES
+    from .render import TECHNIQUES
+
+    return ([f"{t}.exr" for t in TECHNIQUES] + [f"terms/{n}.exr" for n in TERM_NAMES]
+            + ["metrics.json"])
+
+
+#: What a report page adds beside the comparison's files.
+PAGE_FILES = ("index.html", "images/global.png", "images/histogram.svg")
+
+
+def _check_options(options: dict) -> None:
+    """Every comparison option, before anything is loaded or rendered."""
+    from .validate import CLI_NAMES, check_comparison, check_seed
+
+    check_comparison(spp=options["spp"], global_spp=options["global_spp"],
+                     noise=options["noise"], names=CLI_NAMES)
+    check_seed(options["seed"], "--seed")
+    _resolution(options["res"])
+
+
+def _prepare_output(out: Path, files: list[str]) -> None:
+    """Check the whole output tree and clear what killed runs left there."""
+    from .files import check_output_tree, clear_stale_staging
+
+    check_output_tree(out, files)
+    for folder in {out, *(out / Path(f).parts[0] for f in files if len(Path(f).parts) > 1)}:
+        clear_stale_staging(folder)
+
+
 def run_comparison(scene: str, options: dict, progress: TerminalProgress):  # noqa: ANN201
     """Load SCENE and compare it with the shared options; returns the Comparison."""
     from .compare import compare
-    from .scenes import check_spp, load_scene
+    from .scenes import load_scene
 
-    for name in ("spp", "global_spp"):
-        if options[name] is not None:
-            check_spp(options[name], f"--{name.replace('_', '-')}")
-    if options["global_spp"] is not None and options["noise"] is not None:
-        raise PhongkitError("give either --global-spp or --noise, not both")
-    if options["noise"] is not None and not 0 < options["noise"] < 1:
-        raise PhongkitError(f"--noise must be a relative standard error in (0, 1), got "
-                            f"{options['noise']}; e.g. --noise 0.02 for 2 %")
     cache = _cache_from_options(options["no_cache"], options["cache_dir"])
     loaded = load_scene(scene, res=_resolution(options["res"]), variant=options["variant"],
                         materials=options["materials"])
     return compare(loaded, spp=options["spp"], global_spp=options["global_spp"],
                    noise=options["noise"], seed=options["seed"], cache=cache,
                    progress=progress)
+
+
+def _json(metrics: object) -> str:
+    from .metrics import BLACK_GLOBAL_REASON, to_json
+
+    return to_json(metrics, {"decomposition": BLACK_GLOBAL_REASON}).rstrip("\n")
 
 
 @cli.command("compare")
@@ -184,16 +267,15 @@ def run_comparison(scene: str, options: dict, progress: TerminalProgress):  # no
 @comparison_options
 def compare_command(scene: str, output: str | None, **options: object) -> None:
     """Render SCENE locally and globally; write EXRs, terms/ and metrics.json."""
-    import json
-
     progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
-    _route_warnings(progress)
     out = Path(output) if output else Path("reports") / Path(scene).stem
-    check_output_folder(out)
+    _check_options(options)
+    _prepare_output(out, comparison_files())
+    _route_messages(progress)
     comparison = run_comparison(scene, options, progress)
     comparison.save(out)
     if options["as_json"]:
-        click.echo(json.dumps(comparison.metrics, indent=2))
+        click.echo(_json(comparison.metrics))
     elif not options["quiet"]:
         _print_summary(comparison.metrics, out)
     if comparison.validation_passed is False:
@@ -202,12 +284,23 @@ def compare_command(scene: str, output: str | None, **options: object) -> None:
         sys.exit(EXIT_OVER_THRESHOLD)
 
 
+def _percent(value: object) -> str:
+    """A fraction as "12.3 %", or "an undefined share" when there is none (null, NaN)."""
+    if not isinstance(value, (int, float)) or value != value:  # None or NaN
+        return "an undefined share"
+    return f"{100 * value:.1f} %"
+
+
 def _print_summary(m: dict, out: Path) -> None:
+    from .metrics import BLACK_GLOBAL_REASON
+
     d, v = m["decomposition"], m["validation"]["local_shadowed_vs_direct"]
     status = {True: "passed", False: "FAILED", None: "not applicable"}[v["passed"]]
-    click.echo(f"{m['scene']}: the local model leaves out {100 * d['indirect_fraction']:.1f} % "
+    click.echo(f"{m['scene']}: the local model leaves out {_percent(d['indirect_fraction'])} "
                f"of the light as interreflection and leaks "
-               f"{100 * d['shadow_leak_fraction']:.1f} % through shadows")
+               f"{_percent(d['shadow_leak_fraction'])} through shadows")
+    if _percent(d["indirect_fraction"]) == _percent(None):
+        click.echo(f"  (undefined: {BLACK_GLOBAL_REASON})")
     click.echo(f"  validation (local_shadowed vs Mitsuba direct, {v['method']}): {status}, "
                f"relMSE {v['relmse']:.3g}")
     lg = m["local_vs_global"]
@@ -226,83 +319,87 @@ def _print_summary(m: dict, out: Path) -> None:
 def report_command(scenes: tuple[str, ...], output: str, **options: object) -> None:
     """Compare each SCENE (default: cornell_box) and write an HTML report.
 
-    Writes OUTPUT/SCENE/index.html beside the comparison's EXRs and metrics.json, and
-    with several scenes OUTPUT/index.html linking them. Exit 0 ok; 1 a scene's
-    validation failed; 2 bad input: an unwritable folder, or a scene that failed to
-    load or compare (the other scenes still get their pages; the index lists it).
+    Writes OUTPUT/SCENE/index.html beside the comparison's EXRs and metrics.json as soon
+    as that scene is done, and with several scenes OUTPUT/index.html listing the pages
+    that exist. Exit 0 ok; 1 a scene's validation failed; 2 bad input: an unwritable
+    folder, or a scene that failed to load or compare (the other scenes still get their
+    pages; the index lists it).
     """
-    import json
-    import shlex
-
-    from .report import write_report
+    from .report import ReportWriter, regenerate_command
     from .scenes import DEFAULT_SCENE
 
-    ctx = click.get_current_context()
     scenes = scenes or (DEFAULT_SCENE,)
     progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
-    _route_warnings(progress)
     out = Path(output)
-    check_output_folder(out)
-
-    # The command line that regenerates these pages: every option that differs from its
-    # default (display-only flags left out), the output folder always.
-    args = ["phongkit", "report", *scenes, "-o", output]
-    for param in ctx.command.params:
-        value = ctx.params.get(param.name)
-        if (isinstance(param, click.Argument) or param.name in ("output", "quiet", "as_json")
-                or value is None or value == param.default or value is False):
-            continue
-        flag = max(param.opts, key=len)
-        args += [flag] if value is True else [flag, str(value)]
-    command = shlex.join(args)
-
-    class SceneProgress(TerminalProgress):
-        """With several scenes, every progress line names its scene."""
-
-        scene = ""
-
-        def __call__(self, stage: str, done: int, total: int) -> None:
-            super().__call__(f"{self.scene}: {stage}" if self.scene else stage, done, total)
-
-    progress = SceneProgress(quiet=progress.quiet)
-    comparisons, failures = [], {}
+    _check_options(options)
+    files = comparison_files() + list(PAGE_FILES)
+    _prepare_output(out, ["index.html", *(f"{Path(s).stem}/{f}" for s in scenes
+                                          for f in files)])
+    _route_messages(progress)
+    writer = ReportWriter(out, n_scenes=len(scenes), command=regenerate_command(
+        scenes, output, _changed_options(click.get_current_context())))
     for scene in scenes:
         progress.scene = Path(scene).stem if len(scenes) > 1 else ""
         try:
-            comparisons.append(run_comparison(scene, options, progress))
+            writer.add(run_comparison(scene, options, progress))
         except PhongkitError as e:
             if len(scenes) == 1:
                 raise
-            failures[scene] = str(e)
+            writer.failed(scene, str(e))
             progress.warn(f"{scene}: {e}")
+    progress.scene = ""
+    _finish_report(writer, scenes, options, out, progress)
+
+
+def _changed_options(ctx: click.Context) -> dict[str, object]:
+    """The options given with other values than their defaults (display-only ones left
+    out): what the command that regenerates the pages must repeat."""
+    return {param.name: ctx.params[param.name] for param in ctx.command.params
+            if isinstance(param, click.Option) and param.name not in _DISPLAY_OPTIONS
+            and ctx.params.get(param.name) not in (None, False, param.default)}
+
+
+def _finish_report(writer: object, scenes: tuple[str, ...], options: dict, out: Path,
+                   progress: TerminalProgress) -> None:
+    """Print the results (or the JSON), then the exit status the scenes earned."""
+    comparisons, failures = writer.comparisons, writer.failures
     if not comparisons:
         messages = set(failures.values())
         raise PhongkitError(messages.pop() if len(messages) == 1 else "no scene could be "
                             "compared: " + "; ".join(f"{s}: {e}" for s, e in failures.items()))
-    progress.scene = ""
-    page = write_report(comparisons, out, failures=failures, command=command, progress=progress)
-
     if options["as_json"]:
         metrics = [c.metrics for c in comparisons]
-        click.echo(json.dumps(metrics[0] if len(scenes) == 1 else metrics, indent=2))
+        click.echo(_json(metrics[0] if len(scenes) == 1 else metrics))
     else:
         if not options["quiet"]:
-            for comparison in comparisons:
-                _print_summary(comparison.metrics, out / comparison.scene.name)
-        click.echo(page.resolve().as_uri())
+            for comparison, page in zip(comparisons, writer.pages):
+                _print_summary(comparison.metrics, page.parent)
+        click.echo(writer.page.resolve().as_uri())
     if failures:
         raise PhongkitError(f"{len(failures)} of {len(scenes)} scenes failed "
                             f"({', '.join(failures)}); the others' pages and the errors are "
-                            f"on {page.resolve().as_uri()}")
+                            f"on {writer.page.resolve().as_uri()}")
     if any(c.validation_passed is False for c in comparisons):
         progress.warn("validation failed: local_shadowed does not match Mitsuba's direct "
                       "illumination (see the report)")
         sys.exit(EXIT_OVER_THRESHOLD)
 
 
+# ----------------------------------------------------------------------
+#  diff (idiff's exit codes)
+# ----------------------------------------------------------------------
+
+class DiffError(PhongkitError):
+    """A ``phongkit diff`` problem with its idiff exit code (3 mismatch, 4 file/usage)."""
+
+    def __init__(self, message: str, code: int) -> None:
+        super().__init__(message)
+        self.code = code
+
+
 @cli.command("diff")
-@click.argument("reference", type=click.Path(dir_okay=False))
-@click.argument("test", type=click.Path(dir_okay=False))
+@click.argument("reference")
+@click.argument("test")
 @click.option("--metric", default="abs", show_default=True,
               help="abs | rel | relmse (per pixel) or mean_relmse | mae | rmse | psnr | flip "
                    "| delta_e (global); see phongkit.testing.")
@@ -321,93 +418,139 @@ def report_command(scenes: tuple[str, ...], output: str, **options: object) -> N
               help="Warn if any pixel's error exceeds this.")
 @click.option("-o", "--output", type=click.Path(file_okay=False), default=None,
               help="Write actual.exr, reference.exr and difference.exr into this folder.")
-def diff_command(reference: str, test: str, metric: str, fail: float | None,
-                 failpercent: float, hardfail: float | None, warn: float | None,
-                 warnpercent: float, hardwarn: float | None, output: str | None) -> None:
+def diff_command(reference: str, test: str, output: str | None, metric: str,
+                 **tolerances: float | None) -> None:
     """Compare TEST.exr with REFERENCE.exr: print the metrics and a verdict.
 
     Exit codes as OpenImageIO idiff: 0 pass, 1 warning, 2 failure, 3 size or channel
-    mismatch, 4 file error (missing, truncated, not an EXR).
+    mismatch, 4 file or usage error (missing, truncated, not an EXR, a folder, an
+    unwritable -o, a bad option).
     """
+    from . import testing
+    from .errors import ExrFileError, ImageMismatchError
+    from .exr import check_same_channels, read_exr
+    from .files import check_output_tree
+
+    difference_files = ["actual.exr", "reference.exr", "difference.exr"]
+    try:
+        if output is not None:
+            check_output_tree(output, difference_files)
+        ref_image, test_image = read_exr(reference), read_exr(test)
+        check_same_channels(test_image, ref_image, names=(f"test {test}",
+                                                          f"reference {reference}"))
+        name = testing.resolve_metric(metric)
+        if tolerances["warn"] is None and name in testing.PER_PIXEL_METRICS:
+            tolerances["warn"] = testing.PER_PIXEL_METRICS["abs"][1]
+        result = testing.compare_images(test_image, ref_image, metric=name, **tolerances)
+    except ImageMismatchError as e:
+        raise DiffError(str(e), DIFF_EXIT["mismatch"]) from None
+    except (ExrFileError, PhongkitError) as e:
+        raise DiffError(str(e), DIFF_EXIT["file"]) from None
+    verdict = _alpha_verdict(result, ref_image, test_image)
+    for line in _diff_lines(result, reference, test):
+        click.echo(line)
+    if output is not None:
+        try:
+            files = testing.write_difference_images(result, output)
+        except PhongkitError as e:
+            raise DiffError(str(e), DIFF_EXIT["file"]) from None
+        click.echo(f"  wrote {', '.join(p.name for p in files.values())} in {output}")
+    click.echo({"ok": "PASS", "warning": "WARNING", "failure": "FAILURE"}[verdict])
+    sys.exit(DIFF_EXIT[verdict])
+
+
+def _alpha_verdict(result: object, ref_image: object, test_image: object) -> str:
+    """The verdict, failed when both images have alpha and it differs (idiff compares
+    every channel; phongkit's metrics are on R, G, B)."""
+    import numpy as np
+
+    if "A" in ref_image.aovs and "A" in test_image.aovs:
+        worst = float(np.abs(ref_image.aovs["A"] - test_image.aovs["A"]).max())
+        if worst > ALPHA_TOLERANCE:
+            result.verdict = "failure"
+            result.reasons.append(f"alpha differs: max |a - r| = {worst:.4g}")
+    return result.verdict
+
+
+def _diff_lines(result: object, reference: str, test: str) -> Iterator[str]:
+    """What ``phongkit diff`` prints: the images, every metric once, the verdict's reasons."""
     import math
 
     import numpy as np
 
-    from . import metrics as m
-    from . import testing
-    from .errors import ExrFileError, ImageMismatchError
-    from .exr import read_exr
-
-    try:
-        ref_image, test_image = read_exr(reference), read_exr(test)
-        name = testing.resolve_metric(metric)
-        if warn is None and name in testing.PER_PIXEL_METRICS:
-            warn = testing.PER_PIXEL_METRICS["abs"][1]
-        result = testing.compare_images(test_image, ref_image, metric=name, fail=fail,
-                                        failpercent=failpercent, hardfail=hardfail,
-                                        warn=warn, warnpercent=warnpercent,
-                                        hardwarn=hardwarn)
-    except ExrFileError as e:
-        click.echo(f"phongkit: error: {e}", err=True)
-        sys.exit(4)
-    except ImageMismatchError as e:
-        click.echo(f"phongkit: error: {e}", err=True)
-        sys.exit(3)
+    from .metrics import SUMMARY_METRICS
 
     height, width = result.actual.shape[:2]
-    click.echo(f"reference {reference}\ntest      {test}\n{width}x{height} pixels")
-    a, r = result.actual, result.reference
+    yield f"reference {reference}\ntest      {test}\n{width}x{height} pixels"
     if result.n_nonfinite:
-        click.echo(f"  {result.n_nonfinite} pixels are NaN or infinite: metrics undefined")
+        yield f"  {result.n_nonfinite} pixels are NaN or infinite: metrics undefined"
     else:
-        s = m.summary(a, r)
-        psnr = "inf (identical)" if s["psnr_db"] is None else f"{s['psnr_db']:.2f} dB"
-        diff = np.abs(a - r).max(axis=2)
+        values = result.pair.summary()  # reuses FLIP/CIEDE2000 if the metric computed them
+        diff = np.abs(result.actual - result.reference).max(axis=2)
         y, x = np.unravel_index(int(np.argmax(diff)), diff.shape)
-        rows = [("relMSE", f"{s['relmse']:.6g}   (eps {m.RELMSE_EPS:g})"),
-                ("MAE", f"{s['mae']:.6g}"), ("RMSE", f"{s['rmse']:.6g}"),
-                ("PSNR", f"{psnr}   (sRGB-encoded, clamped)"),
-                ("FLIP", f"{s['flip']:.6g}   (HDR, mean)"),
-                ("CIEDE2000", f"{s['delta_e2000_mean']:.4g} mean, "
-                              f"{s['delta_e2000_p95']:.4g} p95"),
-                ("max |a-r|", f"{float(diff[y, x]):.6g} at (x={x}, y={y})")]
-        for label, value in rows:
-            click.echo(f"  {label:<10} {value}")
+        width = max(len(m.label) for m in SUMMARY_METRICS)
+        for metric in SUMMARY_METRICS:
+            value = values[metric.name]
+            text = "inf (identical)" if value is None else f"{value:.6g}"
+            yield f"  {metric.label:<{width}}  {text}   ({metric.formula})"
+        yield f"  {'max |a-r|':<{width}}  {float(diff[y, x]):.6g} at (x={x}, y={y})"
     if result.kind == "per-pixel":
-        click.echo(f"  {result.n_over_fail} of {result.n_pixels} pixels "
-                   f"({result.percent_over_fail:.3g} %) have {result.metric} error > fail "
-                   f"{result.fail:.4g}")
+        yield (f"  {result.n_over_fail} of {result.n_pixels} pixels "
+               f"({result.percent_over_fail:.3g} %) have {result.metric} error > fail "
+               f"{result.fail:.4g}")
     elif not math.isnan(result.value):
-        click.echo(f"  {result.metric} = {result.value:.6g} (fail threshold {result.fail:.4g})")
+        yield f"  {result.metric} = {result.value:.6g} (fail threshold {result.fail:.4g})"
     if result.verdict != "ok":
-        click.echo(f"  {result.worst_pixel_text()}")
-    for reason in result.reasons if result.verdict != "ok" else ():
-        click.echo(f"  {reason}")
-    if output is not None:
-        files = testing.write_difference_images(result, output)
-        click.echo(f"  wrote {', '.join(p.name for p in files.values())} in {output}")
-    verdict = {"ok": "PASS", "warning": "WARNING", "failure": "FAILURE"}[result.verdict]
-    click.echo(verdict)
-    sys.exit({"ok": 0, "warning": 1, "failure": 2}[result.verdict])
+        yield f"  {result.worst_pixel_text()}"
+        yield from (f"  {reason}" for reason in result.reasons)
+
+
+# ----------------------------------------------------------------------
+#  main
+# ----------------------------------------------------------------------
+
+def _raise_on_signal(signum: int, frame: object) -> None:
+    raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+def _install_signal_handlers() -> None:
+    """Ctrl-C and SIGTERM raise, so that temporary files and staging folders are removed;
+    in the main thread only (tests call :func:`main` from elsewhere too)."""
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, _raise_on_signal)
+        signal.signal(signal.SIGTERM, _raise_on_signal)
+
+
+def _interrupted(error: BaseException) -> None:
+    if isinstance(error, Terminated) or isinstance(error.__cause__, Terminated):
+        fail("terminated; nothing was written", EXIT_TERMINATED)
+    fail("interrupted; nothing was written", EXIT_INTERRUPTED)
 
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point: turns every user-fixable problem into one line and exit code 2."""
+    _install_signal_handlers()
+    args = sys.argv[1:] if argv is None else list(argv)
     try:
-        cli.main(args=argv, prog_name="phongkit", standalone_mode=False)
-    except _NO_ARGS_IS_HELP:
-        sys.exit(EXIT_OK)
-    except click.UsageError as e:
-        command = e.ctx.command_path if e.ctx else "phongkit"
-        fail(f"{e.format_message().rstrip('.')}; see {command} --help")
-    except click.Abort:
-        fail("interrupted; nothing was written", EXIT_INTERRUPTED)
+        if not args:  # bare `phongkit`: the help, as `phongkit --help` prints it
+            args = ["--help"]
+        cli.main(args=args, prog_name="phongkit", standalone_mode=False)
     except click.exceptions.Exit as e:
         sys.exit(e.exit_code)
+    except click.UsageError as e:
+        command = e.ctx.command_path if e.ctx else "phongkit"
+        code = DIFF_EXIT["file"] if e.ctx and e.ctx.info_name == "diff" else EXIT_BAD_INPUT
+        fail(f"{e.format_message().rstrip('.')}; see {command} --help", code)
+    except click.Abort as e:
+        _interrupted(e)
+    except DiffError as e:
+        fail(str(e), e.code)
     except PhongkitError as e:
         fail(str(e))
-    except KeyboardInterrupt:
-        fail("interrupted; nothing was written", EXIT_INTERRUPTED)
+    except KeyboardInterrupt as e:
+        _interrupted(e)
     except OSError as e:
         fail(f"{e.strerror or e}: {e.filename or ''}".rstrip(": "))
     sys.exit(EXIT_OK)

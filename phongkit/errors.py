@@ -9,6 +9,14 @@ class PhongkitError(Exception):
     """
 
 
+class InvalidValueError(PhongkitError, ValueError):
+    """An argument has the right type but a value phongkit cannot honour (spp 2**40)."""
+
+
+class InvalidTypeError(PhongkitError, TypeError):
+    """An argument has the wrong type (a scene name where a loaded Scene is needed)."""
+
+
 class ExrFileError(PhongkitError):
     """An EXR file is missing, unreadable, truncated or not an EXR at all."""
 

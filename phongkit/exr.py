@@ -36,6 +36,7 @@ from phongkit.files import atomic_write, file_sha256
 __all__ = [
     "ATTRIBUTE_PREFIX",
     "ExrImage",
+    "check_same_channels",
     "check_same_shape",
     "file_sha256",
     "read_exr",
@@ -63,12 +64,20 @@ class ExrImage:
             or any other single channel, keyed by its full channel name, e.g. ``"A"``).
         attributes: the ``phongkit:`` header attributes with the prefix stripped.
         path: the file that was read.
+        channels: every channel name in the file, sorted (``rgb`` may be a copy of ``Y``:
+            this says what the file really holds).
     """
 
     rgb: np.ndarray
     aovs: dict[str, np.ndarray] = field(default_factory=dict)
     attributes: dict[str, object] = field(default_factory=dict)
     path: pathlib.Path | None = None
+    channels: tuple[str, ...] = ()
+
+    @property
+    def base_channels(self) -> tuple[str, ...]:
+        """The channels of the image itself (no layer prefix): ``R, G, B``, ``Y``, ``A``..."""
+        return tuple(c for c in self.channels if "." not in c)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -101,6 +110,17 @@ def check_same_shape(
             f"image size mismatch: {names[0]} is {_describe_shape(shape_a)} but {names[1]} is "
             f"{_describe_shape(shape_b)}; compare images of the same resolution and channels"
         )
+
+
+def check_same_channels(a: ExrImage, b: ExrImage,
+                        names: tuple[str, str] = ("actual", "reference")) -> None:
+    """Raise :class:`ImageMismatchError` unless both files hold the same image channels
+    (a gray ``Y`` image is not an RGB one; one with alpha is not one without)."""
+    if a.base_channels != b.base_channels:
+        raise ImageMismatchError(
+            f"channel mismatch: {names[0]} has {', '.join(a.base_channels) or 'none'} but "
+            f"{names[1]} has {', '.join(b.base_channels) or 'none'}; compare images with "
+            "the same channels")
 
 
 def _as_float32_image(value: object, what: str, *, rgb: bool) -> np.ndarray:
@@ -320,6 +340,8 @@ def read_exr(path: PathLike) -> ExrImage:
     src = pathlib.Path(path)
     if not src.exists():
         raise ExrFileError(f"{src}: no such file")
+    if src.is_dir():
+        raise ExrFileError(f"{src}: is a folder, not an EXR file")
     if not src.is_file():
         raise ExrFileError(f"{src}: is not a regular file")
     if not OpenEXR.isOpenExrFile(str(src)):
@@ -349,4 +371,5 @@ def read_exr(path: PathLike) -> ExrImage:
         for key, value in header.items()
         if key.startswith(ATTRIBUTE_PREFIX)
     }
-    return ExrImage(rgb=rgb, aovs=aovs, attributes=attributes, path=src)
+    return ExrImage(rgb=rgb, aovs=aovs, attributes=attributes, path=src,
+                    channels=tuple(sorted(pixels)))

@@ -13,7 +13,10 @@ functions that need them, so ``import phongkit.metrics`` stays fast.
 
 from __future__ import annotations
 
+import functools
+import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import ModuleType
 
@@ -23,7 +26,14 @@ from phongkit.errors import PhongkitError
 from phongkit.exr import check_same_shape
 
 __all__ = [
+    "BLACK_GLOBAL_REASON",
     "DEFAULT_FLIP_EXPOSURE",
+    "FORMULAS",
+    "ImagePair",
+    "MAX_LIGHTS_SPLIT",
+    "Metric",
+    "PER_PIXEL_FORMULAS",
+    "SUMMARY_METRICS",
     "LUMINANCE_WEIGHTS",
     "RELMSE_EPS",
     "RSE_EPS",
@@ -41,6 +51,10 @@ __all__ = [
     "signed_error_map",
     "squared_error_map",
     "summary",
+    "fraction",
+    "per_light_note",
+    "to_json",
+    "undefined_to_null",
     "z_test",
 ]
 
@@ -60,6 +74,115 @@ RSE_EPS = 1e-3
 #: seen directly) and median luminance ~0.13 (a dim diffuse interior);
 #: ceil(4 - (-3)) = 7 exposures are evaluated.
 DEFAULT_FLIP_EXPOSURE = (-3.0, 4.0)
+
+
+# ------------------------------------------------------------------ the metric table
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One number of :func:`summary`: its key (``local_vs_global.<name>`` in metrics.json),
+    the label pages and ``phongkit diff`` show, its formula, and how pages format it."""
+
+    name: str
+    label: str
+    formula: str
+    fmt: str = "sig4"
+
+
+#: THE table of the image metrics: metrics.json's formulas, the report's rows, ``phongkit
+#: diff``'s lines and the tables of :mod:`phongkit.testing` all come from here.
+SUMMARY_METRICS = (
+    Metric("relmse", "relMSE", f"mean((x - r)^2 / (r^2 + eps)), eps = {RELMSE_EPS:g}"),
+    Metric("mae", "MAE", "mean(|x - r|)"),
+    Metric("rmse", "RMSE", "sqrt(mean((x - r)^2))"),
+    Metric("psnr_db", "PSNR (dB)", "10 log10(1 / mean((srgb(x) - srgb(r))^2)), images "
+           "clamped to [0, 1]", fmt="db"),
+    Metric("flip", "HDR-FLIP mean", "HDR-FLIP mean, exposures pinned to "
+           f"[{DEFAULT_FLIP_EXPOSURE[0]:g}, {DEFAULT_FLIP_EXPOSURE[1]:g}] stops"),
+    Metric("delta_e2000_mean", "CIEDE2000 mean", "CIEDE2000 of linear sRGB -> XYZ -> Lab "
+           "(D65), both scaled by 1/P99(Y_ref)"),
+    Metric("delta_e2000_p95", "CIEDE2000 95th pct",
+           "95th percentile of the same per-pixel CIEDE2000"),
+)
+
+#: Per-pixel error maps of :mod:`phongkit.testing` (``c`` runs over R, G, B).
+PER_PIXEL_FORMULAS = {
+    "abs": "max_c |x - r|",
+    "rel": f"max_c |x - r| / (|r| + {RELMSE_EPS:g})",
+    "relmse": f"mean_c (x - r)^2 / (r^2 + {RELMSE_EPS:g})",
+}
+
+#: metrics.json's ``formulas``: every number a comparison reports, with its definition.
+FORMULAS = {
+    **{m.name: m.formula for m in SUMMARY_METRICS},
+    "delta_e2000": SUMMARY_METRICS[5].formula,  # the key metrics.json files have used
+    "z_test": "|a - b| / sqrt(var_a + var_b), two-sided Student-t with passes - 1 dof "
+              "(variances estimated from the passes), alpha 0.01 with Sidak correction, "
+              "passes if >= 99.75 % of pixel-channels pass",
+    "global_mrse": f"mean over pixels of sd(Y) / max(Y, {RSE_EPS:g}) of the global reference",
+    "fractions": "sum of luminance Y (Rec. 709) of the term / sum Y(global)",
+}
+
+
+# ------------------------------------------------------- undefined numbers, in words
+
+#: Why the fractions of the global render's light are undefined when it is black.
+BLACK_GLOBAL_REASON = ("the global render is black (no light reaches the camera), so "
+                       "fractions of its light are undefined")
+#: Scenes with up to this many lights get the shadow term split per light.
+MAX_LIGHTS_SPLIT = 8
+
+
+def fraction(part: float, total: float) -> float | None:
+    """``part / total``, or None (JSON null) when ``total`` is not a positive number."""
+    if not (math.isfinite(total) and total > 0) or not math.isfinite(part):
+        return None
+    return part / total
+
+
+def per_light_note(n_lights: int) -> str | None:
+    """Why ``decomposition.per_light`` is absent for a scene with ``n_lights``, or None."""
+    if n_lights <= MAX_LIGHTS_SPLIT:
+        return None
+    return (f"the per-light split is left out above {MAX_LIGHTS_SPLIT} lights (this scene "
+            f"has {n_lights}): it costs two local renders per light")
+
+
+def undefined_to_null(tree: object, reasons: Mapping[str, str] | None = None) -> object:
+    """A copy of a metrics tree with every NaN or infinite float replaced by None.
+
+    When the tree is a dict, its ``"undefined"`` entry maps each replaced value's dotted
+    key to why it is undefined: the reason of the longest matching key prefix in
+    ``reasons`` (e.g. ``{"decomposition": BLACK_GLOBAL_REASON}``), else "not a finite
+    number".
+    """
+    reasons = dict(reasons or {})
+    found: dict[str, str] = {}
+
+    def why(key: str) -> str:
+        matches = [p for p in reasons if key == p or key.startswith(p + ".")]
+        return reasons[max(matches, key=len)] if matches else "not a finite number"
+
+    def clean(value: object, key: str) -> object:
+        if isinstance(value, Mapping):
+            return {k: clean(v, f"{key}.{k}" if key else str(k)) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(v, f"{key}.{i}") for i, v in enumerate(value)]
+        if isinstance(value, float) and not math.isfinite(value):
+            found[key] = why(key)
+            return None
+        return value
+
+    result = clean(tree, "")
+    if isinstance(result, dict) and found:
+        result["undefined"] = {**result.get("undefined", {}), **found}
+    return result
+
+
+def to_json(tree: object, reasons: Mapping[str, str] | None = None) -> str:
+    """Strict JSON of a metrics tree: no bare NaN (see :func:`undefined_to_null`)."""
+    return json.dumps(undefined_to_null(tree, reasons), indent=2, allow_nan=False) + "\n"
 
 
 def colour_science() -> ModuleType:
@@ -395,23 +518,45 @@ def mean_relative_standard_error(
 # ------------------------------------------------------------------------ summary
 
 
+class ImagePair:
+    """An image ``x`` and its reference ``r`` (validated once), with HDR-FLIP and CIEDE2000
+    computed at most once each: the error maps a page shows and the numbers it states
+    come from the same evaluation."""
+
+    def __init__(self, x: np.ndarray, r: np.ndarray) -> None:
+        self.x, self.r = _pair(x, r)
+
+    @functools.cached_property
+    def flip(self) -> tuple[float, np.ndarray]:
+        """``(mean, HxW map)`` of :func:`flip`."""
+        return flip(self.x, self.r)
+
+    @functools.cached_property
+    def delta_e2000(self) -> tuple[float, float, np.ndarray]:
+        """``(mean, p95, HxW map)`` of :func:`delta_e2000`."""
+        return delta_e2000(self.x, self.r)
+
+    def summary(self) -> dict[str, float | None]:
+        """Every metric of :data:`SUMMARY_METRICS` (see :func:`summary`)."""
+        psnr = psnr_db(self.x, self.r)
+        de_mean, de_p95, _ = self.delta_e2000
+        return {
+            "relmse": relmse(self.x, self.r),
+            "mae": mae(self.x, self.r),
+            "rmse": rmse(self.x, self.r),
+            "psnr_db": None if math.isinf(psnr) else psnr,
+            "flip": self.flip[0],
+            "delta_e2000_mean": de_mean,
+            "delta_e2000_p95": de_p95,
+        }
+
+
 def summary(x: np.ndarray, r: np.ndarray) -> dict[str, float | None]:
     """All scalar metrics of ``x`` against ``r`` with their defaults, JSON-ready.
 
-    Keys: ``relmse`` (eps 1e-2), ``mae``, ``rmse``, ``psnr_db`` (``None`` when the
-    displayed images are identical, i.e. infinite PSNR, which JSON cannot hold),
-    ``flip`` (HDR-FLIP mean, exposures (-3, 4)), ``delta_e2000_mean`` and
-    ``delta_e2000_p95`` (scale 1 / P99 of the reference's luminance).
+    Keys (:data:`SUMMARY_METRICS`): ``relmse``, ``mae``, ``rmse``, ``psnr_db`` (``None``
+    when the displayed images are identical, i.e. infinite PSNR, which JSON cannot hold),
+    ``flip`` (HDR-FLIP mean), ``delta_e2000_mean`` and ``delta_e2000_p95`` (scale 1 / P99
+    of the reference's luminance).
     """
-    xa, ra = _pair(x, r)
-    psnr = psnr_db(xa, ra)
-    de_mean, de_p95, _ = delta_e2000(xa, ra)
-    return {
-        "relmse": relmse(xa, ra),
-        "mae": mae(xa, ra),
-        "rmse": rmse(xa, ra),
-        "psnr_db": None if math.isinf(psnr) else psnr,
-        "flip": flip(xa, ra)[0],
-        "delta_e2000_mean": de_mean,
-        "delta_e2000_p95": de_p95,
-    }
+    return ImagePair(x, r).summary()

@@ -4,32 +4,71 @@ A scene is loaded once and rendered with several integrators (one per
 technique), so :class:`Scene` keeps the loaded ``mi.Scene`` together with what
 the techniques need: the ``local_phong`` settings the file declares, the
 resolution, the default spp and a hash of everything the image depends on.
+
+Loading goes through Mitsuba's own parser (``mitsuba.parser``): the file and its
+``<include>``s are parsed with the overrides as loader parameters (the file's
+``<default>``s), the film size, sample count and reconstruction filter are set on the
+parsed nodes, and Mitsuba instantiates the result. Only ``--materials phong`` edits the
+XML text first (:mod:`phongkit.materials`; Mitsuba has no such transform).
+
+The content hash (the reference cache's key) is taken on what Mitsuba loaded: every file
+it read, by content (the XML, its includes, and every file a string property names --
+meshes, textures, environment maps, ``$param`` file names included), and the loaded
+scene's parameters (``mi.traverse``), plus the settings phongkit applied.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import importlib.resources
+import json
 import os
 import re
 import xml.etree.ElementTree as ET
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import mitsuba as mi
+import numpy as np
 
 from . import backend
 from .errors import PhongkitError
+from .files import file_sha256
 from .materials import MATERIAL_MODES, replace_materials
+from .validate import check_spp
 
-#: Where the bundled scenes live (the repository's top-level ``scenes/``);
-#: PHONGKIT_SCENES points elsewhere.
-SCENES_DIR = Path(os.environ.get("PHONGKIT_SCENES", Path(__file__).resolve().parent.parent
-                                 / "scenes"))
+__all__ = ["DEFAULT_SCENE", "SCENES_DIR", "Scene", "bundled_scenes", "bundled_scenes_dir",
+           "check_spp", "load_scene", "parse_resolution", "resolve_scene_path",
+           "scene_description"]
+
+#: The package the bundled scenes are installed as (pyproject.toml maps the repository's
+#: top-level ``scenes/`` folder onto it, meshes included).
+SCENES_PACKAGE = "phongkit.scene_files"
 DEFAULT_SCENE = "cornell_box"
 #: Comparisons use a box filter unless the scene's film names another one: the
 #: gaussian default makes cheap renders 2.5x slower and correlates neighbouring
 #: pixels, which the per-pixel z-test assumes independent.
 DEFAULT_RFILTER = "box"
+#: Emitter parameters (``mi.traverse`` key parts) that hold emitted light: never negative.
+EMISSION_KEYS = ("intensity", "radiance", "irradiance", "data", "scale", "value")
+#: local_phong settings that are light intensities (``Ia_KEY`` and friends are prefixed).
+LOCAL_INTENSITY_KEYS = ("ambient", "Ia_", "Id_", "Is_")
+
+
+def bundled_scenes_dir() -> Path:
+    """Where the bundled scenes are: ``$PHONGKIT_SCENES``, else the installed package data."""
+    override = os.environ.get("PHONGKIT_SCENES")
+    if override:
+        return Path(override)
+    try:
+        return Path(str(importlib.resources.files(SCENES_PACKAGE)))
+    except ModuleNotFoundError:  # a source checkout installed before the scenes were packaged
+        return Path(__file__).resolve().parent.parent / "scenes"
+
+
+SCENES_DIR = bundled_scenes_dir()
 
 
 @dataclass
@@ -74,18 +113,37 @@ def scene_description(path: Path) -> str:
     return lines[0] if lines else ""
 
 
-def resolve_scene_path(name_or_path: str | os.PathLike) -> Path:
-    """A bundled scene name or a path to a Mitsuba XML file -> the file's path."""
+def _looks_like_a_path(name_or_path: str | os.PathLike) -> bool:
     text = str(name_or_path)
+    return (isinstance(name_or_path, os.PathLike) or text.endswith(".xml") or os.sep in text
+            or bool(os.altsep and os.altsep in text))
+
+
+def resolve_scene_path(name_or_path: str | os.PathLike) -> Path:
+    """A bundled scene name or a path to a Mitsuba XML file -> the file's path.
+
+    A bare name (no ``.xml``, no folder) is a bundled scene first, so a folder called
+    ``cornell_box`` in the working directory does not hide the bundled one; write
+    ``./cornell_box`` for a file of that name.
+    """
+    text = str(name_or_path)
+    is_path = _looks_like_a_path(name_or_path)
+    if not is_path:
+        bundled = SCENES_DIR / f"{text}.xml"
+        if bundled.is_file():
+            return bundled
     candidate = Path(text)
-    if text.endswith(".xml") or os.sep in text or candidate.exists():
-        if not candidate.is_file():
-            raise PhongkitError(f"scene file {text} does not exist; give a path to a Mitsuba "
-                                "XML file or a bundled name (phongkit scenes lists them)")
+    if candidate.is_dir():
+        inside = sorted(p.name for p in candidate.glob("*.xml"))
+        hint = (f"give one of the XML files in it ({', '.join(inside[:3])}"
+                f"{', ...' if len(inside) > 3 else ''})" if inside
+                else "give the path of a Mitsuba XML file")
+        raise PhongkitError(f"scene {text} is a folder, not a scene file; {hint}")
+    if candidate.is_file():
         return candidate.resolve()
-    bundled = SCENES_DIR / f"{text}.xml"
-    if bundled.is_file():
-        return bundled
+    if is_path:
+        raise PhongkitError(f"scene file {text} does not exist; give a path to a Mitsuba "
+                            "XML file or a bundled name (phongkit scenes lists them)")
     names = ", ".join(bundled_scenes()) or "(none found in " + str(SCENES_DIR) + ")"
     raise PhongkitError(f"unknown scene {text!r}; bundled scenes: {names}")
 
@@ -105,6 +163,7 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
     ``rfilter`` forces a reconstruction filter (default: the file's, else box).
     ``materials="phong"`` replaces every BSDF by its Phong stand-in
     (:mod:`phongkit.materials`), for the local and the global renders alike.
+    Emitters with negative or NaN intensities are refused here, before any render.
     """
     backend.init(variant)
     if materials not in MATERIAL_MODES:
@@ -112,53 +171,29 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
                             f"got {materials!r}")
     path = resolve_scene_path(name_or_path)
     resolution = None if res is None else parse_resolution(res)
-    if spp is not None:
-        check_spp(spp)
+    spp = None if spp is None else check_spp(spp)
+    text = _read_scene_file(path)
+    params = _loader_parameters(text, path, overrides)
 
-    try:
-        text = path.read_text(encoding="utf-8")
-        root = ET.fromstring(text)
-    except (OSError, UnicodeDecodeError) as e:
-        raise PhongkitError(f"cannot read scene file {path}: {e}") from None
-    except ET.ParseError as e:
-        raise PhongkitError(f"scene file {path} is not well-formed XML ({e}); "
-                            "fix the file") from None
-    if root.tag != "scene":
-        raise PhongkitError(f"scene file {path} has <{root.tag}> at its root, not <scene>; "
-                            "give a Mitsuba 3 scene file")
+    with _resolving_relative_to(path.parent):
+        state = _parse(path, text, params, materials)
+        chosen_filter = _configure_sensor(state, path, resolution, spp, rfilter)
+        mi_scene = _instantiate(state, path)
+        settings = {"parameters": params, "rfilter": chosen_filter, "materials": materials}
+        content_hash = _content_hash(state, path, mi_scene, settings)
 
-    declared = {d.get("name"): d.get("value") for d in root.iter("default")}
-    params: dict[str, str] = {}
-    if resolution is not None and "res" in declared and resolution[0] == resolution[1]:
-        params["res"] = str(resolution[0])
-        resolution = None
-    if spp is not None and "spp" in declared:
-        params["spp"] = str(spp)
-        spp = None
-    for key, value in overrides.items():
-        if key not in declared:
-            known = ", ".join(k for k in declared if k) or "none"
-            raise PhongkitError(f"scene {path.name} has no parameter {key!r}; "
-                                f"its <default> parameters: {known}")
-        params[key] = _xml_value(value)
-
-    if materials == "phong":
-        replace_materials(root, path.name)
-    chosen_filter = _patch_sensor(root, path, resolution, spp, rfilter)
-    xml = ET.tostring(root, encoding="unicode")
-    mi_scene = _load_xml(xml, path, params)
-
+    _check_light_intensities(mi_scene, path)
     sensor = mi_scene.sensors()[0]
     size = sensor.film().size()
     integrator = mi_scene.integrator()
-    local_config = integrator.config if hasattr(integrator, "config") else {}
+    local_config = dict(integrator.config) if hasattr(integrator, "config") else {}
+    _check_local_intensities(local_config, path)
     return Scene(
         name=path.stem, path=path, mi_scene=mi_scene,
         resolution=(int(size[0]), int(size[1])),
         spp=int(sensor.sampler().sample_count()),
-        rfilter=chosen_filter, local_config=dict(local_config), params=params,
-        content_hash=_content_hash(path, xml, params),
-        variant=mi.variant(), materials=materials,
+        rfilter=chosen_filter, local_config=local_config, params=params,
+        content_hash=content_hash, variant=mi.variant(), materials=materials,
     )
 
 
@@ -180,12 +215,6 @@ def parse_resolution(res: int | str | tuple[int, int]) -> tuple[int, int]:
     return w, h
 
 
-def check_spp(spp: object, name: str = "spp") -> int:
-    if isinstance(spp, bool) or not isinstance(spp, int) or spp <= 0:
-        raise PhongkitError(f"{name} must be a positive integer, got {spp!r}")
-    return spp
-
-
 def _xml_value(value: object) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -194,55 +223,243 @@ def _xml_value(value: object) -> str:
     return str(value)
 
 
-def _patch_sensor(root: ET.Element, path: Path, resolution: tuple[int, int] | None,
-                  spp: int | None, rfilter: str | None) -> str:
-    """Apply res/spp overrides and the reconstruction filter to the first sensor's film."""
-    sensor = root.find("sensor")
-    if sensor is None:
-        raise PhongkitError(f"scene file {path} has no <sensor>; add a camera to render it")
-    film = sensor.find("film")
-    if film is None:
-        film = ET.SubElement(sensor, "film", {"type": "hdrfilm"})
-    if resolution is not None:
-        for name, value in zip(("width", "height"), resolution):
-            _set_child(film, "integer", name, str(value))
-    if spp is not None:
-        sampler = sensor.find("sampler")
-        if sampler is None:
-            sampler = ET.SubElement(sensor, "sampler", {"type": "independent"})
-        _set_child(sampler, "integer", "sample_count", str(spp))
-    existing = film.find("rfilter")
-    if rfilter is not None or existing is None:
-        if existing is not None:
-            film.remove(existing)
-        film.append(ET.Element("rfilter", {"type": rfilter or DEFAULT_RFILTER}))
-        return rfilter or DEFAULT_RFILTER
-    return existing.get("type", "?")
-
-
-def _set_child(parent: ET.Element, tag: str, name: str, value: str) -> None:
-    for child in parent:
-        if child.get("name") == name:
-            child.tag = tag
-            child.set("value", value)
-            return
-    ET.SubElement(parent, tag, {"name": name, "value": value})
-
-
-def _load_xml(xml: str, path: Path, params: dict[str, str]) -> mi.Scene:
-    # Relative mesh/texture paths resolve against the scene's folder, as load_file does.
-    resolver = mi.file_resolver()
-    saved = [str(resolver[i]) for i in range(len(resolver))]
-    resolver.prepend(str(path.parent))
+def _read_scene_file(path: Path) -> str:
+    """The file's text, checked to be a well-formed Mitsuba scene (friendlier messages
+    than the parser's for the two commonest mistakes)."""
     try:
-        return mi.load_string(xml, **params)
+        text = path.read_text(encoding="utf-8")
+        root = ET.fromstring(text)
+    except (OSError, UnicodeDecodeError) as e:
+        raise PhongkitError(f"cannot read scene file {path}: {e}") from None
+    except ET.ParseError as e:
+        raise PhongkitError(f"scene file {path} is not well-formed XML ({e}); "
+                            "fix the file") from None
+    if root.tag != "scene":
+        raise PhongkitError(f"scene file {path} has <{root.tag}> at its root, not <scene>; "
+                            "give a Mitsuba 3 scene file")
+    return text
+
+
+def _loader_parameters(text: str, path: Path, overrides: dict[str, object]) -> dict[str, str]:
+    """Keyword overrides -> Mitsuba loader parameters; each must be a declared <default>."""
+    declared = {d.get("name") for d in ET.fromstring(text).iter("default")}
+    params = {}
+    for key, value in overrides.items():
+        if key not in declared:
+            known = ", ".join(sorted(k for k in declared if k)) or "none"
+            raise PhongkitError(f"scene {path.name} has no parameter {key!r}; "
+                                f"its <default> parameters: {known}")
+        params[key] = _xml_value(value)
+    return params
+
+
+@contextlib.contextmanager
+def _resolving_relative_to(folder: Path) -> Iterator[None]:
+    """Relative file names resolve against the scene's folder first, as ``mi.load_file``
+    does: a copy of the thread's file resolver with the folder in front, the original
+    put back afterwards (other entries a caller added survive)."""
+    original = mi.file_resolver()
+    resolver = mi.FileResolver(original)
+    resolver.prepend(str(folder))
+    mi.set_file_resolver(resolver)
+    try:
+        yield
+    finally:
+        mi.set_file_resolver(original)
+
+
+def _parser_config() -> mi.parser.ParserConfig:
+    # What mi.load_file uses by default (optimize=True, parallel=True): the same scene
+    # object, hence the same pixels, as loading the file directly.
+    config = mi.parser.ParserConfig(mi.variant())
+    config.merge_equivalent = True
+    config.merge_meshes = True
+    config.parallel = True
+    return config
+
+
+def _parse(path: Path, text: str, params: dict[str, str], materials: str):  # noqa: ANN202
+    """Parse the file and its includes with the loader parameters; Mitsuba's transforms
+    (upgrade, references, merges) applied."""
+    config = _parser_config()
+    try:
+        if materials == "phong":
+            root = ET.fromstring(text)
+            replace_materials(root, path.name)
+            state = mi.parser.parse_string(config, ET.tostring(root, encoding="unicode"),
+                                           **params)
+        else:
+            state = mi.parser.parse_file(config, str(path), **params)
+        mi.parser.transform_all(config, state)
     except Exception as e:  # noqa: BLE001 - Mitsuba raises RuntimeError/ValueError with context
         raise PhongkitError(f"cannot load scene {path}: {clean_mitsuba_error(e, path)}") \
             from None
-    finally:
-        resolver.clear()
-        for entry in saved:
-            resolver.append(entry)
+    return state
+
+
+def _instantiate(state, path: Path) -> mi.Scene:  # noqa: ANN001 - a mitsuba.parser.ParserState
+    try:
+        scene = mi.parser.instantiate(_parser_config(), state)
+    except Exception as e:  # noqa: BLE001 - as in _parse
+        raise PhongkitError(f"cannot load scene {path}: {clean_mitsuba_error(e, path)}") \
+            from None
+    if not isinstance(scene, mi.Scene):
+        raise PhongkitError(f"scene file {path} does not describe a scene; give a Mitsuba 3 "
+                            "scene file")
+    return scene
+
+
+# ----------------------------------------------------------------------
+#  The sensor: film size, sample count, reconstruction filter
+# ----------------------------------------------------------------------
+
+# Parsed nodes are addressed by index: ``state.nodes`` is a C++ vector, and a node object
+# taken from it dangles once the vector grows (measured: a bus error).
+
+def _children(state, parent: int) -> dict[object, int]:  # noqa: ANN001 - a ParserState
+    """ObjectType -> index of the nested plugins of parsed node ``parent``."""
+    props = state.nodes[parent].props
+    return {state.nodes[props[key].index()].type: props[key].index() for key in props.keys()
+            if props.type(key) == mi.Properties.Type.ResolvedReference}
+
+
+def _add_node(state, parent: int, key: str, kind: object, plugin: str) -> int:  # noqa: ANN001
+    """Nest a new parsed plugin ``plugin`` of ObjectType ``kind`` in node ``parent``."""
+    node = mi.parser.SceneNode()
+    node.type = kind
+    node.props.set_plugin_name(plugin)
+    node.file_index = state.nodes[parent].file_index
+    state.nodes.append(node)
+    index = len(state.nodes) - 1
+    state.nodes[parent].props[key] = mi.Properties.ResolvedReference(index)
+    return index
+
+
+def _configure_sensor(state, path: Path, resolution: tuple[int, int] | None,  # noqa: ANN001
+                      spp: int | None, rfilter: str | None) -> str:
+    """Apply res/spp overrides and the reconstruction filter to the first sensor's
+    parsed film and sampler; returns the filter's name."""
+    sensor = next((i for i, n in enumerate(state.nodes) if n.type == mi.ObjectType.Sensor),
+                  None)
+    if sensor is None:
+        raise PhongkitError(f"scene file {path} has no <sensor>; add a camera to render it")
+    film = _children(state, sensor).get(mi.ObjectType.Film)
+    if film is None:
+        film = _add_node(state, sensor, "film", mi.ObjectType.Film, "hdrfilm")
+    if resolution is not None:
+        state.nodes[film].props["width"] = resolution[0]
+        state.nodes[film].props["height"] = resolution[1]
+    if spp is not None:
+        sampler = _children(state, sensor).get(mi.ObjectType.Sampler)
+        if sampler is None:
+            sampler = _add_node(state, sensor, "sampler", mi.ObjectType.Sampler, "independent")
+        state.nodes[sampler].props["sample_count"] = spp
+    existing = _children(state, film).get(mi.ObjectType.ReconstructionFilter)
+    if existing is not None and rfilter is None:
+        return state.nodes[existing].props.plugin_name()
+    chosen = rfilter or DEFAULT_RFILTER
+    # A forced filter replaces the file's: a new node, the film's reference moved to it.
+    _add_node(state, film, "rfilter", mi.ObjectType.ReconstructionFilter, chosen)
+    if existing is not None:
+        props = state.nodes[film].props
+        for key in list(props.keys()):
+            if (props.type(key) == mi.Properties.Type.ResolvedReference
+                    and props[key].index() == existing):
+                del props[key]
+    return chosen
+
+
+# ----------------------------------------------------------------------
+#  What a scene may not contain
+# ----------------------------------------------------------------------
+
+def _bad_values(values: np.ndarray) -> str | None:
+    if np.isnan(values).any():
+        return "NaN"
+    if (values < 0).any():
+        return "negative"
+    return None
+
+
+def _check_light_intensities(mi_scene: mi.Scene, path: Path) -> None:
+    """Negative or NaN emission makes every fraction of the comparison meaningless."""
+    for index, emitter in enumerate(mi_scene.emitters()):
+        params = mi.traverse(emitter)
+        for key in params.keys():
+            if not any(part in EMISSION_KEYS for part in key.split(".")):
+                continue
+            problem = _bad_values(_as_array(params[key]))
+            if problem:
+                name = f"'{emitter.id()}'" if emitter.id() else f"#{index}"
+                raise PhongkitError(f"light {name} in {path.name} has a {problem} {key}; "
+                                    "light intensities must be >= 0: fix the scene or its "
+                                    "parameter")
+
+
+def _check_local_intensities(config: dict, path: Path) -> None:
+    for key, value in config.items():
+        if not key.startswith(LOCAL_INTENSITY_KEYS):
+            continue
+        raw = value.get("value", value) if isinstance(value, dict) else value
+        try:
+            values = np.asarray(raw, dtype=np.float64)
+        except (TypeError, ValueError):
+            continue
+        problem = _bad_values(values)
+        if problem:
+            raise PhongkitError(f"local_phong's {key} in {path.name} is {problem} "
+                                f"({raw}); intensities must be >= 0: fix the scene or its "
+                                "parameter")
+
+
+# ----------------------------------------------------------------------
+#  The content hash
+# ----------------------------------------------------------------------
+
+def _as_array(value: object) -> np.ndarray:
+    """A traversed parameter (Dr.Jit array, transform, scalar) as a numpy array."""
+    if hasattr(value, "matrix"):
+        value = value.matrix
+    try:
+        array = np.asarray(value)
+    except Exception:  # noqa: BLE001 - something numpy cannot view: hash its text
+        return np.frombuffer(repr(value).encode(), dtype=np.uint8)
+    if array.dtype == object:
+        return np.frombuffer(repr(value).encode(), dtype=np.uint8)
+    return array
+
+
+def _files_read(state, path: Path) -> list[Path]:  # noqa: ANN001 - a parser.ParserState
+    """The files the parser read (the scene, its includes) and every existing file that a
+    string property names (meshes, textures, environment maps), as the resolver finds it."""
+    resolver = mi.file_resolver()
+    named = [str(f) for f in state.files]
+    for node in state.nodes:
+        props = node.props
+        named += [props[key] for key in props.keys()
+                  if props.type(key) == mi.Properties.Type.String and 0 < len(props[key]) < 4096]
+    files = (Path(str(resolver.resolve(name))) for name in named)
+    return list(dict.fromkeys(f for f in (path, *files) if f.is_file()))
+
+
+def _content_hash(state, path: Path, mi_scene: mi.Scene,  # noqa: ANN001
+                  settings: dict) -> str:
+    """sha256 over the files Mitsuba read (by content), the loaded scene's parameters
+    (``mi.traverse``, in traversal order, objects without an id numbered) and the
+    settings phongkit applied (loader parameters, filter, materials)."""
+    digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode())
+    for read in _files_read(state, path):
+        digest.update(f"file\0{file_sha256(read)}\0".encode())
+    anonymous: dict[str, str] = {}
+    params = mi.traverse(mi_scene)
+    for key in params.keys():
+        # Objects without an id are keyed by their address: number them instead.
+        stable = re.sub(r"object_\d+", lambda m: anonymous.setdefault(
+            m.group(0), f"object#{len(anonymous)}"), key)
+        array = _as_array(params[key])
+        digest.update(f"{stable}\0{array.dtype.str}{array.shape}\0".encode())
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return digest.hexdigest()
 
 
 def clean_mitsuba_error(error: Exception, path: Path | None = None) -> str:
@@ -259,15 +476,3 @@ def clean_mitsuba_error(error: Exception, path: Path | None = None) -> str:
             "while loading string", f"while loading {path.name}")
     text = " ".join(line.strip() for line in text.splitlines() if line.strip())
     return text
-
-
-def _content_hash(path: Path, xml: str, params: dict[str, str]) -> str:
-    """sha256 over the effective XML, its parameters and every file it references."""
-    digest = hashlib.sha256(xml.encode())
-    digest.update(repr(sorted(params.items())).encode())
-    for filename in sorted(set(re.findall(r'name="filename"\s+value="([^"]+)"', xml))):
-        referenced = (path.parent / filename)
-        digest.update(filename.encode())
-        if referenced.is_file():
-            digest.update(hashlib.sha256(referenced.read_bytes()).digest())
-    return digest.hexdigest()

@@ -22,22 +22,12 @@ pixel over ``fail`` fails the test. A **global** metric is one number for the wh
 image, compared with ``fail`` (and ``warn``) as a threshold; ``failpercent`` and
 ``hardfail`` do not apply to it.
 
-===============  =========  ==================================================  =====  ============
-metric           kind       e (per pixel) or v (global); a actual, r reference  fails  default T
-===============  =========  ==================================================  =====  ============
-``abs``          per-pixel  ``e = max_c |a - r|`` (idiff's error)               e > T  1e-6 (idiff)
-``rel``          per-pixel  ``e = max_c |a - r| / (|r| + 0.01)`` (tev)          e > T  1e-6
-``relmse``       per-pixel  ``e = mean_c (a - r)^2 / (r^2 + 0.01)``             e > T  1e-6
-``mean_relmse``  global     ``v`` = mean of ``relmse`` (metrics.relmse)         v > T  1e-4
-``mae``          global     ``v = mean |a - r|``                                v > T  1e-3
-``rmse``         global     ``v = sqrt(mean (a - r)^2)``                        v > T  1e-3
-``psnr``         global     PSNR (dB) of the sRGB-encoded images                v < T  40 dB
-``flip``         global     mean HDR-FLIP, exposures (-3, 4)                    v > T  0.01
-``delta_e``      global     mean CIEDE2000 (scale 1 / P99 of Y(r))              v > T  1.0
-===============  =========  ==================================================  =====  ============
+{metric_table}
 
 (``psnr`` is the one where higher is better: it fails *below* its threshold.) The
-epsilon 0.01 is :data:`phongkit.metrics.RELMSE_EPS`; ``mean_relmse``, ``mae``,
+formulas are :data:`phongkit.metrics.SUMMARY_METRICS` and
+:data:`~phongkit.metrics.PER_PIXEL_FORMULAS` (the epsilon is
+:data:`phongkit.metrics.RELMSE_EPS`); ``mean_relmse``, ``mae``,
 ``rmse``, ``psnr``, ``flip`` and ``delta_e`` are the functions of
 :mod:`phongkit.metrics` (DESIGN.md 3.4). A NaN or infinite pixel in either image is a
 failing pixel with infinite error (a global metric then fails outright).
@@ -151,21 +141,23 @@ __all__ = [
 
 ImageLike = Union[np.ndarray, str, os.PathLike, object]
 
+#: The formulas live in :mod:`phongkit.metrics` (one table for metrics.json, the report,
+#: ``phongkit diff`` and these); here: each metric's default thresholds.
+_FORMULA = {m.name: m.formula for m in metrics.SUMMARY_METRICS}
+
 #: per-pixel metric -> (description, default fail threshold).
 PER_PIXEL_METRICS: dict[str, tuple[str, float]] = {
-    "abs": ("max_c |a - r|", 1e-6),
-    "rel": ("max_c |a - r| / (|r| + 0.01)", 1e-6),
-    "relmse": ("mean_c (a - r)^2 / (r^2 + 0.01)", 1e-6),
+    name: (formula, 1e-6) for name, formula in metrics.PER_PIXEL_FORMULAS.items()
 }
 
 #: global metric -> (description, default fail threshold, True if higher is better).
 GLOBAL_METRICS: dict[str, tuple[str, float, bool]] = {
-    "mean_relmse": ("mean (a - r)^2 / (r^2 + 0.01)", 1e-4, False),
-    "mae": ("mean |a - r|", 1e-3, False),
-    "rmse": ("sqrt(mean (a - r)^2)", 1e-3, False),
-    "psnr": ("PSNR of the sRGB-encoded images, dB", 40.0, True),
-    "flip": ("mean HDR-FLIP", 0.01, False),
-    "delta_e": ("mean CIEDE2000", 1.0, False),
+    "mean_relmse": (_FORMULA["relmse"], 1e-4, False),
+    "mae": (_FORMULA["mae"], 1e-3, False),
+    "rmse": (_FORMULA["rmse"], 1e-3, False),
+    "psnr": (_FORMULA["psnr_db"], 40.0, True),
+    "flip": (_FORMULA["flip"], 0.01, False),
+    "delta_e": (_FORMULA["delta_e2000_mean"], 1.0, False),
 }
 
 #: every metric name :func:`compare_images` accepts.
@@ -261,9 +253,10 @@ def _check_threshold(value: float | None, name: str, *, allow_none: bool = True)
 # ------------------------------------------------------------------ per-pixel errors
 
 
-def _error_map(metric: str, a: np.ndarray, r: np.ndarray, bad: np.ndarray) -> np.ndarray:
-    """Per-pixel HxW error of ``metric`` (the map a global metric is summarised from)."""
-    a0, r0 = np.where(bad[..., None], 0.0, a), np.where(bad[..., None], 0.0, r)
+def _error_map(metric: str, pair: metrics.ImagePair, bad: np.ndarray) -> np.ndarray:
+    """Per-pixel HxW error of ``metric`` (the map a global metric is summarised from);
+    ``pair`` holds the images with their non-finite pixels (``bad``) set to 0."""
+    a0, r0 = pair.x, pair.r
     diff = np.abs(a0 - r0)
     if metric == "abs" or metric in ("mae", "rmse", "psnr"):
         err = diff.max(axis=2)
@@ -272,27 +265,27 @@ def _error_map(metric: str, a: np.ndarray, r: np.ndarray, bad: np.ndarray) -> np
     elif metric in ("relmse", "mean_relmse"):
         err = (np.square(diff) / (np.square(r0) + metrics.RELMSE_EPS)).mean(axis=2)
     elif metric == "flip":
-        err = metrics.flip(a0, r0)[1].astype(np.float64)
+        err = pair.flip[1].astype(np.float64)
     elif metric == "delta_e":
-        err = metrics.delta_e2000(a0, r0)[2].astype(np.float64)
+        err = pair.delta_e2000[2].astype(np.float64)
     else:  # pragma: no cover - guarded by resolve_metric
         raise AssertionError(metric)
     return np.where(bad, np.inf, err)
 
 
-def _global_value(metric: str, a: np.ndarray, r: np.ndarray) -> float:
+def _global_value(metric: str, pair: metrics.ImagePair) -> float:
     if metric == "mean_relmse":
-        return metrics.relmse(a, r)
+        return metrics.relmse(pair.x, pair.r)
     if metric == "mae":
-        return metrics.mae(a, r)
+        return metrics.mae(pair.x, pair.r)
     if metric == "rmse":
-        return metrics.rmse(a, r)
+        return metrics.rmse(pair.x, pair.r)
     if metric == "psnr":
-        return metrics.psnr_db(a, r)
+        return metrics.psnr_db(pair.x, pair.r)
     if metric == "flip":
-        return metrics.flip(a, r)[0]
+        return pair.flip[0]
     if metric == "delta_e":
-        return metrics.delta_e2000(a, r)[0]
+        return pair.delta_e2000[0]
     raise AssertionError(metric)  # pragma: no cover
 
 
@@ -331,6 +324,9 @@ class ImageComparison:
     error_map: np.ndarray = field(default=None, repr=False, compare=False)
     actual: np.ndarray = field(default=None, repr=False, compare=False)
     reference: np.ndarray = field(default=None, repr=False, compare=False)
+    #: the images (non-finite pixels set to 0) with FLIP and CIEDE2000 computed at most
+    #: once: ``pair.summary()`` reuses what the metric already computed.
+    pair: metrics.ImagePair | None = field(default=None, repr=False, compare=False)
 
     @property
     def percent_over_fail(self) -> float:
@@ -413,63 +409,89 @@ def compare_images(
     r, meta_r, _ = load_image(reference, "reference image")
     check_same_shape(a, r, names=(f"actual ({_describe(actual, meta_a)})",
                                   f"reference ({_describe(reference, meta_r)})"))
-    is_global = name in GLOBAL_METRICS
     if fail is None:
-        fail = GLOBAL_METRICS[name][1] if is_global else PER_PIXEL_METRICS[name][1]
-    for value, label in ((fail, "fail"), (failpercent, "failpercent"), (hardfail, "hardfail"),
-                         (warn, "warn"), (warnpercent, "warnpercent"), (hardwarn, "hardwarn")):
-        _check_threshold(value, label, allow_none=label not in ("fail",))
+        fail = GLOBAL_METRICS[name][1] if name in GLOBAL_METRICS else PER_PIXEL_METRICS[name][1]
+    _check_tolerances(name, fail=fail, failpercent=failpercent, hardfail=hardfail, warn=warn,
+                      warnpercent=warnpercent, hardwarn=hardwarn)
+    result = _measure(name, a, r, fail=fail, failpercent=failpercent, hardfail=hardfail,
+                      warn=warn, warnpercent=warnpercent, hardwarn=hardwarn)
+    if result.kind == "global":
+        _judge_global(result)
+    else:
+        _judge_per_pixel(result)
+    return result
+
+
+def _check_tolerances(name: str, **tolerances: float | None) -> None:
+    for label, value in tolerances.items():
+        _check_threshold(value, label, allow_none=label != "fail")
+    failpercent, warnpercent = tolerances["failpercent"], tolerances["warnpercent"]
     if not 0 <= failpercent <= 100 or not 0 <= warnpercent <= 100:
         raise PhongkitError("failpercent and warnpercent are percentages in [0, 100], got "
                             f"{failpercent} and {warnpercent}")
-    if is_global and (failpercent or warnpercent or hardfail is not None
-                      or hardwarn is not None):
+    if name in GLOBAL_METRICS and (failpercent or warnpercent
+                                   or tolerances["hardfail"] is not None
+                                   or tolerances["hardwarn"] is not None):
         raise PhongkitError(f"{name} is a global metric (one number per image): failpercent, "
                             "warnpercent, hardfail and hardwarn apply to the per-pixel metrics "
                             f"{', '.join(PER_PIXEL_METRICS)}")
 
+
+def _measure(name: str, a: np.ndarray, r: np.ndarray, *, fail: float, failpercent: float,
+             hardfail: float | None, warn: float | None, warnpercent: float,
+             hardwarn: float | None) -> ImageComparison:
+    """The error map, its worst pixel and the counts over the thresholds (no verdict)."""
     bad = ~(np.isfinite(a).all(axis=2) & np.isfinite(r).all(axis=2))
-    err = _error_map(name, a, r, bad)
-    n_pixels = int(err.size)
+    pair = metrics.ImagePair(np.where(bad[..., None], 0.0, a), np.where(bad[..., None], 0.0, r))
+    err = _error_map(name, pair, bad)
     y, x = np.unravel_index(int(np.argmax(err)), err.shape)
-    n_over_fail = int((err > fail).sum())
-    n_over_warn = int((err > warn).sum()) if warn is not None else 0
+    is_global = name in GLOBAL_METRICS
     result = ImageComparison(
         metric=name, kind="global" if is_global else "per-pixel", value=float(err.max()),
         fail=float(fail), failpercent=float(failpercent), hardfail=hardfail, warn=warn,
-        warnpercent=float(warnpercent), hardwarn=hardwarn, n_pixels=n_pixels,
-        n_over_fail=n_over_fail, n_over_warn=n_over_warn, n_nonfinite=int(bad.sum()),
-        worst_xy=(int(x), int(y)), worst_error=float(err[y, x]),
+        warnpercent=float(warnpercent), hardwarn=hardwarn, n_pixels=int(err.size),
+        n_over_fail=int((err > fail).sum()),
+        n_over_warn=int((err > warn).sum()) if warn is not None else 0,
+        n_nonfinite=int(bad.sum()), worst_xy=(int(x), int(y)), worst_error=float(err[y, x]),
         worst_actual=tuple(float(v) for v in a[y, x]),
         worst_reference=tuple(float(v) for v in r[y, x]),
-        error_map=err.astype(np.float32), actual=a, reference=r,
+        error_map=err.astype(np.float32), actual=a, reference=r, pair=pair,
     )
-
     if is_global:
-        higher = GLOBAL_METRICS[name][2]
-        value = math.nan if bad.any() else _global_value(name, a, r)
-        result.value = value
-        unit = " dB" if higher else ""
-        if math.isnan(value):
-            result.verdict = "failure"
-            result.reasons.append(f"{name} is undefined: the images have non-finite pixels")
-            return result
-        crossed = (lambda t: value < t) if higher else (lambda t: value > t)
-        sign = "<" if higher else ">"
-        if crossed(fail):
-            result.verdict = "failure"
-            result.reasons.append(f"{name} = {value:.4g}{unit} {sign} fail {fail:.4g}{unit} "
-                                  f"({_over(value, fail, higher)})")
-        elif warn is not None and crossed(warn):
-            result.verdict = "warning"
-            result.reasons.append(f"{name} = {value:.4g}{unit} {sign} warn {warn:.4g}{unit} "
-                                  f"({_over(value, warn, higher)})")
-        else:
-            result.reasons.append(f"{name} = {value:.4g}{unit} (fails if {sign} {fail:.4g}{unit})")
-        return result
+        result.value = math.nan if bad.any() else _global_value(name, pair)
+    return result
 
+
+def _judge_global(result: ImageComparison) -> None:
+    """A global metric's verdict: its one value against fail and warn."""
+    name, value, fail, warn = result.metric, result.value, result.fail, result.warn
+    higher = GLOBAL_METRICS[name][2]
+    unit = " dB" if higher else ""
+    if math.isnan(value):
+        result.verdict = "failure"
+        result.reasons.append(f"{name} is undefined: the images have non-finite pixels")
+        return
+    crossed = (lambda t: value < t) if higher else (lambda t: value > t)
+    sign = "<" if higher else ">"
+    if crossed(fail):
+        result.verdict = "failure"
+        result.reasons.append(f"{name} = {value:.4g}{unit} {sign} fail {fail:.4g}{unit} "
+                              f"({_over(value, fail, higher)})")
+    elif warn is not None and crossed(warn):
+        result.verdict = "warning"
+        result.reasons.append(f"{name} = {value:.4g}{unit} {sign} warn {warn:.4g}{unit} "
+                              f"({_over(value, warn, higher)})")
+    else:
+        result.reasons.append(f"{name} = {value:.4g}{unit} (fails if {sign} {fail:.4g}{unit})")
+
+
+def _judge_per_pixel(result: ImageComparison) -> None:
+    """A per-pixel metric's verdict, by idiff's rules (module docstring)."""
+    name, maxerr, n_pixels = result.metric, result.value, result.n_pixels
+    fail, failpercent, hardfail = result.fail, result.failpercent, result.hardfail
+    warn, warnpercent, hardwarn = result.warn, result.warnpercent, result.hardwarn
+    n_over_fail, n_over_warn = result.n_over_fail, result.n_over_warn
     pct = result.percent_over_fail
-    maxerr = result.value
     if n_over_fail and pct > failpercent:
         result.verdict = "failure"
         result.reasons.append(
@@ -494,7 +516,6 @@ def compare_images(
         result.reasons.append(f"{n_over_fail} of {n_pixels} pixels ({pct:.3g} %) over fail "
                               f"{fail:.4g} (failpercent {failpercent:.3g} %); largest error "
                               f"{maxerr:.4g}")
-    return result
 
 
 def _output_folder(output_dir: str | os.PathLike | None) -> Path:
@@ -740,3 +761,22 @@ def assert_unbiased(
         })
         raise ImagesDifferError(result.message(), result, result.files)
     return result
+
+
+def _metric_table() -> str:
+    """The module docstring's table of metrics, from the tables above."""
+    rows = [(f"``{name}``", "per-pixel", f"``e = {formula}``", "e > T", f"{default:g}")
+            for name, (formula, default) in PER_PIXEL_METRICS.items()]
+    rows += [(f"``{name}``", "global", f"v = {formula}", "v < T" if higher else "v > T",
+              f"{default:g}{' dB' if higher else ''}")
+             for name, (formula, default, higher) in GLOBAL_METRICS.items()]
+    head = ("metric", "kind", "e (per pixel) or v (global); x actual, r reference", "fails",
+            "default T")
+    widths = [max(len(row[i]) for row in (head, *rows)) for i in range(len(head))]
+    rule = "  ".join("=" * w for w in widths)
+    lines = [rule, "  ".join(h.ljust(w) for h, w in zip(head, widths)).rstrip(), rule]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in rows]
+    return "\n".join([*lines, rule])
+
+
+__doc__ = __doc__.replace("{metric_table}", _metric_table())

@@ -185,11 +185,13 @@ def test_numbers_on_the_page_are_those_in_metrics_json(single):
       | {f"timings_s.{k}" for k in metrics["timings_s"]} \
       | {f"versions.{k}" for k in metrics["versions"]}
     assert expected <= keys, expected - keys
-    # the formulas and their epsilon are stated beside the numbers
+    # the formulas and their epsilon are stated beside the numbers, from the one table
+    from phongkit.metrics import FORMULAS, RELMSE_EPS
+
     html = single["page"].read_text()
     for name in ("relmse", "mae", "rmse", "psnr_db", "flip", "delta_e2000", "global_mrse"):
-        assert str(escape(metrics["formulas"][name])) in html, name
-    assert "eps = 1e-2" in html
+        assert str(escape(FORMULAS[name])) in html, name
+    assert f"eps = {RELMSE_EPS:g}" in html
 
 
 def test_the_story_comes_first_and_sections_are_in_order(single):

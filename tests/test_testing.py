@@ -401,7 +401,7 @@ def test_diff_verdicts_and_exit_codes(diff_files, capsys, test, options, code, v
 def test_diff_hot_pixel_report(diff_files, capsys):
     _, out, _ = _diff([diff_files["reference"], diff_files["hot_pixel"], "--hardfail", "1"],
                       capsys)
-    assert "max |a-r|  5 at (x=20, y=10)" in out
+    assert re.search(r"max \|a-r\| +5 at \(x=20, y=10\)", out), out
     assert "worst pixel (x=20, y=10)" in out and "> hardfail 1" in out
 
 
@@ -429,7 +429,8 @@ def test_diff_writes_difference_images(diff_files, capsys, tmp_path):
 def test_diff_bad_metric_is_a_usage_error(diff_files, capsys):
     status, _, err = _diff([diff_files["reference"], diff_files["same"], "--metric", "ssim"],
                            capsys)
-    assert status == 2 and err.startswith("phongkit: error: unknown metric 'ssim'")
+    # idiff's code for usage errors: 2 would read as FAILURE
+    assert status == 4 and err.startswith("phongkit: error: unknown metric 'ssim'")
 
 
 # --------------------------------------------------------- the plugin, from outside

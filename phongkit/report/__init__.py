@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 import os
 import shlex
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -29,6 +29,7 @@ import numpy as np
 from markupsafe import Markup, escape
 
 from .. import __version__
+from .. import metrics as mx
 from ..errors import PhongkitError
 from ..files import atomic_write, check_output_tree, staged_folder
 from . import images as im
@@ -36,7 +37,8 @@ from . import images as im
 if TYPE_CHECKING:  # the report only reads finished comparisons
     from ..compare import Comparison
 
-__all__ = ["write_report", "write_scene_page", "write_index", "regenerate_command"]
+__all__ = ["ReportWriter", "comparison_command", "regenerate_command", "write_index",
+           "write_report", "write_scene_page"]
 
 Progress = Callable[[str, int, int], None]
 TEMPLATES = Path(__file__).resolve().parent / "templates"
@@ -58,6 +60,19 @@ TERM_ROWS = (
 MODEL_ROW = ("model", "model M", "M = local_shadowed \u2212 direct",
              "the classic form's own difference from the physical BRDF",
              "decomposition.model_fraction")
+
+#: The Phong terms of the local render (its AOVs) and what each computes.
+PHONG_FORMULAS = {
+    "ambient": "ka \u00b7 Ia",
+    "diffuse": "kd/\u03c0 \u00b7 max(0, n\u00b7l) \u00b7 E",
+    "specular": "ks (\u03b1+2)/(2\u03c0) max(0, r\u00b7v)^\u03b1 max(0, n\u00b7l) E",
+    "emission": "Le",
+}
+PHONG_FORMULAS_CLASSIC = {
+    **PHONG_FORMULAS,
+    "diffuse": "a(d)/\u03c0 \u00b7 kd max(0, n\u00b7l) Id",
+    "specular": "a(d)/\u03c0 \u00b7 ks max(0, r\u00b7v)^\u03b1 Is",
+}
 
 FILE_NOTES = {
     "local": "local Phong render (AOVs ambient, diffuse, specular, emission, ka; variance)",
@@ -88,32 +103,67 @@ def write_report(comparisons: Sequence[Comparison], out_dir: str | os.PathLike, 
     comparisons = list(comparisons)
     if not comparisons and not failures:
         raise PhongkitError("write_report needs at least one comparison")
-    out = Path(out_dir)
-    _check_writable(out)
-    command = command or regenerate_command(comparisons, out)
-    names = _unique_names(comparisons)
-    with_index = len(comparisons) + len(failures) > 1
-    pages = []
-    for i, (comparison, name) in enumerate(zip(comparisons, names)):
+    writer = ReportWriter(out_dir, n_scenes=len(comparisons) + len(failures),
+                          command=command or comparison_command(comparisons, out_dir))
+    for scene, error in failures.items():
+        writer.failed(scene, error)
+    for i, comparison in enumerate(comparisons):
         if progress:
-            progress(f"report {name}", i, len(comparisons))
-        pages.append(write_scene_page(comparison, out / name, command=command,
-                                      index_href="../index.html" if with_index else None))
+            progress(f"report {comparison.scene.name}", i, len(comparisons))
+        writer.add(comparison)
     if progress:
         progress("report", len(comparisons), len(comparisons))
-    if with_index:
-        return write_index(comparisons, out, pages=pages, failures=failures, command=command)
-    return pages[0]
+    return writer.page
+
+
+class ReportWriter:
+    """A report written scene by scene: each page as soon as its comparison is done and,
+    for several scenes, the index rewritten after each, listing the pages that exist and
+    the scenes that failed. An error on one scene loses nothing written before it."""
+
+    def __init__(self, out_dir: str | os.PathLike, *, n_scenes: int, command: str) -> None:
+        self.out = Path(out_dir)
+        check_output_tree(self.out)
+        self.with_index = n_scenes > 1
+        self.command = command
+        self.comparisons: list[Comparison] = []
+        self.pages: list[Path] = []
+        self.failures: dict[str, str] = {}
+
+    @property
+    def page(self) -> Path:
+        """The page to open: the index when there is one, else the scene's page."""
+        return self.out / "index.html" if self.with_index else self.pages[0]
+
+    def add(self, comparison: Comparison) -> Path:
+        """Write ``comparison``'s page (and the index); returns the page."""
+        name = _unique_names(_scene_names([*self.comparisons, comparison]))[-1]
+        page = write_scene_page(comparison, self.out / name, command=self.command,
+                                index_href="../index.html" if self.with_index else None)
+        self.comparisons.append(comparison)
+        self.pages.append(page)
+        self._index()
+        return page
+
+    def failed(self, scene: str, error: str) -> None:
+        """Record a scene that could not be compared; the index lists it."""
+        self.failures[scene] = error
+        self._index()
+
+    def _index(self) -> None:
+        if self.with_index:
+            write_index(self.comparisons, self.out, pages=self.pages, failures=self.failures,
+                        command=self.command)
 
 
 def write_scene_page(comparison: Comparison, directory: str | os.PathLike, *,
                      command: str | None = None, index_href: str | None = None) -> Path:
     """Save ``comparison`` into ``directory`` and write its page there; returns the page."""
     out = Path(directory)
-    _check_writable(out)
+    check_output_tree(out)
     comparison.save(out)
     m = comparison.metrics
-    command = command or regenerate_command([comparison], out.parent)
+    command = command or comparison_command([comparison], out.parent)
     with _staging(out) as staging:
         context = _scene_context(comparison, staging)
         context.update(command=command, cwd=os.getcwd(), index_href=index_href)
@@ -127,9 +177,9 @@ def write_index(comparisons: Sequence[Comparison], out_dir: str | os.PathLike, *
     """The index page linking every scene's page, with the energy-fraction bars and
     the failed scenes and their errors."""
     out = Path(out_dir)
-    _check_writable(out)
+    check_output_tree(out)
     comparisons = list(comparisons)
-    names = _unique_names(comparisons)
+    names = _unique_names(_scene_names(comparisons))
     pages = list(pages) if pages is not None else [out / n / "index.html" for n in names]
     rows = []
     for comparison, name, page in zip(comparisons, names, pages):
@@ -146,146 +196,177 @@ def write_index(comparisons: Sequence[Comparison], out_dir: str | os.PathLike, *
             _write_text(staging / plot, im.fractions_svg(
                 names, [c.metrics["decomposition"] for c in comparisons]))
         context = {"rows": rows, "failures": failures or {}, "plot": plot,
-                   "command": command or regenerate_command(comparisons, out),
+                   "command": command or comparison_command(comparisons, out),
                    "cwd": os.getcwd(), "version": __version__,
                    "n_total": len(rows) + len(failures or {})}
         _write_text(staging / "index.html", _render("index.html", context, None))
     return out / "index.html"
 
 
-def regenerate_command(comparisons: Sequence[Comparison], out_dir: str | os.PathLike) -> str:
-    """A ``phongkit report`` command line that renders these comparisons again."""
-    args = ["phongkit", "report"]
-    args += [str(c.metrics.get("scene_path") or c.scene.path) for c in comparisons]
-    args += ["-o", str(out_dir)]
+# ======================================================================
+#  The command that regenerates a report
+# ======================================================================
+
+def regenerate_command(scenes: Sequence[str], out_dir: str | os.PathLike,
+                       options: Mapping[str, object]) -> str:
+    """THE builder of the ``phongkit report`` command line shown on every page.
+
+    ``options`` maps option names as the CLI spells them without the dashes
+    (``global_spp`` for ``--global-spp``) to values; ``None`` and ``False`` are left
+    out, ``True`` is a bare flag.
+    """
+    args = ["phongkit", "report", *(str(s) for s in scenes), "-o", str(out_dir)]
+    for name, value in options.items():
+        if value is None or value is False:
+            continue
+        flag = "--" + name.replace("_", "-")
+        args += [flag] if value is True else [flag, str(value)]
+    return shlex.join(args)
+
+
+def comparison_command(comparisons: Sequence[Comparison], out_dir: str | os.PathLike) -> str:
+    """The command line that renders these comparisons again, from their settings."""
+    scenes = [c.metrics.get("scene_path") or c.scene.path for c in comparisons]
+    options: dict[str, object] = {}
     if comparisons:
         m = comparisons[0].metrics
         w, h = m["resolution"]
-        args += ["--res", f"{w}x{h}", "--spp", str(m["spp"]["local"])]
         target = (m.get("noise") or {}).get("target")
-        args += ["--noise", str(target)] if target else ["--global-spp", str(m["spp"]["global"])]
-        args += ["--seed", str(m["seed"]), "--variant", str(m["variant"])]
-        if getattr(comparisons[0].scene, "materials", "original") != "original":
-            args += ["--materials", comparisons[0].scene.materials]
-    return shlex.join(args)
+        options = {"res": f"{w}x{h}", "spp": m["spp"]["local"],
+                   "noise": target, "global_spp": None if target else m["spp"]["global"],
+                   "seed": m["seed"], "variant": m["variant"]}
+        materials = getattr(comparisons[0].scene, "materials", "original")
+        options["materials"] = materials if materials != "original" else None
+    return regenerate_command(scenes, out_dir, options)
 
 
 # ======================================================================
 #  The scene page
 # ======================================================================
 
+class _Pictures:
+    """Writes a scene page's PNGs into the staging folder; returns their page-relative src."""
+
+    def __init__(self, staging: Path, exposure: im.Exposure) -> None:
+        self.folder = staging / "images"
+        self.exposure = exposure
+
+    def radiance(self, name: str, rgb: np.ndarray) -> str:
+        im.write_png(self.folder / f"{name}.png", im.srgb8(rgb, self.exposure))
+        return f"images/{name}.png"
+
+    def false_colour(self, name: str, values: np.ndarray, scale: im.ColourScale) -> str:
+        im.write_png(self.folder / f"{name}.png", scale.to_rgba8(values))
+        return f"images/{name}.png"
+
+
 def _scene_context(comparison: Comparison, staging: Path) -> dict:
     """Write the scene's pictures into ``staging`` and return the template's context."""
-    from .. import metrics as mx
-
     m = comparison.metrics
     local, global_ = comparison.images["local"], comparison.images["global"]
     exposure = im.exposure_for(global_.rgb)
     h, w = global_.rgb.shape[:2]
-    pictures = staging / "images"
+    pictures = _Pictures(staging, exposure)
+    # FLIP and CIEDE2000 once: the comparison's own evaluation when it kept it.
+    pair = getattr(comparison, "pair", None) or mx.ImagePair(local.rgb, global_.rgb)
+    de_mean, de_p95, de_map = pair.delta_e2000
+    signed_y = im.luminance(comparison.terms.error)
+    im_src = {t: pictures.radiance(t, comparison.images[t].rgb) for t in comparison.images}
+    terms, term_scale = _term_pictures(comparison, pictures)
+    _write_text(staging / "images" / "histogram.svg", im.error_histogram_svg(
+        signed_y, de_map, de_mean=de_mean, de_p95=de_p95))
+    return {
+        "m": _metric_function(m), "metrics": m, "name": comparison.scene.name,
+        "description": _scene_description(comparison), "validation": _validation(m),
+        "exposure": exposure, "width": w, "height": h, "src": im_src,
+        "differences": _difference_pictures(comparison, pair, pictures),
+        "terms": terms, "term_scale": term_scale,
+        "phong": _phong_pictures(local, m.get("form"), pictures),
+        "histogram": "images/histogram.svg", "files": _file_list(m),
+        "materials": getattr(comparison.scene, "materials", "original"),
+        "metric_rows": _metric_rows(), "formulas": mx.FORMULAS,
+        "per_light_note": _per_light_note(m), "version": __version__,
+    }
 
-    def radiance(name: str, rgb: np.ndarray) -> str:
-        im.write_png(pictures / f"{name}.png", im.srgb8(rgb, exposure))
-        return f"images/{name}.png"
 
-    def false_colour(name: str, values: np.ndarray, scale: im.ColourScale) -> str:
-        im.write_png(pictures / f"{name}.png", scale.to_rgba8(values))
-        return f"images/{name}.png"
-
-    # ---------------- local | global | difference ----------------
-    src = {t: radiance(t, comparison.images[t].rgb) for t in comparison.images}
+def _difference_pictures(comparison: Comparison, pair: mx.ImagePair,
+                         pictures: _Pictures) -> list[dict]:
+    """local | global difference maps: |E|, signed Y(E), HDR-FLIP, CIEDE2000."""
     error = comparison.terms.error
     abs_map = np.abs(error).mean(axis=2)
     signed_y = im.luminance(error)
-    _, flip_map = mx.flip(local.rgb, global_.rgb)
-    de_mean, de_p95, de_map = mx.delta_e2000(local.rgb, global_.rgb)
-    differences = []
-    for key, label, values, scale in (
+    limit = im.signed_limit([signed_y])
+    de_map = pair.delta_e2000[2]
+    maps = (
         ("abs", "|local \u2212 global|", abs_map, im.ColourScale(
             im.MAGNITUDE_CMAP, 0.0, im.magnitude_limit(abs_map),
             f"mean over R, G, B of |local \u2212 global|, linear radiance; 0 to the "
             f"{im.SIGNED_PERCENTILE:g}th percentile")),
         ("signed", "Y(local \u2212 global)", signed_y, im.ColourScale(
-            im.DIVERGING_CMAP, -im.signed_limit([signed_y]), im.signed_limit([signed_y]),
+            im.DIVERGING_CMAP, -limit, limit,
             f"luminance of local \u2212 global; symmetric \u00b1 the "
             f"{im.SIGNED_PERCENTILE:g}th percentile of |Y|; red: local too bright")),
-        ("flip", "HDR-FLIP", flip_map, im.ColourScale(
+        ("flip", "HDR-FLIP", pair.flip[1], im.ColourScale(
             im.MAGNITUDE_CMAP, 0.0, 1.0, "HDR-FLIP per pixel, 0 (no visible difference) to 1")),
         ("de2000", "CIEDE2000", de_map, im.ColourScale(
             im.MAGNITUDE_CMAP, 0.0, im.magnitude_limit(de_map),
             f"CIEDE2000 per pixel; 0 to the {im.SIGNED_PERCENTILE:g}th percentile")),
-    ):
-        differences.append({"key": key, "label": label, "scale": scale,
-                            "src": false_colour(f"diff_{key}", values, scale)})
+    )
+    return [{"key": key, "label": label, "scale": scale,
+             "src": pictures.false_colour(f"diff_{key}", values, scale)}
+            for key, label, values, scale in maps]
 
-    # ---------------- the decomposition row: one signed scale for all terms ----------------
+
+def _term_pictures(comparison: Comparison,
+                   pictures: _Pictures) -> tuple[list[dict], im.ColourScale]:
+    """The decomposition row, on one signed scale for all its terms."""
+    m = comparison.metrics
     rows = list(TERM_ROWS) + ([MODEL_ROW] if m.get("form", "physical") != "physical" else [])
     term_maps = {key: im.luminance(getattr(comparison.terms, key)) for key, *_ in rows}
     limit = im.signed_limit(list(term_maps.values()))
-    term_scale = im.ColourScale(
+    scale = im.ColourScale(
         im.DIVERGING_CMAP, -limit, limit,
         f"luminance Y of each term, linear radiance; one symmetric scale \u00b1{limit:.3g} "
         f"for the row: the {im.SIGNED_PERCENTILE:g}th percentile of |Y| over all its terms; "
         "red positive, blue negative, white zero")
     terms = [{"key": key, "title": title, "formula": formula, "note": note, "metric": metric,
-              "src": false_colour(f"term_{key}", term_maps[key], term_scale)}
+              "src": pictures.false_colour(f"term_{key}", term_maps[key], scale)}
              for key, title, formula, note, metric in rows]
+    return terms, scale
 
-    # ---------------- the Phong terms of the local render ----------------
+
+def _phong_pictures(local: object, form: str | None, pictures: _Pictures) -> list[dict]:
+    """The Phong terms of the local render (its AOVs), with their share of it."""
+    formulas = PHONG_FORMULAS_CLASSIC if form == "classic" else PHONG_FORMULAS
+    total = max(im.luminance(local.rgb).sum(), 1e-30)
     phong = []
-    for aov, title, formula in (
-        ("ambient", "ambient", "ka \u00b7 Ia"),
-        ("diffuse", "diffuse", "kd/\u03c0 \u00b7 max(0, n\u00b7l) \u00b7 E"),
-        ("specular", "specular", "ks (\u03b1+2)/(2\u03c0) max(0, r\u00b7v)^\u03b1 "
-                                 "max(0, n\u00b7l) E"),
-        ("emission", "emission", "Le"),
-    ):
+    for aov, formula in formulas.items():
         values = local.aovs.get(aov)
         if values is None or (aov == "emission" and not np.any(values)):
             continue
-        share = float(im.luminance(values).sum() / max(im.luminance(local.rgb).sum(), 1e-30))
-        phong.append({"key": aov, "title": title, "formula": formula, "share": share,
-                      "src": radiance(f"phong_{aov}", values)})
-    if m.get("form") == "classic":
-        phong[1]["formula"] = "a(d)/\u03c0 \u00b7 kd max(0, n\u00b7l) Id"
-        phong[2]["formula"] = "a(d)/\u03c0 \u00b7 ks max(0, r\u00b7v)^\u03b1 Is"
+        phong.append({"key": aov, "title": aov, "formula": formula,
+                      "share": float(im.luminance(values).sum() / total),
+                      "src": pictures.radiance(f"phong_{aov}", values)})
+    return phong
 
-    # ---------------- plots ----------------
-    _write_text(staging / "images" / "histogram.svg", im.error_histogram_svg(
-        signed_y, de_map, de_mean=de_mean, de_p95=de_p95))
 
+def _file_list(m: dict) -> list[dict]:
     files = [{"href": href, "key": key, "note": FILE_NOTES.get(key, "")}
              for key, href in m.get("files", {}).items()]
     files.append({"href": "metrics.json", "key": "metrics.json",
                   "note": "every number on this page, with formulas and settings"})
-    return {
-        "m": _metric_function(m), "metrics": m, "name": comparison.scene.name,
-        "description": _scene_description(comparison), "validation": _validation(m),
-        "exposure": exposure, "width": w, "height": h, "src": src,
-        "differences": differences, "terms": terms, "term_scale": term_scale,
-        "phong": phong, "histogram": "images/histogram.svg", "files": files,
-        "materials": getattr(comparison.scene, "materials", "original"),
-        "metric_rows": _metric_rows(m), "version": __version__,
-    }
+    return files
 
 
-def _metric_rows(m: dict) -> list[dict]:
-    f = m.get("formulas", {})
-    return [
-        {"label": "relMSE", "key": "local_vs_global.relmse", "fmt": "sig4",
-         "formula": f.get("relmse", "")},
-        {"label": "MAE", "key": "local_vs_global.mae", "fmt": "sig4", "formula": f.get("mae", "")},
-        {"label": "RMSE", "key": "local_vs_global.rmse", "fmt": "sig4",
-         "formula": f.get("rmse", "")},
-        {"label": "PSNR (dB)", "key": "local_vs_global.psnr_db", "fmt": "db",
-         "formula": f.get("psnr_db", "")},
-        {"label": "HDR-FLIP mean", "key": "local_vs_global.flip", "fmt": "sig4",
-         "formula": f.get("flip", "")},
-        {"label": "CIEDE2000 mean", "key": "local_vs_global.delta_e2000_mean", "fmt": "sig4",
-         "formula": f.get("delta_e2000", "")},
-        {"label": "CIEDE2000 95th pct", "key": "local_vs_global.delta_e2000_p95", "fmt": "sig4",
-         "formula": "95th percentile of the same per-pixel CIEDE2000"},
-    ]
+def _metric_rows() -> list[dict]:
+    return [{"label": metric.label, "key": f"local_vs_global.{metric.name}",
+             "fmt": metric.fmt, "formula": metric.formula} for metric in mx.SUMMARY_METRICS]
+
+
+def _per_light_note(m: dict) -> str | None:
+    """Why the page has no per-light split: the comparison's note, else the same rule."""
+    return (m.get("decomposition") or {}).get("per_light_note") or \
+        mx.per_light_note(int(m.get("lights", 0)))
 
 
 def _validation(m: dict) -> dict:
@@ -374,21 +455,21 @@ def _write_text(path: Path, text: str) -> None:
     atomic_write(path, text)
 
 
-def _check_writable(out: Path) -> None:
-    check_output_tree(out)
-
-
 def _staging(out: Path):  # noqa: ANN202 - a context manager yielding the staging folder
     """Write into a staging folder inside ``out``, moved into place (index.html last)."""
     return staged_folder(out, label="report")
 
 
-def _unique_names(comparisons: Sequence[Comparison]) -> list[str]:
+def _unique_names(bases: Sequence[str]) -> list[str]:
+    """Page folder names: each base, or ``base-2``, ``base-3``... when it repeats."""
     names: list[str] = []
-    for comparison in comparisons:
-        base = comparison.scene.name or "scene"
+    for base in bases:
         name, k = base, 2
         while name in names:
             name, k = f"{base}-{k}", k + 1
         names.append(name)
     return names
+
+
+def _scene_names(comparisons: Sequence[Comparison]) -> list[str]:
+    return [c.scene.name or "scene" for c in comparisons]
