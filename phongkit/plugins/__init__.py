@@ -1,4 +1,5 @@
-"""phongkit's Mitsuba plugins: the ``phong`` BSDF and the ``local_phong`` integrator.
+"""phongkit's Mitsuba plugins: the ``phong`` BSDF, the ``local_phong`` and ``light_paths``
+integrators.
 
 They know nothing of the comparison built on them. Their classes derive from
 the *active* variant's ``mi.BSDF`` / ``mi.SamplingIntegrator``, so the modules
@@ -48,7 +49,36 @@ def rgb_values(value: object) -> list[float]:
     return [float(v) for v in (array if array.size == 3 else np.repeat(array[:1], 3))]
 
 
-_MODULES = ("phong_bsdf", "local_phong")  # in dependency order
+def light_keys(emitters: list) -> list[str]:
+    """The channel key of each emitter: its id, else its index in ``scene.emitters()``.
+
+    Dots would split a channel name into layers, so they become underscores; a key that
+    is taken already gets its index appended.
+    """
+    keys: list[str] = []
+    for index, emitter in enumerate(emitters):
+        key = (emitter.id() or str(index)).replace(".", "_")
+        keys.append(key if key not in keys else f"{key}_{index}")
+    return keys
+
+
+def padded_aov_names(rgb_names: list[str], film_channels: int) -> list[str]:
+    """``name.R``, ``name.G``, ``name.B`` for each name, then zero ``pad.N`` channels up to
+    a power-of-two total with the film's own ``film_channels`` (R, G, B, [A,] weight).
+
+    Mitsuba's film accumulates the samples of a pixel in order only when its channel
+    count is a power of two (measured, Mitsuba 3.9.1): otherwise the image channels can
+    round differently from a render without AOVs.
+    """
+    names = [f"{name}.{c}" for name in rgb_names for c in "RGB"]
+    if not names:
+        return names
+    total = film_channels + len(names)
+    padding = (1 << (total - 1).bit_length()) - total
+    return names + [f"pad.{i}" for i in range(padding)]
+
+
+_MODULES = ("phong_bsdf", "local_phong", "light_paths")  # in dependency order
 
 
 def register_all() -> None:

@@ -1,0 +1,444 @@
+"""The ``light_paths`` integrator: Mitsuba's path tracer, split by light path in one pass."""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+
+from . import light_keys, padded_aov_names
+
+#: The channel groups, in the order their AOVs are written (DESIGN.md 3.5).
+GROUPS = ("emission", "lobes", "bounces", "lights", "whitted", "moments")
+LOBES = ("diffuse", "glossy", "transmission")
+#: ``max_depth = -1`` is "no limit": path.cpp stores it as the largest uint32.
+UNLIMITED = 2**32 - 1
+
+
+class LightPathsIntegrator(mi.SamplingIntegrator):
+    r"""
+    .. _integrator-light_paths:
+
+    Light paths (:monosp:`light_paths`)
+    -----------------------------------
+
+    .. pluginparameters::
+
+     * - max_depth
+       - |int|
+       - Longest path, as in ``path``: 1 shows emitters only, 2 direct light, -1 no
+         limit. (Default: -1)
+     * - rr_depth
+       - |int|
+       - Depth from which Russian roulette may end a path, as in ``path``. (Default: 5)
+     * - hide_emitters
+       - |bool|
+       - Hide directly visible emitters, as in ``path``. (Default: |false|)
+     * - bounces
+       - |int|
+       - Number of bounce channels: ``bounce.1`` ... ``bounce.N-1`` hold the paths with
+         exactly that many scattering vertices, ``bounce.N`` all longer ones. (Default: 4)
+     * - light_groups
+       - |int|
+       - Emitters with a channel pair of their own; the rest share ``light.other``.
+         (Default: 8)
+     * - channels
+       - |string|
+       - Comma-separated channel groups to write: ``emission``, ``lobes``,
+         ``bounces``, ``lights``, ``whitted``, ``moments``; ``all`` or ``none``.
+         (Default: ``all``)
+
+    The image is Mitsuba's ``path`` (3.9.1, ``src/integrators/path.cpp``) operation for
+    operation: the same sampler calls in the same order, the same fused multiply-adds
+    and MIS weights, so it is **bitwise identical** to ``path`` at the same seed and spp
+    (box filter). Beside it, in the same pass, AOVs split that radiance by light path.
+    A path E X1 ... Xk L has k scattering vertices; each contribution (an emitter hit
+    after k vertices, or an emitter sample at the k-th vertex) is added to:
+
+    ===============================  ========================================================
+    channel                          paths
+    ===============================  ========================================================
+    ``emission``                     k = 0: emitters seen directly
+    ``direct.{diffuse,glossy,        k = 1, split by the lobes of the first vertex's BSDF
+    transmission}``                  (Cycles' convention: the ratio of each lobe's f_r to
+                                     the whole at the direction taken; a delta sample goes
+                                     to glossy, a transmitted or null one to transmission)
+    ``indirect.{...}``               k >= 2, split the same way at the first vertex
+    ``bounce.1`` ... ``bounce.N``    by k; the last holds every k >= N
+    ``light.KEY.direct/indirect``    k = 1 / k >= 2 by the emitter that ends the path (KEY:
+                                     the emitter's id, else its index; ``light.other.*``
+                                     past ``light_groups``)
+    ``whitted``                      k >= 1 paths whose vertices before the last are all
+                                     delta (mirror, glass): what Whitted ray tracing renders
+    ``m2.image``, ``m2.direct``,     per-sample second moments of the image, of emission +
+    ``m2.indirect``                  k = 1 and of k >= 2: with a box filter the variance of
+                                     a pixel mean is (m2 - mean^2) / (spp - 1)
+    ===============================  ========================================================
+
+    Each of the lobes, bounces and lights groups sums to the image minus ``emission``
+    (to float rounding). The AOV list is padded with zero channels so that the film's
+    channel count is a power of two: only then does Mitsuba's film accumulate the samples
+    of a pixel in order, which bitwise agreement with ``path`` needs.
+
+    .. tabs::
+
+        .. code-tab:: xml
+
+            <integrator type="light_paths">
+                <integer name="bounces" value="3"/>
+                <string name="channels" value="bounces, lights"/>
+            </integrator>
+    """
+
+    def __init__(self, props: mi.Properties) -> None:
+        super().__init__(props)
+        max_depth = int(props.get("max_depth", -1))
+        self.rr_depth = int(props.get("rr_depth", 5))
+        self.bounces = int(props.get("bounces", 4))
+        self.light_groups = int(props.get("light_groups", 8))
+        self.groups = _parse_channels(str(props.get("channels", "all")))
+        if max_depth < -1:
+            _reject(f"max_depth must be -1 (no limit) or >= 0, got {max_depth}")
+        if self.rr_depth <= 0:
+            _reject(f"rr_depth must be >= 1, got {self.rr_depth}")
+        if self.bounces < 1:
+            _reject(f"bounces must be >= 1, got {self.bounces}")
+        if self.light_groups < 0:
+            _reject(f"light_groups must be >= 0, got {self.light_groups}")
+        self.max_depth = UNLIMITED if max_depth == -1 else max_depth
+        # Bound to a scene by render(): the emitters with a channel pair of their own.
+        self.lights: list[mi.Emitter] = []
+        self.keys: list[str] = []
+        self.has_other = False
+        self.film_channels = 4  # R, G, B and the film's weight
+
+    # ------------------------------------------------------------------
+    #  Channels
+    # ------------------------------------------------------------------
+
+    def render(self, scene: mi.Scene, sensor: mi.Sensor | int = 0, seed: int = 0,
+               spp: int = 0, develop: bool = True, evaluate: bool = True) -> mi.TensorXf:
+        """Bind the scene's emitters (the light channels), then render as usual."""
+        self.bind(scene, sensor if isinstance(sensor, mi.Sensor) else scene.sensors()[sensor])
+        return super().render(scene, sensor, seed, spp, develop, evaluate)
+
+    def bind(self, scene: mi.Scene, sensor: mi.Sensor) -> None:
+        emitters = list(scene.emitters())
+        self.lights = emitters[: self.light_groups]
+        self.keys = light_keys(emitters)[: self.light_groups]
+        self.has_other = len(emitters) > self.light_groups
+        # The film's own channels: R, G, B (, A) and the weight.
+        self.film_channels = sensor.film().base_channels_count() + 1
+
+    def channel_names(self) -> list[str]:
+        """The RGB channels written, without padding: 'emission', 'bounce.1', ..."""
+        names: list[str] = []
+        if "emission" in self.groups:
+            names.append("emission")
+        if "lobes" in self.groups:
+            names += [f"{kind}.{lobe}" for kind in ("direct", "indirect") for lobe in LOBES]
+        if "bounces" in self.groups:
+            names += [f"bounce.{k}" for k in range(1, self.bounces + 1)]
+        if "lights" in self.groups:
+            keys = self.keys + (["other"] if self.has_other else [])
+            names += [f"light.{key}.{kind}" for key in keys for kind in ("direct", "indirect")]
+        if "whitted" in self.groups:
+            names.append("whitted")
+        if "moments" in self.groups:
+            names += ["m2.image", "m2.direct", "m2.indirect"]
+        return names
+
+    def aov_names(self) -> list[str]:
+        return padded_aov_names(self.channel_names(), self.film_channels)
+
+    # ------------------------------------------------------------------
+    #  The path tracer (path.cpp, operation for operation)
+    # ------------------------------------------------------------------
+
+    def sample(self, scene: mi.Scene, sampler: mi.Sampler, ray_: mi.RayDifferential3f,
+               medium: mi.Medium | None = None, active: bool = True
+               ) -> tuple[mi.Color3f, mi.Bool, list[mi.Float]]:
+        if self.max_depth == 0:
+            return mi.Color3f(0), mi.Bool(False), [mi.Float(0)] * len(self.aov_names())
+
+        # ---------------- loop state ----------------
+        ray = mi.Ray3f(ray_)
+        s = PathState(
+            ray=ray,
+            throughput=mi.Color3f(1), result=mi.Color3f(0), eta=mi.Float(1),
+            depth=mi.UInt32(0),
+            valid_ray=mi.Bool(not self.hide_emitters and scene.environment() is not None),
+            prev_si=dr.zeros(mi.Interaction3f), prev_bsdf_pdf=mi.Float(1),
+            prev_bsdf_delta=mi.Bool(True), active=mi.Bool(active), sampler=sampler,
+            tally=Tally.zeros(self))
+        # The first bounce is usually coherent: don't reorder threads.
+        s.pi = scene.ray_intersect_preliminary(s.ray, True, False, 0, 0, s.active)
+
+        # ---------------- hide area emitters ----------------
+        if self.hide_emitters:
+            skip = s.pi.is_valid() & (s.pi.shape.emitter() != None) & s.active  # noqa: E711
+            si = s.pi.compute_surface_interaction(s.ray, mi.RayFlags.Minimal, skip)
+            after_skip = self.skip_area_emitters(scene, si.spawn_ray(s.ray.d), True, skip)
+            s.pi[skip] = after_skip
+
+        s = dr.while_loop(state=(s,), cond=lambda s: s.active,
+                          body=lambda s: (self._vertex(scene, s),),
+                          labels=("s",), label="light_paths")[0]
+
+        image = dr.select(s.valid_ray, s.result, 0)
+        return image, s.valid_ray, s.tally.aovs(self, image, s.valid_ray)
+
+    def _vertex(self, scene: mi.Scene, s: PathState) -> PathState:
+        """One iteration of path.cpp's loop: the surface the ray hit, its emission, an
+        emitter sample there and the next direction."""
+        ctx = mi.BSDFContext()
+        si = s.pi.compute_surface_interaction(s.ray, mi.RayFlags.All)
+        first = s.depth == 0
+
+        # ---------------- direct emission (k = depth) ----------------
+        ds = mi.DirectionSample3f(scene, si=si, ref=s.prev_si)
+        em_pdf = scene.pdf_emitter_direction(s.prev_si, ds, ~s.prev_bsdf_delta)
+        mis_bsdf = mis_weight(s.prev_bsdf_pdf, em_pdf)
+        Le = ds.emitter.eval(si, s.prev_bsdf_pdf > 0) * mis_bsdf
+        s.result = dr.fma(s.throughput, Le, s.result)
+        s.tally.add(self, s.throughput, Le, k=s.depth, emitter=ds.emitter,
+                    lobe_w=s.tally.lobe_w, whitted=s.tally.chain_before, mask=mi.Bool(True))
+
+        # Continue tracing the path at this point?
+        active_next = (s.depth + 1 < self.max_depth) & si.is_valid()
+        bsdf = si.bsdf(s.ray)
+
+        # ---------------- emitter sampling ----------------
+        active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+        ds, em_weight = scene.sample_emitter_direction(si, s.sampler.next_2d(), True, active_em)
+        active_em &= ds.pdf != 0
+        wo = si.to_local(ds.d)
+
+        # ---------------- BSDF * cos(theta) and a sampled direction ----------------
+        sample_1 = s.sampler.next_1d()
+        sample_2 = s.sampler.next_2d()
+        bsdf_val, bsdf_pdf, bsdf_sample, bsdf_weight = bsdf.eval_pdf_sample(
+            ctx, si, wo, sample_1, sample_2)
+
+        # ---------------- emitter sampling contribution (k = depth + 1) ----------------
+        mis_em = dr.select(ds.delta, 1, mis_weight(ds.pdf, bsdf_pdf))
+        L_em = bsdf_val * em_weight * mis_em
+        s.result[active_em] = dr.fma(s.throughput, L_em, s.result)
+        if "lobes" in self.groups:
+            nee_lobe_w = dr.select(first, lobe_ratios(bsdf, si, wo, bsdf_val, first & active_em),
+                                   s.tally.lobe_w)
+        else:
+            nee_lobe_w = s.tally.lobe_w
+        s.tally.add(self, s.throughput, L_em, k=s.depth + 1, emitter=ds.emitter,
+                    lobe_w=nee_lobe_w, whitted=s.tally.chain, mask=active_em)
+
+        # ---------------- BSDF sampling ----------------
+        s.ray = si.spawn_ray(si.to_world(bsdf_sample.wo))
+        if "lobes" in self.groups:
+            s.tally.lobe_w = dr.select(first, sampled_lobe_weights(bsdf, si, bsdf_sample, first),
+                                       s.tally.lobe_w)
+
+        # ---------------- update loop variables ----------------
+        s.throughput *= bsdf_weight
+        s.eta *= bsdf_sample.eta
+        s.valid_ray |= s.active & si.is_valid() & ~mi.has_flag(bsdf_sample.sampled_type,
+                                                                 mi.BSDFFlags.Null)
+        s.prev_si = mi.Interaction3f(si)
+        s.prev_bsdf_pdf = bsdf_sample.pdf
+        s.prev_bsdf_delta = mi.has_flag(bsdf_sample.sampled_type, mi.BSDFFlags.Delta)
+        s.tally.chain_before = s.tally.chain
+        s.tally.chain = s.tally.chain & s.prev_bsdf_delta
+
+        # ---------------- stopping criterion (Russian roulette) ----------------
+        s.depth[si.is_valid()] += 1
+        throughput_max = dr.max(s.throughput)
+        rr_prob = dr.minimum(throughput_max * dr.square(s.eta), 0.95)
+        rr_active = s.depth >= self.rr_depth
+        rr_continue = s.sampler.next_1d() < rr_prob
+        s.throughput[rr_active] *= dr.rcp(rr_prob)
+        s.active = active_next & (~rr_active | rr_continue) & (throughput_max != 0)
+
+        s.pi = scene.ray_intersect_preliminary(
+            s.ray, False, dr.flag(dr.JitFlag.SymbolicLoops), 0, 0, s.active)
+        return s
+
+    def to_string(self) -> str:
+        depth = -1 if self.max_depth == UNLIMITED else self.max_depth
+        return (f"LightPathsIntegrator[max_depth={depth}, rr_depth={self.rr_depth}, "
+                f"bounces={self.bounces}, channels={','.join(sorted(self.groups))}]")
+
+
+# ----------------------------------------------------------------------
+#  Loop state
+# ----------------------------------------------------------------------
+
+class PathState:
+    """path.cpp's LoopState, plus the channel tally."""
+
+    DRJIT_STRUCT = {
+        "ray": mi.Ray3f, "pi": mi.PreliminaryIntersection3f, "throughput": mi.Color3f,
+        "result": mi.Color3f, "eta": mi.Float, "depth": mi.UInt32, "valid_ray": mi.Bool,
+        "prev_si": mi.Interaction3f, "prev_bsdf_pdf": mi.Float, "prev_bsdf_delta": mi.Bool,
+        "active": mi.Bool, "sampler": mi.Sampler, "tally": "Tally",
+    }
+
+    def __init__(self, **fields: object) -> None:
+        self.pi = dr.zeros(mi.PreliminaryIntersection3f)
+        for name, value in fields.items():
+            setattr(self, name, value)
+
+
+class Tally:
+    """The channel accumulators of one sample, and what classifies its contributions.
+
+    ``bins[j]``: emission (j = 0) and bounce j (the last bin: j >= N); ``lobes[i]``:
+    direct then indirect, diffuse / glossy / transmission; ``lights[g]``: direct and
+    indirect of light group g (the last one ``other``, if any). ``lobe_w`` are the
+    diffuse and transmission weights of the first vertex's sampled direction (glossy is
+    the rest); ``chain`` says whether every vertex so far sampled a delta lobe,
+    ``chain_before`` the same without the latest vertex.
+    """
+
+    DRJIT_STRUCT = {"bins": list, "lobes": list, "lights": list, "whitted": mi.Color3f,
+                    "lobe_w": tuple, "chain": mi.Bool, "chain_before": mi.Bool}
+
+    @staticmethod
+    def zeros(integrator: LightPathsIntegrator) -> Tally:
+        t = Tally()
+        groups = integrator.groups
+        # The bins also give the moments' direct / indirect split.
+        n_bins = integrator.bounces + 1 if groups & {"bounces", "moments", "emission"} else 0
+        n_lights = len(integrator.keys) + integrator.has_other if "lights" in groups else 0
+        t.bins = [mi.Color3f(0) for _ in range(n_bins)]
+        t.lobes = [mi.Color3f(0) for _ in range(6 if "lobes" in groups else 0)]
+        t.lights = [mi.Color3f(0) for _ in range(2 * n_lights)]
+        t.whitted = mi.Color3f(0)
+        t.lobe_w = (mi.Color3f(0), mi.Color3f(0))
+        t.chain = mi.Bool(True)
+        t.chain_before = mi.Bool(True)
+        return t
+
+    def add(self, integrator: LightPathsIntegrator, throughput: mi.Color3f, L: mi.Color3f, *,
+            k: mi.UInt32, emitter: mi.EmitterPtr, lobe_w: tuple, whitted: mi.Bool,
+            mask: mi.Bool) -> None:
+        """File the contribution ``throughput * L`` of a path with k scattering vertices
+        (added to the image as ``fma(throughput, L, result)``, and so here)."""
+        def added(acc: mi.Color3f, where: mi.Bool) -> mi.Color3f:
+            return dr.select(where, dr.fma(throughput, L, acc), acc)
+
+        last = len(self.bins) - 1
+        for j in range(len(self.bins)):
+            self.bins[j] = added(self.bins[j], mask & ((k >= j) if j == last else (k == j)))
+        scattered = mask & (k >= 1)
+        if "whitted" in integrator.groups:
+            self.whitted = added(self.whitted, scattered & whitted)
+        if not (self.lobes or self.lights):
+            return
+        contribution = throughput * L
+        direct, indirect = scattered & (k == 1), mask & (k >= 2)
+        if self.lobes:
+            w_diffuse, w_transmission = lobe_w
+            weights = (w_diffuse, 1 - w_diffuse - w_transmission, w_transmission)
+            for offset, where in ((0, direct), (3, indirect)):
+                for i, w in enumerate(weights):
+                    acc = self.lobes[offset + i]
+                    self.lobes[offset + i] = dr.select(where, dr.fma(contribution, w, acc), acc)
+        if self.lights:
+            unmatched = mi.Bool(True)
+            for g, light in enumerate(integrator.lights):
+                ours = emitter == mi.EmitterPtr(light)
+                unmatched &= ~ours
+                self._add_light(g, contribution, direct & ours, indirect & ours)
+            if integrator.has_other:
+                self._add_light(len(integrator.lights), contribution, direct & unmatched,
+                                indirect & unmatched)
+
+    def _add_light(self, g: int, contribution: mi.Color3f, direct: mi.Bool,
+                   indirect: mi.Bool) -> None:
+        for i, where in ((2 * g, direct), (2 * g + 1, indirect)):
+            self.lights[i] = dr.select(where, self.lights[i] + contribution, self.lights[i])
+
+    def aovs(self, integrator: LightPathsIntegrator, image: mi.Color3f,
+             valid: mi.Bool) -> list[mi.Float]:
+        """The channels of ``integrator.channel_names()``, padded, as a flat list."""
+        groups = integrator.groups
+        channels: list[mi.Color3f] = []
+        if "emission" in groups:
+            channels.append(self.bins[0])
+        if "lobes" in groups:
+            channels += self.lobes
+        if "bounces" in groups:
+            channels += self.bins[1:]
+        if "lights" in groups:
+            channels += self.lights
+        if "whitted" in groups:
+            channels.append(self.whitted)
+        if "moments" in groups:
+            direct = self.bins[0] + self.bins[1]
+            indirect = sum(self.bins[2:], mi.Color3f(0))
+            channels += [image * image, direct * direct, indirect * indirect]
+        values = [v for c in channels for v in dr.select(valid, c, 0)]
+        n_padding = len(integrator.aov_names()) - len(values)
+        return values + [mi.Float(0)] * n_padding
+
+
+# ----------------------------------------------------------------------
+#  Path tracing helpers (as in path.cpp)
+# ----------------------------------------------------------------------
+
+def mis_weight(pdf_a: mi.Float, pdf_b: mi.Float) -> mi.Float:
+    """The power heuristic, written as path.cpp does (the same rounding)."""
+    pdf_a = pdf_a * pdf_a
+    pdf_b = pdf_b * pdf_b
+    w = pdf_a / (pdf_a + pdf_b)
+    return dr.select(dr.isfinite(w), w, 0)
+
+
+def _context(flags: mi.BSDFFlags) -> mi.BSDFContext:
+    ctx = mi.BSDFContext()
+    ctx.type_mask = +flags
+    return ctx
+
+
+def lobe_ratios(bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+                f: mi.Color3f, active: mi.Bool) -> tuple[mi.Color3f, mi.Color3f]:
+    """(f_diffuse / f, f_transmission / f) per channel at ``wo``; f = the whole f_r cos."""
+    f_diffuse = bsdf.eval(_context(mi.BSDFFlags.DiffuseReflection), si, wo, active)
+    f_transmission = bsdf.eval(_context(mi.BSDFFlags.Transmission), si, wo, active)
+    positive = f > 0
+    inv_f = dr.select(positive, dr.rcp(f), 0)
+    return f_diffuse * inv_f, f_transmission * inv_f
+
+
+def sampled_lobe_weights(bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f,
+                         bs: mi.BSDFSample3f, active: mi.Bool
+                         ) -> tuple[mi.Color3f, mi.Color3f]:
+    """Lobe weights of a sampled direction: the f_r ratios for a smooth sample; a delta
+    sample counts as glossy when reflected, as transmission when transmitted or null."""
+    f = bsdf.eval(mi.BSDFContext(), si, bs.wo, active)
+    w_diffuse, w_transmission = lobe_ratios(bsdf, si, bs.wo, f, active)
+    delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)  # Delta includes Null
+    passed = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Transmission)  # includes Null
+    w_diffuse = dr.select(delta, 0, w_diffuse)
+    w_transmission = dr.select(delta, dr.select(passed, 1, 0), w_transmission)
+    return w_diffuse, w_transmission
+
+
+def _parse_channels(text: str) -> set[str]:
+    words = {w.strip() for w in text.replace(" ", ",").split(",") if w.strip()}
+    if words == {"all"}:
+        return set(GROUPS)
+    if words in (set(), {"none"}):
+        return set()
+    unknown = words - set(GROUPS)
+    if unknown:
+        _reject(f"unknown channel groups {sorted(unknown)}; use {', '.join(GROUPS)}, "
+                "all or none")
+    return words
+
+
+def _reject(problem: str) -> None:
+    raise ValueError(f"light_paths integrator: {problem}")
+
+
+def register() -> None:
+    mi.register_integrator("light_paths", LightPathsIntegrator)
