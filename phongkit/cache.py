@@ -3,7 +3,7 @@
 Keys hash everything that changes a reference: the scene's content hash (XML,
 meshes, textures, overrides), technique, spp per pass, passes or noise target,
 seed, resolution, variant and the versions of phongkit, Mitsuba and Dr.Jit.
-Each entry is ``KEY.exr`` (RGB = mean, layer ``variance``) plus ``KEY.sha256``;
+Each entry is ``KEY.exr`` (RGB = mean, AOV layers) plus ``KEY.sha256``;
 an entry whose checksum does not match is reported and rendered again.
 """
 
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ExrFileError, PhongkitError
-from .exr import file_sha256, read_exr, write_exr
+from .exr import ExrImage, file_sha256, read_exr, write_exr
 
 
 class PhongkitWarning(UserWarning):
@@ -62,8 +62,9 @@ class ReferenceCache:
     def _paths(self, key: str) -> tuple[Path, Path]:
         return self.root / f"{key}.exr", self.root / f"{key}.sha256"
 
-    def load(self, key: str) -> tuple[np.ndarray, np.ndarray, dict] | None:
-        """(mean, variance, attributes) of a cached reference, or None."""
+    def load(self, key: str, *, resolution: tuple[int, int] | None = None
+             ) -> ExrImage | None:
+        """A cached reference (its image, AOV layers and attributes), or None."""
         exr, checksum = self._paths(key)
         if not exr.exists():
             self.misses += 1
@@ -73,8 +74,10 @@ class ReferenceCache:
             if file_sha256(exr) != expected:
                 raise ExrFileError(f"checksum mismatch for {exr}")
             image = read_exr(exr)
-            variance = image.aovs["variance"]
-        except (OSError, KeyError, ExrFileError) as e:
+            if resolution is not None and image.shape != (resolution[1], resolution[0]):
+                raise ExrFileError(f"it is {image.shape[1]}x{image.shape[0]}, not "
+                                   f"{resolution[0]}x{resolution[1]}")
+        except (OSError, ExrFileError) as e:
             warnings.warn(f"cache entry {exr.name} is corrupt ({e}); rendering it again",
                           PhongkitWarning, stacklevel=2)
             for path in (exr, checksum):
@@ -82,12 +85,13 @@ class ReferenceCache:
             self.misses += 1
             return None
         self.hits += 1
-        return image.rgb, variance, image.attributes
+        return image
 
-    def store(self, key: str, mean: np.ndarray, variance: np.ndarray,
+    def store(self, key: str, rgb: np.ndarray, aovs: dict[str, np.ndarray],
               attributes: dict) -> None:
+        """Cache a reference: its image, any AOV layers and its attributes."""
         exr, checksum = self._paths(key)
-        write_exr(exr, mean, aovs={"variance": variance}, attributes=attributes)
+        write_exr(exr, rgb, aovs=aovs, attributes=attributes)
         tmp = checksum.with_suffix(".sha256.tmp")
         tmp.write_text(file_sha256(exr) + "\n")
         os.replace(tmp, checksum)

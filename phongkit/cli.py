@@ -59,7 +59,10 @@ def scenes_command() -> None:
 @cli.command("render")
 @click.argument("scene")
 @click.option("-t", "--technique", required=True,
-              help="local | local_shadowed | direct | global")
+              help="local | local_shadowed | direct | global (light_paths) | path "
+                   "(Mitsuba's own path tracer)")
+@click.option("--max-depth", type=int, default=None,
+              help="Longest path of direct, global or path (-1: no limit).")
 @click.option("--spp", type=int, default=None, help="Samples per pixel (default: the scene's).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Sampler seed.")
 @click.option("--res", default=None, metavar="WxH", help="Resolution, e.g. 128 or 320x240.")
@@ -68,22 +71,36 @@ def scenes_command() -> None:
 @click.option("--variant", default=None, help="Mitsuba variant (default: cuda, else llvm).")
 @click.option("--materials", type=click.Choice(["original", "phong"]), default="original",
               show_default=True, help="Keep the scene's BSDFs or use Phong stand-ins.")
-def render_command(scene: str, technique: str, spp: int | None, seed: int, res: str | None,
-                   output: str | None, variant: str | None, materials: str) -> None:
-    """Render SCENE with one TECHNIQUE and write a float32 EXR."""
-    from .render import TECHNIQUES, render
+def render_command(scene: str, technique: str, max_depth: int | None, spp: int | None,
+                   seed: int, res: str | None, output: str | None, variant: str | None,
+                   materials: str) -> None:
+    """Render SCENE with one TECHNIQUE and write a float32 EXR.
+
+    `-t global` is light_paths (its channels as EXR layers, its variance from second
+    moments); `-t path` is Mitsuba's own path tracer, bitwise the same image at the same
+    seed and spp.
+    """
+    from .render import LOCAL_TECHNIQUES, TECHNIQUES, render
     from .scenes import check_spp, load_scene
 
     if technique not in TECHNIQUES:
         raise PhongkitError(f"unknown technique {technique!r}; use one of "
                             f"{', '.join(TECHNIQUES)}")
+    options = {}
+    if max_depth is not None:
+        if technique in LOCAL_TECHNIQUES:
+            raise PhongkitError(f"--max-depth applies to direct, global and path, not "
+                                f"{technique}: the local model has no paths")
+        if max_depth < -1:
+            raise PhongkitError(f"--max-depth must be -1 (no limit) or >= 0, got {max_depth}")
+        options["max_depth"] = max_depth
     if spp is not None:
         check_spp(spp)
     resolution = _resolution(res)
     out = Path(output) if output else Path(f"{Path(scene).stem}_{technique}.exr")
     check_output_folder(out.parent if str(out.parent) else Path("."))
     loaded = load_scene(scene, res=resolution, variant=variant, materials=materials)
-    image = render(loaded, technique, spp=spp, seed=seed)
+    image = render(loaded, technique, spp=spp, seed=seed, options=options)
     written = image.save(out)
     click.echo(f"{written}  ({technique}, {image.resolution[0]}x{image.resolution[1]}, "
                f"{image.spp} spp, {image.time_s:.2f} s)")
@@ -197,19 +214,54 @@ def compare_command(scene: str, output: str | None, **options: object) -> None:
     elif not options["quiet"]:
         _print_summary(comparison.metrics, out)
     if comparison.validation_passed is False:
-        progress.warn("validation failed: local_shadowed does not match Mitsuba's direct "
-                      "illumination (see metrics.json)")
+        progress.warn("validation failed: " + _failed_validations(comparison.metrics)
+                      + " (see metrics.json)")
         sys.exit(EXIT_OVER_THRESHOLD)
 
 
+VALIDATION_TITLES = {"local_shadowed_vs_direct": "local_shadowed vs Mitsuba direct",
+                     "light_paths_vs_path": "light_paths vs Mitsuba path"}
+
+
+def _failed_validations(m: dict) -> str:
+    return ", ".join(VALIDATION_TITLES.get(name, name) for name, v in m["validation"].items()
+                     if v.get("passed") is False)
+
+
+def _percent(value: float | None) -> str:
+    return "undefined" if value is None else f"{100 * value:.1f} %"
+
+
+def _largest_missing_piece(d: dict) -> str:
+    """Where most of the interreflection comes from: its bounce, lobe and light."""
+    bounces = d.get("per_bounce") or []
+    if len(bounces) < 2 or any(b is None for b in bounces):
+        return ""
+    k = max(range(1, len(bounces)), key=lambda i: bounces[i])
+    last = k == len(bounces) - 1
+    pieces = [f"{_percent(bounces[k])} after {k + 1}{'+' if last else ''} bounces"]
+    lobes = d["per_lobe"]["indirect"]
+    lobe = max(lobes, key=lambda name: lobes[name])
+    pieces.append(f"{_percent(lobes[lobe])} {lobe}")
+    lights = d.get("per_light") or {}
+    if len(lights) > 1:
+        key = max(lights, key=lambda name: lights[name]["indirect"])
+        pieces.append(f"{_percent(lights[key]['indirect'])} from light '{key}'")
+    return " (largest pieces: " + "; ".join(pieces) + ")"
+
+
 def _print_summary(m: dict, out: Path) -> None:
-    d, v = m["decomposition"], m["validation"]["local_shadowed_vs_direct"]
-    status = {True: "passed", False: "FAILED", None: "not applicable"}[v["passed"]]
-    click.echo(f"{m['scene']}: the local model leaves out {100 * d['indirect_fraction']:.1f} % "
-               f"of the light as interreflection and leaks "
-               f"{100 * d['shadow_leak_fraction']:.1f} % through shadows")
-    click.echo(f"  validation (local_shadowed vs Mitsuba direct, {v['method']}): {status}, "
-               f"relMSE {v['relmse']:.3g}")
+    d = m["decomposition"]
+    if d.get("undefined"):
+        click.echo(f"{m['scene']}: fractions undefined: {d['undefined']}")
+    else:
+        click.echo(f"{m['scene']}: the local model leaves out {_percent(d['indirect_fraction'])} "
+                   f"of the light as interreflection{_largest_missing_piece(d)} and leaks "
+                   f"{_percent(d['shadow_leak_fraction'])} through shadows")
+    for name, v in m["validation"].items():
+        status = {True: "passed", False: "FAILED", None: "not applicable"}[v["passed"]]
+        click.echo(f"  validation {VALIDATION_TITLES.get(name, name)}: {status} "
+                   f"({v['method']})")
     lg = m["local_vs_global"]
     click.echo(f"  local vs global: relMSE {lg['relmse']:.4f}, FLIP {lg['flip']:.3f}, "
                f"CIEDE2000 {lg['delta_e2000_mean']:.2f}; best ambient "
@@ -294,9 +346,11 @@ def report_command(scenes: tuple[str, ...], output: str, **options: object) -> N
         raise PhongkitError(f"{len(failures)} of {len(scenes)} scenes failed "
                             f"({', '.join(failures)}); the others' pages and the errors are "
                             f"on {page.resolve().as_uri()}")
-    if any(c.validation_passed is False for c in comparisons):
-        progress.warn("validation failed: local_shadowed does not match Mitsuba's direct "
-                      "illumination (see the report)")
+    failed = [c for c in comparisons if c.validation_passed is False]
+    if failed:
+        progress.warn("validation failed: " + "; ".join(
+            f"{c.scene.name}: {_failed_validations(c.metrics)}" for c in failed)
+            + " (see the report)")
         sys.exit(EXIT_OVER_THRESHOLD)
 
 

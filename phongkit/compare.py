@@ -1,10 +1,14 @@
-"""Local vs global: render the four techniques, decompose, validate, measure.
+"""Local vs global: render, decompose, validate, measure.
 
-``compare`` renders ``local`` and ``local_shadowed`` with the same seeds (so the
-shadow term is exact), the path-traced ``direct`` and ``global`` references in
-independent passes (so every image has a per-pixel variance), checks
-``local_shadowed`` against Mitsuba's ``direct`` and computes the terms and
-metrics of DESIGN.md 3.3/3.4.
+``compare`` renders ``local`` and ``local_shadowed`` with the same seed (so the shadow
+term is exact) and the path-traced reference once, with ``light_paths``: its image is
+``global``, its emission + k = 1 channels are ``direct``, its k >= 2 channels the
+interreflection R, split by bounce, lobe and light, and its per-sample second moments
+give every variance (spp - 1 degrees of freedom). Two validations run on every
+comparison: ``local_shadowed`` against ``direct`` (the local model against Mitsuba's
+path tracer: bitwise for one delta light, a per-pixel z-test otherwise) and
+``light_paths`` against Mitsuba's own ``path`` at the same seed on a 1-spp render
+(bitwise). Then the terms and metrics of DESIGN.md 3.3-3.5.
 """
 
 from __future__ import annotations
@@ -20,27 +24,41 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import mitsuba as mi
 import numpy as np
 
 from . import __version__, metrics
 from .cache import PhongkitWarning, ReferenceCache
-from .decompose import Terms, best_ambient, decompose, fractions
+from .decompose import (
+    UNDEFINED_REASON,
+    Terms,
+    best_ambient,
+    decompose,
+    fractions,
+    path_fractions,
+    per_light,
+)
 from .errors import PhongkitError
 from .exr import write_exr
-from .render import Image, combine_passes, render, render_passes
+from .plugins import light_keys
+from .render import Image, combine, moment_variance, render, require_jit_variant
 from .scenes import Scene, check_spp
 
 #: progress(stage, done, total): called as work advances; the CLI draws it.
 Progress = Callable[[str, int, int], None]
 
-#: Independent passes per image: their spread is the per-pixel variance (passes - 1 dof).
-DEFAULT_PASSES = 8
 DEFAULT_GLOBAL_SPP_FACTOR = 16
 MAX_GLOBAL_SPP = 65536
-#: Scenes with up to this many lights get the shadow term split per light.
-MAX_LIGHTS_SPLIT = 8
-#: Seed offsets keep the path-traced passes independent of the local ones.
-SEED_OFFSETS = {"local": 0, "local_shadowed": 0, "direct": 1_000_003, "global": 2_000_029}
+#: The global reference's seeds start here, clear of the local renders' seed.
+GLOBAL_SEED_OFFSET = 1_000_003
+#: The reference is rendered in chunks of about this many samples (progress, and
+#: Dr.Jit's 2^32-lane limit); each chunk is one kernel launch with its own seed.
+CHUNK_SAMPLES = 1 << 24
+#: light_paths' settings for the reference: bounce channels and lights with their own.
+BOUNCES = 4
+LIGHT_GROUPS = 8
+#: The light_paths vs path check renders this many samples per pixel.
+CHECK_SPP = 1
 FORMULAS = {
     "relmse": "mean((x - r)^2 / (r^2 + eps)), eps = 1e-2",
     "mae": "mean(|x - r|)",
@@ -48,9 +66,11 @@ FORMULAS = {
     "psnr_db": "10 log10(1 / mean((srgb(x) - srgb(r))^2)), images clamped to [0, 1]",
     "flip": "HDR-FLIP mean, exposures pinned to [-3, 4] stops",
     "delta_e2000": "CIEDE2000 of linear sRGB -> XYZ -> Lab (D65), both scaled by 1/P99(Y_ref)",
-    "z_test": "|a - b| / sqrt(var_a + var_b), two-sided Student-t with passes - 1 dof "
-              "(variances estimated from the passes), alpha 0.01 with Sidak correction, "
-              "passes if >= 99.75 % of pixel-channels pass",
+    "z_test": "|a - b| / sqrt(max(var_a + var_b, 1e-4 / spp)), variances from per-sample "
+              "second moments, two-sided Student-t with min(spp) - 1 dof, alpha 0.01 with "
+              "Sidak correction, passes if >= 99.75 % of pixel-channels pass",
+    "variance": "variance of a pixel mean = (m2 - mean^2) / (spp - 1), m2 the mean of the "
+                "squared samples (box filter: every sample belongs to one pixel)",
     "global_mrse": "mean over pixels of sd(Y) / max(Y, 1e-3) of the global reference",
     "fractions": "sum of luminance Y (Rec. 709) of the term / sum Y(global)",
 }
@@ -73,7 +93,11 @@ class Comparison:
 
     @property
     def validation_passed(self) -> bool | None:
-        return self.metrics["validation"]["local_shadowed_vs_direct"]["passed"]
+        """False if either validation failed, True if one passed and none failed."""
+        states = [v.get("passed") for v in self.metrics["validation"].values()]
+        if False in states:
+            return False
+        return True if True in states else None
 
     def save(self, directory: str | os.PathLike) -> Path:
         """Write the EXRs, terms/*.exr and metrics.json into ``directory``.
@@ -121,57 +145,106 @@ def check_output_folder(out: Path) -> None:
 
 
 # ----------------------------------------------------------------------
-#  Rendering the references
+#  The path-traced reference
 # ----------------------------------------------------------------------
 
-def _reference(scene: Scene, technique: str, *, spp_per_pass: int, passes: int, seed: int,
-               cache: ReferenceCache | None, progress: Progress,
-               noise: float | None = None, max_spp: int = MAX_GLOBAL_SPP
-               ) -> tuple[Image, np.ndarray]:
-    """A path-traced reference and the variance of its mean, from the cache if possible.
+def _chunks(total: int, pixels: int) -> list[int]:
+    """spp per kernel launch: ``total`` split into chunks of about CHUNK_SAMPLES."""
+    per_chunk = max(1, CHUNK_SAMPLES // max(pixels, 1))
+    sizes = [per_chunk] * (total // per_chunk)
+    return sizes + ([total % per_chunk] if total % per_chunk else [])
 
-    With ``noise``, passes are added until the mean relative standard error of
-    the image is at most ``noise`` (or ``max_spp`` is reached).
+
+def render_reference(scene: Scene, *, spp: int | None = None, noise: float | None = None,
+                     seed: int = GLOBAL_SEED_OFFSET, max_spp: int = MAX_GLOBAL_SPP,
+                     cache: ReferenceCache | None = None,
+                     progress: Progress = _silent) -> Image:
+    """The global reference: light_paths with all its channels, from the cache if possible.
+
+    Exactly ``spp`` samples per pixel, or with ``noise`` as many as it takes for the
+    mean relative standard error of the image to reach ``noise`` (at most ``max_spp``).
+    Rendered in chunks (one kernel launch each, seeds ``seed``, ``seed + 1``, ...) whose
+    means and second moments are combined.
     """
+    options = {"bounces": BOUNCES, "light_groups": LIGHT_GROUPS}
     key = None
     if cache is not None:
-        key = cache.key(scene=scene.content_hash, technique=technique, spp=spp_per_pass,
-                        passes=passes, noise=noise, max_spp=max_spp, seed=seed,
+        key = cache.key(scene=scene.content_hash, technique="global", spp=spp, noise=noise,
+                        max_spp=max_spp if noise else None, seed=seed,
                         resolution=scene.resolution, variant=scene.variant,
-                        rfilter=scene.rfilter)
-        hit = cache.load(key)
+                        rfilter=scene.rfilter, chunk=CHUNK_SAMPLES, **options)
+        hit = cache.load(key, resolution=scene.resolution)
         if hit is not None:
-            rgb, variance, attributes = hit
-            progress(f"{technique} (cached)", 1, 1)
-            return Image(rgb=rgb, technique=technique, spp=int(attributes.get("spp", 0)),
-                         seed=seed, variant=scene.variant, scene_name=scene.name,
-                         scene_hash=scene.content_hash), variance
+            progress("global (cached)", 1, 1)
+            return _image_from_cache(hit, scene, seed)
 
-    images: list[Image] = []
-    total = passes
-    while True:
-        images.append(render(scene, technique, spp=spp_per_pass, seed=seed + len(images)))
-        mean, variance = (combine_passes(images) if len(images) >= 2
-                          else (images[0], np.zeros_like(images[0].rgb)))
-        if noise is None:
-            progress(technique, len(images), total)
-            if len(images) >= passes:
-                break
-            continue
-        achieved = (metrics.mean_relative_standard_error(mean.rgb, variance)
-                    if len(images) >= 2 else math.inf)
-        progress(f"{technique} (noise {achieved:.4f} -> {noise})", len(images),
-                 max(len(images) + 1, 2))
-        if len(images) >= 2 and achieved <= noise:
-            break
-        if (len(images) + 1) * spp_per_pass > max_spp:
-            warnings.warn(f"{technique}: stopped at {len(images) * spp_per_pass} spp (the cap) "
-                          f"with relative standard error {achieved:.4f} > {noise}",
-                          PhongkitWarning, stacklevel=2)
-            break
+    pixels = scene.resolution[0] * scene.resolution[1]
+    chunks: list[Image] = []
+
+    def render_chunk(chunk_spp: int) -> Image:
+        chunks.append(render(scene, "global", spp=chunk_spp, seed=seed + len(chunks),
+                             options=options))
+        return combine(chunks) if len(chunks) > 1 else chunks[0]
+
+    if noise is None:
+        sizes = _chunks(spp, pixels)
+        for i, size in enumerate(sizes):
+            progress("global", i, len(sizes))
+            image = render_chunk(size)
+        progress("global", len(sizes), len(sizes))
+    else:
+        image = _render_to_noise(render_chunk, noise, max_spp, pixels, progress)
     if cache is not None and key is not None:
-        cache.store(key, mean.rgb, variance, mean.metadata)
-    return mean, variance
+        cache.store(key, image.rgb, image.aovs, image.metadata)
+    return image
+
+
+def _render_to_noise(render_chunk: Callable[[int], Image], noise: float, max_spp: int,
+                     pixels: int, progress: Progress) -> Image:
+    """Add chunks until the mean relative standard error is at most ``noise``: it falls
+    like 1/sqrt(spp), so each step renders what the last estimate says is missing."""
+    per_chunk = max(2, CHUNK_SAMPLES // max(pixels, 1))
+    image = render_chunk(min(16, max_spp))
+    while True:
+        achieved = metrics.mean_relative_standard_error(image.rgb, image.variance)
+        progress(f"global (noise {achieved:.4f} -> {noise})",
+                 min(image.spp, max_spp), max_spp)
+        if achieved <= noise:
+            return image
+        if image.spp >= max_spp:
+            warnings.warn(f"global: stopped at {image.spp} spp (the cap) with relative "
+                          f"standard error {achieved:.4f} > {noise}", PhongkitWarning,
+                          stacklevel=3)
+            return image
+        needed = math.ceil(image.spp * (achieved / noise) ** 2 * 1.05) - image.spp
+        image = render_chunk(max(1, min(needed, per_chunk, max_spp - image.spp)))
+
+
+def _image_from_cache(hit, scene: Scene, seed: int) -> Image:  # noqa: ANN001 - an ExrImage
+    aovs = {k: v for k, v in hit.aovs.items() if k != "variance" and v.ndim == 3}
+    spp = int(hit.attributes.get("spp", 0))
+    m2 = aovs.get("m2.image")
+    return Image(rgb=hit.rgb, technique="global", spp=spp, seed=seed, variant=scene.variant,
+                 scene_name=scene.name, scene_hash=scene.content_hash, aovs=aovs,
+                 variance=None if m2 is None or spp < 2 else moment_variance(hit.rgb, m2, spp))
+
+
+def direct_of(global_: Image) -> Image:
+    """``direct`` from the global render: emission + the k = 1 channels (as ``path`` at
+    max_depth=2 would render it), with its variance from ``m2.direct``."""
+    aovs = global_.aovs
+    rgb = (aovs["emission"] + aovs["bounce.1"]).astype(np.float32)
+    variance = (moment_variance(rgb, aovs["m2.direct"], global_.spp)
+                if global_.spp >= 2 else None)
+    return Image(rgb=rgb, technique="direct", spp=global_.spp, seed=global_.seed,
+                 variant=global_.variant, scene_name=global_.scene_name,
+                 scene_hash=global_.scene_hash, time_s=0.0, variance=variance)
+
+
+def interreflection_of(global_: Image) -> np.ndarray:
+    """R: the k >= 2 channels of the global render, summed (float64)."""
+    return sum((global_.aovs[f"bounce.{k}"].astype(np.float64)
+                for k in range(2, BOUNCES + 1)), np.zeros(global_.rgb.shape))
 
 
 # ----------------------------------------------------------------------
@@ -179,18 +252,77 @@ def _reference(scene: Scene, technique: str, *, spp_per_pass: int, passes: int, 
 # ----------------------------------------------------------------------
 
 def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = None,
-            noise: float | None = None, seed: int = 0, passes: int = DEFAULT_PASSES,
-            max_global_spp: int = MAX_GLOBAL_SPP, cache: ReferenceCache | None = None,
-            progress: Progress | None = None) -> Comparison:
-    """Render local, local_shadowed, direct and global; decompose and measure.
+            noise: float | None = None, seed: int = 0, max_global_spp: int = MAX_GLOBAL_SPP,
+            cache: ReferenceCache | None = None, progress: Progress | None = None
+            ) -> Comparison:
+    """Render local, local_shadowed and the global reference; decompose and measure.
 
-    ``spp`` is the local renders' sample count (default: the scene's),
-    ``global_spp`` the references' (default 16x spp, at most 65536), or ``noise``
-    the mean relative standard error the global reference must reach. Each is
-    rendered in ``passes`` independent passes for a per-pixel variance.
+    ``spp`` is the local renders' sample count (default: the scene's), ``global_spp``
+    the reference's (default 16x spp, at most 65536), or ``noise`` the mean relative
+    standard error the reference must reach. Both are honoured exactly.
     """
     progress = progress or _silent
+    require_jit_variant("compare")
     spp = scene.spp if spp is None else check_spp(spp)
+    _check_reference_request(global_spp, noise)
+    if not scene.mi_scene.emitters():
+        raise PhongkitError(f"scene {scene.name} has no lights: there is nothing to compare; "
+                            "add an emitter")
+    timings: dict[str, float] = {}
+
+    def timed(stage: str, work: Callable[[], object]) -> object:
+        start = time.perf_counter()
+        value = work()
+        timings[stage] = time.perf_counter() - start
+        return value
+
+    # ---------------- local and local_shadowed, with the same seed ----------------
+    local = timed("local", lambda: render(scene, "local", spp=spp, seed=seed,
+                                          options={"light_aovs": True}))
+    progress("local", 1, 1)
+    shadowed = timed("local_shadowed", lambda: render(
+        scene, "local_shadowed", spp=spp, seed=seed,
+        options={"light_aovs": True, "moments": True}))
+    progress("local_shadowed", 1, 1)
+
+    # ---------------- the path-traced reference, once ----------------
+    if global_spp is None and noise is None:
+        global_spp = min(DEFAULT_GLOBAL_SPP_FACTOR * spp, max_global_spp)
+    global_ = timed("global", lambda: render_reference(
+        scene, spp=global_spp, noise=noise, seed=seed + GLOBAL_SEED_OFFSET,
+        max_spp=max_global_spp, cache=cache, progress=progress))
+    direct = direct_of(global_)
+    images = {"local": local, "local_shadowed": shadowed, "direct": direct, "global": global_}
+
+    # ---------------- the two validations ----------------
+    form = scene.local_config.get("form", "physical")
+    validation = {
+        "local_shadowed_vs_direct": timed("validation", lambda: _validate_local(
+            scene, form, shadowed, direct, seed)),
+        "light_paths_vs_path": timed("validation_light_paths", lambda: _validate_light_paths(
+            scene, seed)),
+    }
+    for name, check in validation.items():
+        if check["passed"] is False:
+            warnings.warn(f"{scene.name}: validation {name} failed ({check['method']})",
+                          PhongkitWarning, stacklevel=2)
+
+    # ---------------- terms, summaries, metrics ----------------
+    start = time.perf_counter()
+    terms = decompose(local.rgb, local.aovs["ambient"], shadowed.rgb, direct.rgb, global_.rgb,
+                      interreflection=interreflection_of(global_))
+    report = _metrics(scene, form, images, terms, validation, noise)
+    timings["metrics"] = time.perf_counter() - start
+    report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
+    if cache is not None:
+        report["cache"] = {"dir": str(cache.root), "hits": cache.hits, "misses": cache.misses}
+    variances = {name: image.variance for name, image in images.items()
+                 if image.variance is not None}
+    return Comparison(scene=scene, images=images, variances=variances, terms=terms,
+                      metrics=report)
+
+
+def _check_reference_request(global_spp: int | None, noise: float | None) -> None:
     if global_spp is not None and noise is not None:
         raise PhongkitError("give either global_spp or noise, not both")
     if global_spp is not None:
@@ -198,55 +330,26 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     if noise is not None and not (isinstance(noise, (int, float)) and 0 < noise < 1):
         raise PhongkitError(f"noise must be a relative standard error in (0, 1), got {noise!r}"
                             "; e.g. --noise 0.02 for 2 %")
-    if isinstance(passes, bool) or not isinstance(passes, int) or passes < 2:
-        raise PhongkitError(f"passes must be an integer >= 2, got {passes!r}")
-    if not scene.mi_scene.emitters():
-        raise PhongkitError(f"scene {scene.name} has no lights: there is nothing to compare; "
-                            "add an emitter")
-    form = scene.local_config.get("form", "physical")
 
-    local_pass = max(1, spp // passes)
-    global_total = global_spp or min(DEFAULT_GLOBAL_SPP_FACTOR * spp, max_global_spp)
-    global_pass = max(1, global_total // passes)
-    timings: dict[str, float] = {}
 
-    # ---------------- local and local_shadowed, with the same seeds ----------------
-    images: dict[str, Image] = {}
-    variances: dict[str, np.ndarray] = {}
-    for technique in ("local", "local_shadowed"):
-        start = time.perf_counter()
-        images[technique], variances[technique] = render_passes(
-            scene, technique, spp=local_pass, passes=passes, seed=seed)
-        timings[technique] = time.perf_counter() - start
-        progress(technique, 1, 1)
-
-    # ---------------- the path-traced references ----------------
-    for technique in ("global", "direct"):
-        start = time.perf_counter()
-        images[technique], variances[technique] = _reference(
-            scene, technique, spp_per_pass=global_pass, passes=passes,
-            seed=seed + SEED_OFFSETS[technique], cache=cache, progress=progress,
-            noise=noise if technique == "global" else None, max_spp=max_global_spp)
-        timings[technique] = time.perf_counter() - start
-
-    local, shadowed = images["local"], images["local_shadowed"]
-    direct, global_ = images["direct"], images["global"]
-
-    # ---------------- validation: local_shadowed vs Mitsuba direct ----------------
-    start = time.perf_counter()
-    validation = _validate(scene, form, shadowed, direct, variances, local_pass, seed, passes,
-                           cache)
-    timings["validation"] = time.perf_counter() - start
-    if validation["passed"] is False:
-        warnings.warn(f"{scene.name}: validation failed: local_shadowed does not agree with "
-                      f"Mitsuba's direct ({validation['method']}, relMSE "
-                      f"{validation['relmse']:.3g})", PhongkitWarning, stacklevel=2)
-
-    # ---------------- terms, summaries, metrics ----------------
-    start = time.perf_counter()
-    terms = decompose(local.rgb, local.aovs["ambient"], shadowed.rgb, direct.rgb, global_.rgb)
+def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
+             validation: dict, noise: float | None) -> dict:
+    """metrics.json (DESIGN.md 4.1) of a finished comparison."""
+    local, shadowed, direct, global_ = (images[t] for t in
+                                        ("local", "local_shadowed", "direct", "global"))
     fit = best_ambient(local.rgb, local.aovs["ambient"], local.aovs["ka"], global_.rgb)
-    report = {
+    decomposition = fractions(terms, local.rgb, global_.rgb)
+    decomposition.update(path_fractions(global_.aovs, global_.rgb, BOUNCES))
+    emitters = list(scene.mi_scene.emitters())
+    keys = light_keys(emitters)[:LIGHT_GROUPS] + (["other"] if len(emitters) > LIGHT_GROUPS
+                                                  else [])
+    decomposition["per_light"] = per_light(global_.aovs, keys, local.aovs, shadowed.aovs,
+                                           global_.rgb)
+    if len(emitters) > LIGHT_GROUPS:
+        decomposition["per_light_note"] = (
+            f"the scene has {len(emitters)} lights: the first {LIGHT_GROUPS} have channels "
+            f"of their own, the other {len(emitters) - LIGHT_GROUPS} share 'other'")
+    return {
         "scene": scene.name,
         "scene_path": str(scene.path),
         "scene_hash": scene.content_hash,
@@ -254,100 +357,92 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
         "form": form,
         "rfilter": scene.rfilter,
         "resolution": list(scene.resolution),
-        "spp": {"local": local.spp, "global": global_.spp, "direct": direct.spp},
-        "passes": passes,
-        "seed": seed,
-        "lights": len(scene.mi_scene.emitters()),
-        "validation": {"local_shadowed_vs_direct": validation},
+        "spp": {"local": local.spp, "global": global_.spp},
+        "seed": local.seed,
+        "lights": len(emitters),
+        "light_keys": keys,
+        "bounces": BOUNCES,
+        "validation": validation,
         "local_vs_global": metrics.summary(local.rgb, global_.rgb),
-        "decomposition": fractions(terms, local.rgb, global_.rgb),
+        "decomposition": decomposition,
         "best_ambient": fit.Ia,
         "best_ambient_fit": {"relmse_before": fit.relmse_before,
                              "relmse_after": fit.relmse_after, "rmse_before": fit.rmse_before,
                              "rmse_after": fit.rmse_after, "clamped": fit.clamped,
                              "ambient_used": list(scene.local_config.get(
                                  "ambient", {}).get("value", [0.0, 0.0, 0.0]))},
-        "noise": {
-            "global_mrse": metrics.mean_relative_standard_error(global_.rgb,
-                                                                variances["global"]),
-            "direct_mrse": metrics.mean_relative_standard_error(direct.rgb,
-                                                                variances["direct"]),
-            "target": noise,
-        },
+        "noise": _noise(global_, direct, noise),
         "formulas": FORMULAS,
         "versions": _versions(),
     }
-    if 1 < len(scene.mi_scene.emitters()) <= MAX_LIGHTS_SPLIT:
-        start_lights = time.perf_counter()
-        report["decomposition"]["per_light"] = _per_light(scene, global_, local_pass, passes, seed)
-        timings["per_light"] = time.perf_counter() - start_lights
-    timings["metrics"] = time.perf_counter() - start
-    report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
-    if cache is not None:
-        report["cache"] = {"dir": str(cache.root), "hits": cache.hits, "misses": cache.misses}
-    return Comparison(scene=scene, images=images, variances=variances, terms=terms,
-                      metrics=report)
 
 
-def _validate(scene: Scene, form: str, shadowed: Image, direct: Image,
-              variances: dict[str, np.ndarray], local_pass: int, seed: int,
-              passes: int, cache: ReferenceCache | None) -> dict:
-    """local_shadowed vs direct: bitwise for one delta light, else a per-pixel z-test."""
+def _noise(global_: Image, direct: Image, target: float | None) -> dict:
+    def mrse(image: Image) -> float | None:
+        if image.variance is None:
+            return None
+        return metrics.mean_relative_standard_error(image.rgb, image.variance)
+
+    return {"method": f"per-sample second moments of light_paths ({global_.spp} spp, "
+                      f"{global_.spp - 1} degrees of freedom): {FORMULAS['variance']}",
+            "global_mrse": mrse(global_), "direct_mrse": mrse(direct), "target": target}
+
+
+# ----------------------------------------------------------------------
+#  Validation
+# ----------------------------------------------------------------------
+
+def _bitwise(ours: np.ndarray, theirs: np.ndarray, method: str) -> dict:
+    difference = np.abs(ours.astype(np.float64) - theirs)
+    return {"applicable": True, "method": method, "passed": bool((ours == theirs).all()),
+            "max_abs_diff": float(difference.max()),
+            "identical_fraction": float((ours == theirs).mean())}
+
+
+def _validate_local(scene: Scene, form: str, shadowed: Image, direct: Image,
+                    seed: int) -> dict:
+    """local_shadowed vs direct: bitwise (against Mitsuba's own path at max_depth=2, same
+    seed) for one delta light, else a per-pixel z-test against the reference's direct."""
     relmse = metrics.relmse(shadowed.rgb, direct.rgb)
     if form != "physical":
         return {"applicable": False, "passed": None, "relmse": relmse, "method": "none",
                 "note": f"validation applies to the physical form only; the {form} form "
                         "differs from the physical BRDF by design (see the model term)"}
-    if scene.has_single_delta_light and not scene.variant.startswith("scalar"):
-        # Deterministic per camera ray: the same seed gives the same pixels as `path`
-        # (in the JIT variants; scalar ones hand out camera samples differently).
-        ours = render(scene, "local_shadowed", spp=local_pass, seed=seed)
-        theirs, _ = _reference(scene, "direct", spp_per_pass=local_pass, passes=1, seed=seed,
-                               cache=cache, progress=_silent)
-        difference = np.abs(ours.rgb - theirs.rgb)
-        scale = np.maximum(np.abs(theirs.rgb), 1e-6)
-        return {"applicable": True, "method": "bitwise (one delta light, same seed)",
-                "passed": bool((difference <= 1e-6 * scale).all()),
-                "relmse": relmse, "relmse_same_seed": metrics.relmse(ours.rgb, theirs.rgb),
-                "max_abs_diff": float(difference.max()),
-                "identical_pixels": float((difference == 0).mean())}
-    # Both variances come from `passes` independent passes: a t-test, not a z-test.
-    z = metrics.z_test(shadowed.rgb, direct.rgb, variances["local_shadowed"],
-                       variances["direct"], dof=passes - 1)
-    return {"applicable": True, "method": f"per-pixel t-test ({passes - 1} dof)",
-            "passed": bool(z.passed),
-            "relmse": relmse, "fraction_passed": z.fraction_passed, "p_min": z.p_min,
-            "significance": z.significance}
+    if scene.has_single_delta_light:
+        # Deterministic per camera ray: the same seed gives the same pixels as `path`.
+        theirs = render(scene, "path", spp=shadowed.spp, seed=seed, options={"max_depth": 2})
+        check = _bitwise(shadowed.rgb, theirs.rgb, "bitwise against Mitsuba path at "
+                         "max_depth=2 (one delta light, same seed and spp)")
+        return {**check, "relmse": relmse,
+                "relmse_same_seed": metrics.relmse(shadowed.rgb, theirs.rgb)}
+    if shadowed.variance is None or direct.variance is None:
+        return {"applicable": False, "passed": None, "relmse": relmse, "method": "none",
+                "note": "a z-test needs variances: render at least 2 spp"}
+    dof = min(shadowed.spp, direct.spp) - 1
+    z = metrics.z_test(shadowed.rgb, direct.rgb, shadowed.variance, direct.variance,
+                       dof=dof, min_var=metrics.MIN_SAMPLE_VARIANCE / shadowed.spp)
+    return {"applicable": True, "method": f"per-pixel z-test, Student-t with {dof} dof "
+                                          "(variances from second moments)",
+            "passed": bool(z.passed), "relmse": relmse, "fraction_passed": z.fraction_passed,
+            "p_min": z.p_min, "significance": z.significance}
 
 
-def _per_light(scene: Scene, global_: Image, spp: int, passes: int, seed: int) -> list[dict]:
-    """Each light's direct share and the part of it the local model leaks through shadows.
-
-    S_l = (local_l - A) - local_shadowed_l, rendered with light l alone and the passes
-    and seeds of the full local renders, so that sum_l S_l = S for delta lights.
-    """
-    total = float(metrics.luminance(global_.rgb).sum()) or float("nan")
-    rows = []
-    for index, emitter in enumerate(scene.mi_scene.emitters()):
-        local_l, _ = render_passes(scene, "local", spp=spp, passes=passes, seed=seed,
-                                   light=index)
-        shadowed_l, _ = render_passes(scene, "local_shadowed", spp=spp, passes=passes,
-                                      seed=seed, light=index)
-        leak = (local_l.rgb - local_l.aovs["ambient"]) - shadowed_l.rgb
-        rows.append({
-            "light": emitter.id() or f"#{index}",
-            "index": index,
-            "direct_fraction": float(metrics.luminance(shadowed_l.rgb).sum()) / total,
-            "shadow_leak_fraction": float(metrics.luminance(leak).sum()) / total,
-        })
-    return rows
+def _validate_light_paths(scene: Scene, seed: int) -> dict:
+    """light_paths (all channels on) vs Mitsuba's path, same seed, CHECK_SPP spp."""
+    check_seed = seed + GLOBAL_SEED_OFFSET
+    ours = render(scene, "global", spp=CHECK_SPP, seed=check_seed,
+                  options={"bounces": BOUNCES, "light_groups": LIGHT_GROUPS})
+    theirs = render(scene, "path", spp=CHECK_SPP, seed=check_seed)
+    method = (f"bitwise: light_paths (all channels) vs Mitsuba path, max_depth=-1, "
+              f"{CHECK_SPP} spp at {scene.resolution[0]}x{scene.resolution[1]}, seed "
+              f"{check_seed}")
+    return {**_bitwise(ours.rgb, theirs.rgb, method), "spp": CHECK_SPP}
 
 
 def _versions() -> dict[str, str]:
     import drjit
-    import mitsuba
 
-    return {"phongkit": __version__, "mitsuba": mitsuba.__version__, "drjit": drjit.__version__}
+    return {"phongkit": __version__, "mitsuba": mi.__version__, "drjit": drjit.__version__}
 
 
-__all__ = ["Comparison", "compare", "PhongkitWarning"]
+__all__ = ["Comparison", "compare", "render_reference", "PhongkitWarning", "UNDEFINED_REASON"]

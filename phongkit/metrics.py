@@ -25,6 +25,7 @@ from phongkit.exr import check_same_shape
 __all__ = [
     "DEFAULT_FLIP_EXPOSURE",
     "LUMINANCE_WEIGHTS",
+    "MIN_SAMPLE_VARIANCE",
     "RELMSE_EPS",
     "RSE_EPS",
     "ZTestResult",
@@ -49,6 +50,10 @@ LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722])
 
 #: epsilon of relMSE, in squared radiance units (DESIGN.md 3.4).
 RELMSE_EPS = 1e-2
+
+#: Mitsuba's floor on the per-sample variance in its render tests (var of a mean of n
+#: samples: MIN_SAMPLE_VARIANCE / n), so pixels whose samples happen to agree do not fail.
+MIN_SAMPLE_VARIANCE = 1e-4
 
 #: floor on |mean luminance| in the relative standard error.
 RSE_EPS = 1e-3

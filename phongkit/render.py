@@ -1,8 +1,10 @@
-"""Rendering a scene with one of the four techniques of the comparison."""
+"""Rendering a scene with one of the techniques of the comparison."""
 
 from __future__ import annotations
 
+import re
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -11,21 +13,30 @@ import numpy as np
 
 from . import backend
 from .errors import PhongkitError
-from .plugins import AOV_NAMES
 from .scenes import Scene, check_spp
 
-#: technique -> what renders it (DESIGN.md 3.3).
+#: technique -> what renders it (DESIGN.md 3.3, 3.5).
 TECHNIQUES = {
     "local": "local_phong as the scene configures it, shadows off",
     "local_shadowed": "local_phong with shadow rays, ambient 0",
-    "direct": "Mitsuba path, max_depth=2 (direct light only)",
-    "global": "Mitsuba path, max_depth=-1 (the rendering equation)",
+    "direct": "light_paths, max_depth=2: Mitsuba's path tracer, direct light only",
+    "global": "light_paths, max_depth=-1: the rendering equation, split by light path",
+    "path": "Mitsuba's own path integrator, max_depth=-1 (to check light_paths against)",
 }
+LOCAL_TECHNIQUES = ("local", "local_shadowed")
+#: Rendered by light_paths, a Dr.Jit megakernel: JIT variants only.
+LIGHT_PATHS_TECHNIQUES = ("direct", "global")
+#: The film formats phongkit reads: its images are linear RGB.
+FILM_CHANNELS = {"rgb": ("R", "G", "B"), "rgba": ("R", "G", "B", "A")}
 
 
 @dataclass
 class Image:
-    """A rendered image: linear RGB float32 (H, W, 3), its AOVs and provenance."""
+    """A rendered image: linear RGB float32 (H, W, 3), its AOVs and provenance.
+
+    ``variance`` is the per-pixel-channel variance of ``rgb`` as an estimate of the
+    pixel's mean, when the render measured it (second moments; see :func:`moment_variance`).
+    """
 
     rgb: np.ndarray
     technique: str
@@ -36,6 +47,7 @@ class Image:
     scene_hash: str = ""
     aovs: dict[str, np.ndarray] = field(default_factory=dict)
     time_s: float = 0.0
+    variance: np.ndarray | None = None
 
     @property
     def resolution(self) -> tuple[int, int]:
@@ -49,94 +61,161 @@ class Image:
                 "scene_hash": self.scene_hash, "render_time_s": round(self.time_s, 4)}
 
     def save(self, path: str | Path) -> Path:
-        """Write an EXR (float32, lossless, AOVs as layers, provenance in the header)."""
+        """Write an EXR (float32, lossless, AOVs and variance as layers, provenance)."""
         from .exr import write_exr
 
-        return write_exr(path, self.rgb, aovs=self.aovs, attributes=self.metadata)
+        aovs = dict(self.aovs)
+        if self.variance is not None:
+            aovs["variance"] = self.variance
+        return write_exr(path, self.rgb, aovs=aovs, attributes=self.metadata)
 
 
-def integrator_dict(scene: Scene, technique: str, light: int | None = None) -> dict:
+# ----------------------------------------------------------------------
+#  Which integrator renders a technique
+# ----------------------------------------------------------------------
+
+def integrator_dict(scene: Scene, technique: str, light: int | None = None,
+                    options: Mapping[str, object] | None = None) -> dict:
     """The integrator that renders ``technique`` on ``scene``, as a load_dict mapping.
 
-    ``light`` restricts a local technique to one emitter (its index in the scene).
+    ``light`` restricts a local technique to one emitter (its index in the scene);
+    ``options`` are further properties of the integrator (e.g. ``{"moments": True}`` for
+    local_phong, ``{"channels": "none"}`` for light_paths, ``{"max_depth": 2}`` for path).
     """
+    if technique not in TECHNIQUES:
+        raise PhongkitError(f"unknown technique {technique!r}; use one of "
+                            f"{', '.join(TECHNIQUES)}")
     local = {"type": "local_phong", **scene.local_config}
+    hide = bool(local.get("hide_emitters", False))
     if light is not None:
-        if technique not in ("local", "local_shadowed"):
+        if technique not in LOCAL_TECHNIQUES:
             raise PhongkitError(f"only the local techniques can be restricted to one light, "
                                 f"not {technique!r}")
         local["light"] = light
-    hide = bool(local.get("hide_emitters", False))
     if technique == "local":
-        return {**local, "shadows": False, "aovs": True}
-    if technique == "local_shadowed":
+        config = {**local, "shadows": False, "aovs": True}
+    elif technique == "local_shadowed":
         without_ambient = {k: v for k, v in local.items() if not k.startswith("Ia_")}
-        return {**without_ambient, "shadows": True, "ambient": 0.0, "aovs": False}
-    if technique == "direct":
-        return {"type": "path", "max_depth": 2, "hide_emitters": hide}
-    if technique == "global":
-        return {"type": "path", "max_depth": -1, "hide_emitters": hide}
-    raise PhongkitError(f"unknown technique {technique!r}; use one of {', '.join(TECHNIQUES)}")
+        config = {**without_ambient, "shadows": True, "ambient": 0.0, "aovs": True}
+    elif technique == "path":
+        config = {"type": "path", "max_depth": -1, "hide_emitters": hide}
+    else:
+        depth = 2 if technique == "direct" else -1
+        config = {"type": "light_paths", "max_depth": depth, "hide_emitters": hide}
+    return {**config, **dict(options or {})}
 
+
+# ----------------------------------------------------------------------
+#  Rendering
+# ----------------------------------------------------------------------
 
 def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
-           seed: int = 0, light: int | None = None) -> Image:
+           seed: int = 0, light: int | None = None,
+           options: Mapping[str, object] | None = None) -> Image:
     """Render ``scene`` with ``technique`` (one Dr.Jit kernel launch).
 
-    ``light``: render a local technique with only that emitter (index in the scene).
+    ``light``: render a local technique with only that emitter (index in the scene);
+    ``options``: further integrator properties (see :func:`integrator_dict`). Renders
+    that write second moments (light_paths, local_phong with ``moments``) come back
+    with their ``variance``.
     """
     backend.ensure_ready()
+    if not isinstance(scene, Scene):
+        raise PhongkitError(f"render needs a scene from pk.load_scene, got "
+                            f"{type(scene).__name__} {scene!r:.40}; load it first: "
+                            f"pk.render(pk.load_scene(...), ...)")
     if scene.variant != mi.variant():
         raise PhongkitError(f"scene was loaded in variant {scene.variant} but "
                             f"{mi.variant()} is active; load it again after switching")
-    config = integrator_dict(scene, technique, light)
+    config = integrator_dict(scene, technique, light, options)
+    if config["type"] == "light_paths":
+        require_jit_variant(f"the {technique} technique")
     spp = scene.spp if spp is None else check_spp(spp)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise PhongkitError(f"seed must be an integer >= 0, got {seed!r}")
 
     integrator = mi.load_dict(config)
     start = time.perf_counter()
-    tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed)
-    pixels = np.array(tensor, dtype=np.float32)
+    tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=int(seed))
+    pixels = np.asarray(tensor, dtype=np.float32)
     elapsed = time.perf_counter() - start
 
-    aovs = {}
-    if integrator.aov_names():
-        for i, name in enumerate(AOV_NAMES):
-            aovs[name] = np.ascontiguousarray(pixels[..., 3 + 3 * i: 6 + 3 * i])
-    return Image(rgb=np.ascontiguousarray(pixels[..., :3]), technique=technique, spp=spp,
-                 seed=seed, variant=mi.variant(), scene_name=scene.name,
-                 scene_hash=scene.content_hash, aovs=aovs, time_s=elapsed)
+    names = film_channel_names(scene.mi_scene.sensors()[0].film(), integrator.aov_names())
+    rgb, aovs = split_channels(pixels, names)
+    m2 = aovs.get("m2.image", aovs.get("m2"))
+    variance = None if m2 is None or spp < 2 else moment_variance(rgb, m2, spp)
+    return Image(rgb=rgb, technique=technique, spp=spp, seed=int(seed), variant=mi.variant(),
+                 scene_name=scene.name, scene_hash=scene.content_hash, aovs=aovs,
+                 time_s=elapsed, variance=variance)
 
 
-def render_passes(scene: Scene, technique: str, *, spp: int, passes: int,
-                  seed: int = 0, light: int | None = None) -> tuple[Image, np.ndarray]:
-    """Render ``passes`` independent images (seeds seed, seed+1, ...) of ``spp`` each.
+def require_jit_variant(what: str) -> None:
+    """light_paths runs as a Dr.Jit loop; scalar variants would run it in Python."""
+    if mi.variant().startswith("scalar"):
+        raise PhongkitError(f"{what} renders with light_paths, which needs a JIT variant "
+                            f"({mi.variant()} is active): use --variant llvm_ad_rgb (or "
+                            "cuda_ad_rgb); in scalar variants render -t path instead")
 
-    Returns their mean (an Image of passes*spp samples, AOVs averaged too) and the
-    per-pixel-channel variance of that mean, estimated from the spread of the passes:
-    var_mean = sum_k (x_k - mean)^2 / (passes (passes - 1)).
+
+def film_channel_names(film: mi.Film, aov_names: list[str]) -> list[str]:
+    """The names of the channels ``mi.render`` returns: the film's, then the AOVs."""
+    match = re.search(r"pixel_format\s*=\s*(\w+)", str(film))
+    pixel_format = match.group(1) if match else "rgb"
+    if pixel_format not in FILM_CHANNELS:
+        raise PhongkitError(f"the film's pixel_format is {pixel_format!r}; phongkit compares "
+                            f"RGB images: set <string name=\"pixel_format\" value=\"rgb\"/> "
+                            f"(or rgba) in the scene's film")
+    return [*FILM_CHANNELS[pixel_format], *aov_names]
+
+
+def split_channels(pixels: np.ndarray, names: list[str]
+                   ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Film output (H, W, C) -> (RGB image, {layer: (H, W, 3)}), by channel name.
+
+    ``layer.R``, ``layer.G``, ``layer.B`` become one layer; the film's alpha and the
+    zero ``pad.*`` channels are dropped.
     """
-    if isinstance(passes, bool) or not isinstance(passes, int) or passes < 2:
-        raise PhongkitError(f"passes must be an integer >= 2 to estimate a variance, "
-                            f"got {passes!r}")
-    images = [render(scene, technique, spp=spp, seed=seed + k, light=light)
-              for k in range(passes)]
-    return combine_passes(images)
+    if pixels.shape[-1] != len(names):
+        raise PhongkitError(f"the film returned {pixels.shape[-1]} channels for "
+                            f"{len(names)} names; is the scene's film an hdrfilm?")
+    index = {name: i for i, name in enumerate(names)}
+
+    def layer(prefix: str) -> np.ndarray:
+        return np.ascontiguousarray(pixels[..., [index[prefix + c] for c in "RGB"]])
+
+    rgb = layer("")
+    layers = dict.fromkeys(name.rsplit(".", 1)[0] for name in names
+                           if "." in name and not name.startswith("pad."))
+    return rgb, {name: layer(name + ".") for name in layers}
 
 
-def combine_passes(images: list[Image]) -> tuple[Image, np.ndarray]:
-    """Independent renders of one technique -> (their mean, the variance of that mean).
+def moment_variance(mean: np.ndarray, m2: np.ndarray, spp: int) -> np.ndarray:
+    """Variance of a pixel mean of ``spp`` independent samples from their moments:
+    (m2 - mean^2) / (spp - 1), in float64 and clamped at 0 (rounding can go below).
+    Needs spp >= 2: one sample says nothing about its variance."""
+    if spp < 2:
+        raise PhongkitError(f"a variance needs at least 2 samples per pixel, got {spp}")
+    mean64 = np.asarray(mean, dtype=np.float64)
+    var = (np.asarray(m2, dtype=np.float64) - mean64 * mean64) / (spp - 1)
+    return np.maximum(var, 0.0).astype(np.float32)
 
-    var_mean = sum_k (x_k - mean)^2 / (n (n - 1)); AOVs are averaged too.
-    """
-    stack = np.stack([img.rgb for img in images]).astype(np.float64)
-    n = len(images)
-    aovs = {name: np.mean([img.aovs[name] for img in images], axis=0, dtype=np.float64)
-            .astype(np.float32) for name in images[0].aovs}
+
+def combine(images: list[Image]) -> Image:
+    """Independent renders of one technique (other seeds) -> one render of all their
+    samples: rgb and every AOV (second moments included) averaged with weights spp."""
+    total = sum(img.spp for img in images)
+
+    def mean(arrays: list[np.ndarray]) -> np.ndarray:
+        weighted = sum(np.asarray(a, dtype=np.float64) * img.spp
+                       for a, img in zip(arrays, images))
+        return (weighted / total).astype(np.float32)
+
     first = images[0]
-    mean = Image(rgb=stack.mean(axis=0).astype(np.float32), technique=first.technique,
-                 spp=sum(img.spp for img in images), seed=first.seed, variant=first.variant,
-                 scene_name=first.scene_name, scene_hash=first.scene_hash, aovs=aovs,
-                 time_s=sum(img.time_s for img in images))
-    return mean, (stack.var(axis=0, ddof=1) / n).astype(np.float32)
+    rgb = mean([img.rgb for img in images])
+    aovs = {name: mean([img.aovs[name] for img in images]) for name in first.aovs}
+    m2 = aovs.get("m2.image", aovs.get("m2"))
+    return Image(rgb=rgb, technique=first.technique, spp=total, seed=first.seed,
+                 variant=first.variant, scene_name=first.scene_name,
+                 scene_hash=first.scene_hash, aovs=aovs,
+                 time_s=sum(img.time_s for img in images),
+                 variance=None if m2 is None or total < 2 else moment_variance(rgb, m2, total))

@@ -42,13 +42,21 @@ def test_cornell_box_decomposition(cornell):
     for key in ("relmse", "mae", "psnr_db", "flip", "delta_e2000_mean"):
         assert np.isfinite(m["local_vs_global"][key])
     assert len(m["best_ambient"]) == 3 and min(m["best_ambient"]) >= 0
-    assert m["spp"] == {"local": 8, "global": 256, "direct": 256}
+    assert m["spp"] == {"local": 8, "global": 256}
+    assert m["validation"]["light_paths_vs_path"]["passed"] is True
 
 
 def test_error_is_the_sum_of_the_terms(cornell):
-    t = cornell[0].terms
+    """E = S + A - R + M, with R from the k >= 2 channels: exact up to the float32 rounding
+    of the film's channel sums (direct + R vs the image, ~1 ulp of the brightest pixel)."""
+    comparison = cornell[0]
+    t, global_ = comparison.terms, comparison.images["global"].rgb
+    ulp = np.spacing(np.float32(np.abs(global_).max()))
     np.testing.assert_allclose(t.error, t.shadow + t.ambient - t.interreflection + t.model,
-                               atol=1e-6)
+                               rtol=0, atol=4 * ulp)
+    direct = comparison.images["direct"].rgb
+    np.testing.assert_allclose(t.interreflection, global_ - direct.astype(np.float64),
+                               rtol=0, atol=4 * ulp)
 
 
 def test_written_files_reproduce_the_metrics(cornell):
@@ -89,7 +97,7 @@ def test_validation_by_z_test_with_an_area_light(make_scene):
     scene = pk.load_scene(make_scene(FLOOR_AND_BOX + AREA, res=24))
     validation = compare(scene, spp=16, global_spp=64).metrics["validation"][
         "local_shadowed_vs_direct"]
-    assert validation["method"].startswith("per-pixel t-test") and validation["passed"] is True
+    assert validation["method"].startswith("per-pixel z-test") and validation["passed"] is True
 
 
 def test_classic_form_validation_not_applicable(make_scene):
@@ -141,7 +149,7 @@ def _renders_counted(monkeypatch) -> list[str]:
     original = compare_module.render
 
     def counting(scene, technique, **kwargs):
-        rendered.append(technique)
+        rendered.append(f"{technique}@{kwargs.get('spp')}")
         return original(scene, technique, **kwargs)
 
     monkeypatch.setattr(compare_module, "render", counting)
@@ -154,16 +162,23 @@ def test_cache_hit_renders_no_path_traced_image(make_scene, tmp_path, monkeypatc
     first = compare(pk.load_scene(path), spp=4, global_spp=16, cache=cache)
     rendered = _renders_counted(monkeypatch)
     second = compare(pk.load_scene(path), spp=4, global_spp=16, cache=cache)
-    assert not {"direct", "global"} & set(rendered)
-    assert cache.hits == 3  # global, direct and the same-seed direct of the validation
+    # only the cheap 1-spp check of light_paths against path renders path-traced images
+    assert sorted(r for r in rendered if not r.startswith("local")) == [
+        "global@1", "path@1", "path@4"]
+    assert cache.hits == 1
     np.testing.assert_array_equal(first.images["global"].rgb, second.images["global"].rgb)
+    for layer in ("bounce.2", "light.key.indirect", "m2.image"):
+        np.testing.assert_array_equal(first.images["global"].aovs[layer],
+                                      second.images["global"].aovs[layer])
+    np.testing.assert_array_equal(first.images["global"].variance,
+                                  second.images["global"].variance)
     # another spp, or a changed scene, renders again
     compare(pk.load_scene(path), spp=4, global_spp=32, cache=cache)
-    assert "global" in rendered
+    assert "global@32" in rendered
     rendered.clear()
     path.write_text(path.read_text().replace('value="10"', 'value="11"'))
     compare(pk.load_scene(path), spp=4, global_spp=16, cache=cache)
-    assert "global" in rendered
+    assert "global@16" in rendered
 
 
 def test_cache_key_follows_mesh_content(tmp_path):
@@ -243,9 +258,12 @@ def test_shadow_term_split_per_light(make_scene):
     scene = pk.load_scene(make_scene(FLOOR_AND_BOX + lights, res=24))
     comparison = compare(scene, spp=8, global_spp=32)
     d = comparison.metrics["decomposition"]
-    rows = {row["light"]: row for row in d["per_light"]}
+    rows = d["per_light"]
     assert set(rows) == {"left", "right"}
-    assert all(row["shadow_leak_fraction"] > 0 for row in rows.values())
-    # delta lights: the per-light shadow terms add up to the whole one
-    assert sum(r["shadow_leak_fraction"] for r in rows.values()) == pytest.approx(
+    assert all(row["shadow_leak"] > 0 for row in rows.values())
+    # the per-light shadow terms (from the per-light AOVs) add up to the whole one
+    assert sum(r["shadow_leak"] for r in rows.values()) == pytest.approx(
         d["shadow_leak_fraction"], rel=1e-4)
+    # and each light's direct + indirect add up to the global image (emission aside)
+    assert sum(r["direct"] + r["indirect"] for r in rows.values()) == pytest.approx(
+        1 - d["emission_fraction"], rel=1e-5)

@@ -9,7 +9,6 @@ from conftest import AREA, FLOOR_AND_BOX, POINT, SPOT, SUN
 import phongkit as pk
 from phongkit import metrics
 from phongkit.plugins import AOV_TERMS
-from phongkit.render import render_passes
 
 # ----------------------------------------------------------------------
 #  Analytic case: a phong plane under one point light, seen from straight above
@@ -107,30 +106,35 @@ ONE_LIGHT = {
 
 @pytest.mark.parametrize("light", list(ONE_LIGHT))
 def test_shadowed_equals_path_depth2_bitwise(make_scene, light):
+    """With every AOV on (padded to a power-of-two film) and against Mitsuba's own path."""
     scene = pk.load_scene(make_scene(FLOOR_AND_BOX + ONE_LIGHT[light], res=48))
-    ours = pk.render(scene, "local_shadowed", spp=4, seed=7)
-    mitsuba = pk.render(scene, "direct", spp=4, seed=7)
-    assert ours.rgb.mean() > 0.01
+    ours = pk.render(scene, "local_shadowed", spp=4, seed=7,
+                     options={"light_aovs": True, "moments": True})
+    mitsuba = pk.render(scene, "path", spp=4, seed=7, options={"max_depth": 2})
+    assert ours.rgb.mean() > 0.01 and "diffuse" in ours.aovs and "m2" in ours.aovs
     np.testing.assert_array_equal(ours.rgb, mitsuba.rgb)
 
 
-def _z_test_shadowed_vs_direct(scene: pk.Scene, spp: int, passes: int) -> metrics.ZTestResult:
-    ours, var_ours = render_passes(scene, "local_shadowed", spp=spp, passes=passes, seed=0)
-    theirs, var_theirs = render_passes(scene, "direct", spp=spp, passes=passes, seed=100)
-    return metrics.z_test(ours.rgb, theirs.rgb, var_ours, var_theirs)
+def _z_test_shadowed_vs_direct(ours_scene: pk.Scene, theirs_scene: pk.Scene | None = None,
+                               spp: int = 64) -> metrics.ZTestResult:
+    """Variances from the renders' second moments (spp - 1 degrees of freedom)."""
+    ours = pk.render(ours_scene, "local_shadowed", spp=spp, seed=0, options={"moments": True})
+    theirs = pk.render(theirs_scene or ours_scene, "direct", spp=spp, seed=100)
+    return metrics.z_test(ours.rgb, theirs.rgb, ours.variance, theirs.variance, dof=spp - 1,
+                          min_var=metrics.MIN_SAMPLE_VARIANCE / spp)
 
 
 def test_shadowed_agrees_with_path_several_lights(make_scene):
     lights = (POINT.format(id="a", pos="1, 3, 1", I="6") + POINT.format(id="b", pos="-2, 2, 0",
               I="4") + SPOT)
     scene = pk.load_scene(make_scene(FLOOR_AND_BOX + lights, res=24))
-    result = _z_test_shadowed_vs_direct(scene, spp=16, passes=8)
+    result = _z_test_shadowed_vs_direct(scene)
     assert result.passed, result
 
 
 def test_shadowed_agrees_with_path_area_light(make_scene):
     scene = pk.load_scene(make_scene(FLOOR_AND_BOX + AREA, res=24))
-    result = _z_test_shadowed_vs_direct(scene, spp=16, passes=8)
+    result = _z_test_shadowed_vs_direct(scene)
     assert result.passed, result
 
 
@@ -140,9 +144,7 @@ def test_z_test_catches_a_missing_light(make_scene):
     one = FLOOR_AND_BOX + POINT.format(id="a", pos="1, 3, 1", I="6")
     full = pk.load_scene(make_scene(both, name="both", res=24))
     partial = pk.load_scene(make_scene(one, name="one", res=24))
-    ours, var_ours = render_passes(partial, "local_shadowed", spp=16, passes=4)
-    theirs, var_theirs = render_passes(full, "direct", spp=16, passes=4, seed=50)
-    assert not metrics.z_test(ours.rgb, theirs.rgb, var_ours, var_theirs).passed
+    assert not _z_test_shadowed_vs_direct(partial, full, spp=16).passed
 
 
 # ----------------------------------------------------------------------
@@ -154,8 +156,7 @@ def test_local_at_least_shadowed_and_larger_in_shadow(make_scene):
                                                                    I="10"), res=48))
     local = pk.render(scene, "local", spp=4, seed=3).rgb
     shadowed = pk.render(scene, "local_shadowed", spp=4, seed=3).rgb
-    # Up to float rounding: the film develops images with AOVs 1 ulp differently.
-    assert np.all(local >= shadowed * (1 - 1e-6))
+    assert np.all(local >= shadowed)
     in_shadow = (shadowed.sum(-1) < 1e-6) & (local.sum(-1) > 0.05)
     assert in_shadow.mean() > 0.01  # the box casts a visible shadow on the floor (1.7 %)
 

@@ -10,9 +10,11 @@ Two kinds of reference (see phongkit.pytest_plugin and phongkit.testing):
   layer. The test renders the same again, so in the same variant the pixels are
   bit-identical; the plugin's default tolerance (abs 1e-4 on up to 1 % of the pixels)
   leaves room for another CPU's rounding only. In another variant these are skipped.
-- ``direct`` and ``global`` (Mitsuba's path tracer): the mean of 32 passes of 1024 spp
-  (seeds 0..31) with the variance of that mean as a ``variance`` layer. The test renders
-  1024 spp with a seed none of the passes used and applies the z-test, in any variant.
+- ``direct`` and ``global`` (light_paths, i.e. Mitsuba's path tracer): 32768 spp (seed 0)
+  with the variance of that mean, from the render's second moments, as a ``variance``
+  layer. The test renders 1024 spp with another seed and applies the z-test, in any
+  variant. (The references in the repository were made as the mean of 32 passes of 1024
+  spp of Mitsuba's ``path``, seeds 0..31: bitwise the same estimator, so still valid.)
 
 Why ``pass_fraction=0.99`` and not Mitsuba's 0.9975 for the path-traced ones: a 16x16
 image has 768 pixel-channels, so 99.75 % allows a single failing pixel-channel, and a
@@ -33,7 +35,6 @@ from __future__ import annotations
 import pytest
 
 import phongkit as pk
-from phongkit.render import render_passes
 
 RES = 16
 LOCAL_SPP, LOCAL_SEED = 16, 0
@@ -43,16 +44,19 @@ TEST_SPP, TEST_SEED = 1024, 1_000_003  # not one of the reference's seeds 0..31
 PASS_FRACTION = 0.99
 
 
-@pytest.mark.parametrize("technique", list(pk.TECHNIQUES))
+#: The techniques with references: `path` renders the same images as `global`.
+TECHNIQUES = ("local", "local_shadowed", "direct", "global")
+
+
+@pytest.mark.parametrize("technique", TECHNIQUES)
 @pytest.mark.parametrize("scene_name", list(pk.bundled_scenes()))
 def test_reference(phongkit_reference, scene_name: str, technique: str) -> None:
     scene = pk.load_scene(scene_name, res=RES, spp=LOCAL_SPP)
     name = f"{scene_name}_{technique}"
     if technique in PATH_TRACED:
         if phongkit_reference.updating:
-            mean, variance = render_passes(scene, technique, spp=REF_SPP, passes=REF_PASSES,
-                                           seed=0)
-            phongkit_reference(name, mean, variance=variance)
+            mean = pk.render(scene, technique, spp=REF_SPP * REF_PASSES, seed=0)
+            phongkit_reference(name, mean, variance=mean.variance)
         else:
             image = pk.render(scene, technique, spp=TEST_SPP, seed=TEST_SEED)
             phongkit_reference(name, image, pass_fraction=PASS_FRACTION)
@@ -64,7 +68,7 @@ def test_reference(phongkit_reference, scene_name: str, technique: str) -> None:
 def test_no_stale_references(phongkit_reference) -> None:
     """Every file in the references folder belongs to a bundled scene and technique."""
     expected = {f"{scene}_{technique}{suffix}" for scene in pk.bundled_scenes()
-                for technique in pk.TECHNIQUES for suffix in (".exr", ".sha256")}
+                for technique in TECHNIQUES for suffix in (".exr", ".sha256")}
     present = {p.name for p in phongkit_reference.directory.iterdir()
                if not p.name.startswith(".")} if phongkit_reference.directory.is_dir() else set()
     stale = sorted(present - expected)

@@ -179,7 +179,9 @@ def test_numbers_on_the_page_are_those_in_metrics_json(single):
         "decomposition.ambient_fraction", "validation.local_shadowed_vs_direct.relmse",
         "noise.global_mrse", "best_ambient.0", "best_ambient.1", "best_ambient.2",
         "best_ambient_fit.relmse_after", "best_ambient_fit.rmse_after",
-        "spp.local", "spp.global", "passes", "resolution.0", "resolution.1", "seed",
+        "spp.local", "spp.global", "resolution.0",
+        "validation.light_paths_vs_path.max_abs_diff", "decomposition.per_bounce.0",
+        "decomposition.per_lobe.indirect.transmission", "decomposition.whitted_fraction", "resolution.1", "seed",
         "variant", "form", "rfilter",
     } | {f"local_vs_global.{k}" for k in metrics["local_vs_global"]} \
       | {f"timings_s.{k}" for k in metrics["timings_s"]} \
@@ -336,8 +338,8 @@ def test_write_report_never_renders(comparison, tmp_path, monkeypatch):
 
     render_module, compare_module = sys.modules["phongkit.render"], sys.modules["phongkit.compare"]
     for module, name in ((mi, "render"), (render_module, "render"),
-                         (render_module, "render_passes"), (compare_module, "render"),
-                         (compare_module, "render_passes"), (compare_module, "compare")):
+                         (compare_module, "render"), (compare_module, "render_reference"),
+                         (compare_module, "compare")):
         monkeypatch.setattr(module, name, no_rendering)
     page = write_report([comparison], tmp_path / "r")
     assert page == tmp_path / "r" / "cornell_box" / "index.html" and page.is_file()

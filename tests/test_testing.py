@@ -35,7 +35,6 @@ import phongkit as pk
 from phongkit.cli import main
 from phongkit.errors import ExrFileError, ImageMismatchError, PhongkitError
 from phongkit.exr import read_exr, write_exr
-from phongkit.render import render_passes
 from phongkit.testing import (
     ImagesDifferError,
     ImageWarning,
@@ -243,10 +242,11 @@ def test_nan_pixels_fail():
 
 @pytest.fixture(scope="module")
 def cornell_direct():
-    """Cornell box `direct` at 16x16: a 32 x 256 spp reference with its variance."""
+    """Cornell box `direct` at 16x16: an 8192 spp reference with its variance (from the
+    second moments of light_paths)."""
     scene = pk.load_scene("cornell_box", res=16, spp=4)
-    mean, variance = render_passes(scene, "direct", spp=256, passes=32, seed=0)
-    return scene, mean, variance
+    mean = pk.render(scene, "direct", spp=256 * 32, seed=0)
+    return scene, mean, mean.variance
 
 
 def test_rerender_with_other_seeds_passes_and_bias_is_caught(cornell_direct):
@@ -290,7 +290,7 @@ def test_z_test_false_positive_rate_on_pure_noise():
     rate = sum(not _noise_trial(s, spp=64, ref_spp=4096, pass_fraction=1.0)
                for s in range(n)) / n
     assert 0.003 <= rate <= 0.018, rate
-    # Variances estimated from 32 passes (as render_passes does): still rare.
+    # Variances estimated from 32 independent passes: still rare.
     rate = sum(not _noise_trial(s, spp=64, ref_spp=4096 * 32, passes=32)
                for s in range(1000)) / 1000
     assert rate <= 0.015, rate

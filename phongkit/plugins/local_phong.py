@@ -7,7 +7,7 @@ import math
 import drjit as dr
 import mitsuba as mi
 
-from . import AOV_NAMES, AREA_LIGHT_MODES, FORMS, rgb_values
+from . import AOV_NAMES, AREA_LIGHT_MODES, FORMS, light_keys, padded_aov_names, rgb_values
 from .phong_bsdf import PhongBSDF
 
 #: Per-light overrides of the classic model: ``<rgb name="Id_KEY" .../>`` for the
@@ -66,9 +66,19 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
          split the shadow term per light. (Default: -1)
      * - aovs
        - |bool|
-       - Output the AOVs below. Without them the film develops the image exactly as it
-         does for ``path`` (with extra channels Mitsuba's film rounds the image channels
-         differently, by up to 1 ulp). (Default: |true|)
+       - Output the Phong-term AOVs below. (Default: |true|)
+     * - light_aovs
+       - |bool|
+       - Output ``diffuse.KEY`` and ``specular.KEY`` per light (KEY: the emitter's id,
+         else its index; lights past ``light_groups`` share ``other``), so that the image
+         is an exact linear combination of the light intensities. (Default: |false|)
+     * - light_groups
+       - |int|
+       - Lights with AOVs of their own. (Default: 8)
+     * - moments
+       - |bool|
+       - Output ``m2``, the per-sample second moment of the image: with a box filter the
+         variance of a pixel mean is (m2 - mean^2) / (spp - 1). (Default: |false|)
 
     :math:`E_l` is what Mitsuba's ``Emitter.sample_direction`` returns: the irradiance at
     normal incidence (:math:`I/d^2` for a point light, times the cone falloff for a spot,
@@ -84,7 +94,10 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
     AOVs: ``ambient``, ``diffuse``, ``specular``, ``emission`` (RGB, summing to the
     image) and ``ka`` (the ambient reflectance, for fitting :math:`I_a`). In the
     ``physical`` form ``diffuse`` is the BSDF's diffuse component and ``specular``
-    everything else it reflects.
+    everything else it reflects. The AOV list is padded with zero channels to a
+    power-of-two film: with any other channel count Mitsuba's film rounds the image
+    differently from a render without AOVs (by up to 1 ulp), and ``shadows=true`` must
+    agree with ``path`` bit for bit.
 
     .. tabs::
 
@@ -105,6 +118,9 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         self.area_lights = str(props.get("area_lights", "sample"))
         self.hide_emitters = bool(props.get("hide_emitters", False))
         self.aovs = bool(props.get("aovs", True))
+        self.light_aovs = bool(props.get("light_aovs", False))
+        self.light_groups = int(props.get("light_groups", 8))
+        self.moments = bool(props.get("moments", False))
         self.light = int(props.get("light", -1))
         self.kc = float(props.get("kc", 0.0))
         self.kl = float(props.get("kl", 0.0))
@@ -116,6 +132,10 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
                 if key.startswith(prefix) and len(key) > len(prefix):
                     self.overrides[prefix][key[len(prefix):]] = _color(props.get(key), key)
         self._validate()
+        # Bound to a scene by render(): the per-light AOV keys and the film's channels.
+        self.keys: list[str] = []
+        self.has_other = False
+        self.film_channels = 4
 
     @property
     def config(self) -> dict:
@@ -123,7 +143,9 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         config = {
             "type": "local_phong", "form": self.form, "shadows": self.shadows,
             "area_lights": self.area_lights, "hide_emitters": self.hide_emitters,
-            "aovs": self.aovs, "light": self.light, "kc": self.kc, "kl": self.kl, "kq": self.kq,
+            "aovs": self.aovs, "light_aovs": self.light_aovs, "light_groups": self.light_groups,
+            "moments": self.moments, "light": self.light,
+            "kc": self.kc, "kl": self.kl, "kq": self.kq,
             "ambient": _rgb(self.Ia),
         }
         for prefix, per_light in self.overrides.items():
@@ -142,10 +164,32 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
             _reject("per-light Id_/Is_ overrides apply to form='classic' only; "
                     "set <string name=\"form\" value=\"classic\"/>")
 
+    # ------------------------------------------------------------------
+    #  Channels
+    # ------------------------------------------------------------------
+
+    def render(self, scene: mi.Scene, sensor: mi.Sensor | int = 0, seed: int = 0,
+               spp: int = 0, develop: bool = True, evaluate: bool = True) -> mi.TensorXf:
+        """Bind the scene's lights (per-light AOVs) and film, then render as usual."""
+        film = (sensor if isinstance(sensor, mi.Sensor) else scene.sensors()[sensor]).film()
+        emitters = list(scene.emitters())
+        self.keys = light_keys(emitters)[: self.light_groups]
+        self.has_other = len(emitters) > self.light_groups
+        self.film_channels = film.base_channels_count() + 1
+        return super().render(scene, sensor, seed, spp, develop, evaluate)
+
+    def channel_names(self) -> list[str]:
+        """The RGB AOVs written, without padding."""
+        names = list(AOV_NAMES) if self.aovs else []
+        if self.light_aovs:
+            keys = self.keys + (["other"] if self.has_other else [])
+            names += [f"{term}.{key}" for key in keys for term in ("diffuse", "specular")]
+        if self.moments:
+            names.append("m2")
+        return names
+
     def aov_names(self) -> list[str]:
-        if not self.aovs:
-            return []
-        return [f"{name}.{c}" for name in AOV_NAMES for c in "RGB"]
+        return padded_aov_names(self.channel_names(), self.film_channels)
 
     # ------------------------------------------------------------------
     #  The local model, per camera ray
@@ -166,6 +210,8 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
             Le = emitter_hit.eval(si, active)
         if isinstance(hit, bool) and not hit:  # a scalar-variant miss (si.bsdf would crash)
             return Le, valid, [0.0] * len(self.aov_names())
+        n_groups = len(self.keys) + self.has_other if self.light_aovs else 0
+        per_light = [mi.Color3f(0) for _ in range(2 * n_groups)]
         bsdf = si.bsdf(ray)
 
         # ---------------- ambient k_a I_a ----------------
@@ -199,13 +245,20 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
                 diffuse += d_l
                 specular += s_l
                 direct += direct_l
+                if n_groups:
+                    g = min(index, n_groups - 1)  # past light_groups: the "other" group
+                    per_light[2 * g] += d_l
+                    per_light[2 * g + 1] += s_l
 
         # ---------------- L = Le + ka Ia + sum_l V_l (diffuse_l + specular_l) ------------
         L = Le + ambient + direct
-        if not self.aovs:
-            return L, valid, []
-        aovs = [ambient, diffuse, specular, Le, ka]
-        return L, valid, [channel for term in aovs for channel in term]
+        channels = [ambient, diffuse, specular, Le, ka] if self.aovs else []
+        channels += per_light
+        if self.moments:
+            image = dr.select(valid, L, 0)
+            channels.append(image * image)
+        values = [value for channel in channels for value in channel]
+        return L, valid, values + [mi.Float(0)] * (len(self.aov_names()) - len(values))
 
     # ------------------------------------------------------------------
     #  Phases

@@ -63,8 +63,10 @@ MODEL_ROW = ("model", "model M", "M = local_shadowed \u2212 direct",
 FILE_NOTES = {
     "local": "local Phong render (AOVs ambient, diffuse, specular, emission, ka; variance)",
     "local_shadowed": "local Phong with shadow rays, no ambient (variance)",
-    "direct": "Mitsuba path, max_depth=2 (variance)",
-    "global": "Mitsuba path, max_depth=-1: the reference (variance)",
+    "direct": "emission + the k = 1 channels of the global render: Mitsuba path at "
+              "max_depth=2 (variance)",
+    "global": "light_paths (Mitsuba's path, bitwise), max_depth=-1: the reference, with its "
+              "light-path channels as layers (variance)",
     "terms/ambient": "term A", "terms/shadow": "term S", "terms/interreflection": "term R",
     "terms/error": "term E = local \u2212 global", "terms/model": "term M",
 }
@@ -289,11 +291,25 @@ def _metric_rows(m: dict) -> list[dict]:
     ]
 
 
+VALIDATION_TITLES = {
+    "local_shadowed_vs_direct": "local_shadowed vs Mitsuba direct",
+    "light_paths_vs_path": "light_paths vs Mitsuba path",
+}
+_STATES = {True: "passed", False: "failed", None: "not applicable"}
+
+
 def _validation(m: dict) -> dict:
-    v = m["validation"]["local_shadowed_vs_direct"]
-    state = {True: "passed", False: "failed", None: "not applicable"}[v.get("passed")]
-    return {"state": state, "css": state.replace(" ", "-"), "method": v.get("method", ""),
-            "note": v.get("note", ""), "values": v}
+    """The badge: every validation's state, and one for the page (failed if any failed)."""
+    checks = []
+    for name, v in m["validation"].items():
+        state = _STATES[v.get("passed")]
+        checks.append({"name": name, "title": VALIDATION_TITLES.get(name, name),
+                       "state": state, "css": state.replace(" ", "-"),
+                       "method": v.get("method", ""), "note": v.get("note", ""), "values": v})
+    states = [c["state"] for c in checks]
+    overall = ("failed" if "failed" in states else "passed" if "passed" in states
+               else "not applicable")
+    return {"state": overall, "css": overall.replace(" ", "-"), "checks": checks}
 
 
 def _scene_description(comparison: Comparison) -> str:
