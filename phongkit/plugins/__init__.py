@@ -63,19 +63,28 @@ def light_keys(emitters: list) -> list[str]:
 
 
 def padded_aov_names(rgb_names: list[str], film_channels: int) -> list[str]:
-    """``name.R``, ``name.G``, ``name.B`` for each name, then zero ``pad.N`` channels up to
-    a power-of-two total with the film's own ``film_channels`` (R, G, B, [A,] weight).
+    """``name.R``, ``name.G``, ``name.B`` for each name, then zero ``pad.N`` channels, so that
+    the film's total channel count is a power of two exactly when its own
+    ``film_channels`` (R, G, B, [A,] weight) are.
 
-    Mitsuba's film accumulates the samples of a pixel in order only when its channel
-    count is a power of two (measured, Mitsuba 3.9.1): otherwise the image channels can
-    round differently from a render without AOVs.
+    Mitsuba's film adds up the samples of a pixel in one order when its channel count is
+    a power of two (a packet scatter) and in another otherwise (measured, Mitsuba 3.9.1):
+    an image rendered with AOVs is bitwise the one rendered without them only when both
+    counts are on the same side (rgb films have 4 channels, rgba films 5).
     """
     names = [f"{name}.{c}" for name in rgb_names for c in "RGB"]
     if not names:
         return names
     total = film_channels + len(names)
-    padding = (1 << (total - 1).bit_length()) - total
+    if _is_power_of_two(film_channels):
+        padding = (1 << (total - 1).bit_length()) - total
+    else:
+        padding = 1 if _is_power_of_two(total) else 0
     return names + [f"pad.{i}" for i in range(padding)]
+
+
+def _is_power_of_two(n: int) -> bool:
+    return n > 0 and n & (n - 1) == 0
 
 
 _MODULES = ("phong_bsdf", "local_phong", "light_paths")  # in dependency order

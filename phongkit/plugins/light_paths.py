@@ -320,42 +320,39 @@ class Tally:
     def add(self, integrator: LightPathsIntegrator, throughput: mi.Color3f, L: mi.Color3f, *,
             k: mi.UInt32, emitter: mi.EmitterPtr, lobe_w: tuple, whitted: mi.Bool,
             mask: mi.Bool) -> None:
-        """File the contribution ``throughput * L`` of a path with k scattering vertices
-        (added to the image as ``fma(throughput, L, result)``, and so here)."""
-        def added(acc: mi.Color3f, where: mi.Bool) -> mi.Color3f:
-            return dr.select(where, dr.fma(throughput, L, acc), acc)
+        """File the contribution ``throughput * L`` of a path with k scattering vertices.
+
+        Every channel adds it as the image does, ``fma(throughput, L * w, acc)`` with a
+        weight w (1 but for the lobes): where a path is all of one kind (one light, one
+        lobe) the channels then hold the image's very numbers.
+        """
+        def added(acc: mi.Color3f, where: mi.Bool, weight: mi.Color3f | float = 1
+                  ) -> mi.Color3f:
+            return dr.select(where, dr.fma(throughput, L * weight, acc), acc)
 
         last = len(self.bins) - 1
         for j in range(len(self.bins)):
             self.bins[j] = added(self.bins[j], mask & ((k >= j) if j == last else (k == j)))
         scattered = mask & (k >= 1)
+        direct, indirect = scattered & (k == 1), mask & (k >= 2)
         if "whitted" in integrator.groups:
             self.whitted = added(self.whitted, scattered & whitted)
-        if not (self.lobes or self.lights):
-            return
-        contribution = throughput * L
-        direct, indirect = scattered & (k == 1), mask & (k >= 2)
         if self.lobes:
             w_diffuse, w_transmission = lobe_w
             weights = (w_diffuse, 1 - w_diffuse - w_transmission, w_transmission)
             for offset, where in ((0, direct), (3, indirect)):
-                for i, w in enumerate(weights):
-                    acc = self.lobes[offset + i]
-                    self.lobes[offset + i] = dr.select(where, dr.fma(contribution, w, acc), acc)
+                for i, weight in enumerate(weights):
+                    self.lobes[offset + i] = added(self.lobes[offset + i], where, weight)
         if self.lights:
             unmatched = mi.Bool(True)
-            for g, light in enumerate(integrator.lights):
-                ours = emitter == mi.EmitterPtr(light)
+            groups = [emitter == mi.EmitterPtr(light) for light in integrator.lights]
+            for ours in groups:
                 unmatched &= ~ours
-                self._add_light(g, contribution, direct & ours, indirect & ours)
             if integrator.has_other:
-                self._add_light(len(integrator.lights), contribution, direct & unmatched,
-                                indirect & unmatched)
-
-    def _add_light(self, g: int, contribution: mi.Color3f, direct: mi.Bool,
-                   indirect: mi.Bool) -> None:
-        for i, where in ((2 * g, direct), (2 * g + 1, indirect)):
-            self.lights[i] = dr.select(where, self.lights[i] + contribution, self.lights[i])
+                groups.append(unmatched)
+            for g, ours in enumerate(groups):
+                self.lights[2 * g] = added(self.lights[2 * g], direct & ours)
+                self.lights[2 * g + 1] = added(self.lights[2 * g + 1], indirect & ours)
 
     def aovs(self, integrator: LightPathsIntegrator, image: mi.Color3f,
              valid: mi.Bool) -> list[mi.Float]:
@@ -401,12 +398,15 @@ def _context(flags: mi.BSDFFlags) -> mi.BSDFContext:
 
 def lobe_ratios(bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
                 f: mi.Color3f, active: mi.Bool) -> tuple[mi.Color3f, mi.Color3f]:
-    """(f_diffuse / f, f_transmission / f) per channel at ``wo``; f = the whole f_r cos."""
+    """(f_diffuse / f, f_transmission / f) per channel at ``wo``; f = the whole f_r cos.
+
+    Divided, not multiplied by 1/f: a purely diffuse f_r then weighs exactly 1."""
     f_diffuse = bsdf.eval(_context(mi.BSDFFlags.DiffuseReflection), si, wo, active)
     f_transmission = bsdf.eval(_context(mi.BSDFFlags.Transmission), si, wo, active)
     positive = f > 0
-    inv_f = dr.select(positive, dr.rcp(f), 0)
-    return f_diffuse * inv_f, f_transmission * inv_f
+    safe_f = dr.select(positive, f, 1)
+    return (dr.select(positive, f_diffuse / safe_f, 0),
+            dr.select(positive, f_transmission / safe_f, 0))
 
 
 def sampled_lobe_weights(bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f,
