@@ -225,3 +225,19 @@ def test_each_lights_channels_are_a_render_with_that_light_alone(make_scene):
     for p in passes:
         np.testing.assert_allclose(channels(p, "light."), p.rgb - p.aovs["emission"], rtol=0,
                                    atol=8 * np.spacing(np.float32(p.rgb.max())))
+
+
+def test_bitwise_where_the_film_with_aovs_outgrows_the_expand_threshold(make_scene):
+    """At 256x256 a film of 4 channels is added up through per-thread copies (Dr.Jit's
+    expand mode, <= 1M entries) and one of 64 would not be: the integrators keep the mode
+    of the film without AOVs, so the image still matches path bit for bit."""
+    import drjit as dr
+
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + LIGHTS["point"], res=256))
+    assert 256 * 256 * 4 <= dr.expand_threshold() < 256 * 256 * 64
+    assert_bitwise_path(scene, -1, spp=4)
+    ours = pk.render(scene, "local_shadowed", spp=4, seed=2,
+                     options={"light_aovs": True, "moments": True})
+    theirs = pk.render(scene, "path", spp=4, seed=2, options={"max_depth": 2})
+    np.testing.assert_array_equal(ours.rgb, theirs.rgb)
+    assert dr.expand_threshold() == 1 << 20  # restored

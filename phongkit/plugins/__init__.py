@@ -9,9 +9,11 @@ are (re)imported for each variant by :func:`register_all`, which
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import math
 import sys
+from collections.abc import Iterator
 
 #: The local_phong integrator's AOVs, each an RGB triple. The first four sum to
 #: the image; ``ka`` is the ambient reflectance, which the best-fit ambient needs.
@@ -85,6 +87,41 @@ def padded_aov_names(rgb_names: list[str], film_channels: int) -> list[str]:
 
 def _is_power_of_two(n: int) -> bool:
     return n > 0 and n & (n - 1) == 0
+
+
+#: Most memory the expanded scatter of a film with AOVs may take (all threads' copies).
+EXPAND_BUDGET_BYTES = 2 << 30
+
+
+@contextlib.contextmanager
+def film_scatter_as_without_aovs(film: object, n_aov_channels: int) -> Iterator[None]:
+    """Let the film add up samples the way it would without the AOVs.
+
+    Dr.Jit's LLVM backend adds samples into an image block of at most
+    ``dr.expand_threshold()`` entries (1M) through per-thread copies, in sample order,
+    and into larger ones with atomics, in another order. A film with AOVs is larger than
+    the same film without, so a 256x256 render with AOVs would round its image
+    differently from Mitsuba's ``path`` (measured: up to 2e-6). Within this block the
+    threshold is raised to the film's size when the film alone is under it, unless the
+    copies would take more than EXPAND_BUDGET_BYTES (then the image may differ from a
+    render without AOVs by float rounding).
+    """
+    import drjit as dr
+
+    width, height = (int(v) for v in film.crop_size())
+    film_channels = film.base_channels_count() + 1
+    alone = width * height * film_channels
+    ours = alone + width * height * n_aov_channels
+    default = dr.expand_threshold()
+    raise_to = (alone <= default < ours
+                and ours * 4 * dr.thread_count() <= EXPAND_BUDGET_BYTES)
+    if raise_to:
+        dr.set_expand_threshold(ours)
+    try:
+        yield
+    finally:
+        if raise_to:
+            dr.set_expand_threshold(default)
 
 
 _MODULES = ("phong_bsdf", "local_phong", "light_paths")  # in dependency order

@@ -5,7 +5,7 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from . import light_keys, padded_aov_names
+from . import film_scatter_as_without_aovs, light_keys, padded_aov_names
 
 #: The channel groups, in the order their AOVs are written (DESIGN.md 3.5).
 GROUPS = ("emission", "lobes", "bounces", "lights", "whitted", "moments")
@@ -118,16 +118,18 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
     def render(self, scene: mi.Scene, sensor: mi.Sensor | int = 0, seed: int = 0,
                spp: int = 0, develop: bool = True, evaluate: bool = True) -> mi.TensorXf:
         """Bind the scene's emitters (the light channels), then render as usual."""
-        self.bind(scene, sensor if isinstance(sensor, mi.Sensor) else scene.sensors()[sensor])
-        return super().render(scene, sensor, seed, spp, develop, evaluate)
+        film = (sensor if isinstance(sensor, mi.Sensor) else scene.sensors()[sensor]).film()
+        self.bind(scene, film)
+        with film_scatter_as_without_aovs(film, len(self.aov_names())):
+            return super().render(scene, sensor, seed, spp, develop, evaluate)
 
-    def bind(self, scene: mi.Scene, sensor: mi.Sensor) -> None:
+    def bind(self, scene: mi.Scene, film: mi.Film) -> None:
         emitters = list(scene.emitters())
         self.lights = emitters[: self.light_groups]
         self.keys = light_keys(emitters)[: self.light_groups]
         self.has_other = len(emitters) > self.light_groups
         # The film's own channels: R, G, B (, A) and the weight.
-        self.film_channels = sensor.film().base_channels_count() + 1
+        self.film_channels = film.base_channels_count() + 1
 
     def channel_names(self) -> list[str]:
         """The RGB channels written, without padding: 'emission', 'bounce.1', ..."""

@@ -7,7 +7,15 @@ import math
 import drjit as dr
 import mitsuba as mi
 
-from . import AOV_NAMES, AREA_LIGHT_MODES, FORMS, light_keys, padded_aov_names, rgb_values
+from . import (
+    AOV_NAMES,
+    AREA_LIGHT_MODES,
+    FORMS,
+    film_scatter_as_without_aovs,
+    light_keys,
+    padded_aov_names,
+    rgb_values,
+)
 from .phong_bsdf import PhongBSDF
 
 #: Per-light overrides of the classic model: ``<rgb name="Id_KEY" .../>`` for the
@@ -176,7 +184,8 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         self.keys = light_keys(emitters)[: self.light_groups]
         self.has_other = len(emitters) > self.light_groups
         self.film_channels = film.base_channels_count() + 1
-        return super().render(scene, sensor, seed, spp, develop, evaluate)
+        with film_scatter_as_without_aovs(film, len(self.aov_names())):
+            return super().render(scene, sensor, seed, spp, develop, evaluate)
 
     def channel_names(self) -> list[str]:
         """The RGB AOVs written, without padding."""

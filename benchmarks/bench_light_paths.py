@@ -1,0 +1,108 @@
+"""What the light-path channels and the one-pass comparison cost, in one process.
+
+    python benchmarks/bench_light_paths.py [SCENE] [--res 256] [--spp 16] [--runs 5]
+                                           [--compare-spp 16] [--skip-compare]
+
+1. Throughput of ``light_paths`` with all its channels, with none, and of Mitsuba's own
+   ``path``: the same scene, film (box filter) and spp, kernels compiled first, runs
+   interleaved (path, all, none, path, ...) so a drifting machine moves all three; the
+   median of ``--runs``. Targets: all channels <= 1.2x path's time, none <= 1.05x.
+2. ``pk.compare`` wall time without a cache (local, local_shadowed, the light_paths
+   reference, both validations and every metric) against one bare ``path`` render of the
+   reference's spp. Target <= 1.15x.
+
+Exit status 1 if a target is missed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+
+import drjit as dr
+import mitsuba as mi
+
+import phongkit as pk
+from phongkit.render import integrator_dict
+
+TARGETS = {"light_paths (all channels)": 1.2, "light_paths (no channels)": 1.05}
+COMPARE_TARGET = 1.15
+
+
+def timed_render(scene: mi.Scene, integrator: mi.Integrator, spp: int, seed: int) -> float:
+    start = time.perf_counter()
+    image = mi.render(scene, integrator=integrator, spp=spp, seed=seed)
+    dr.eval(image)
+    dr.sync_thread()
+    return time.perf_counter() - start
+
+
+def throughput(scene: pk.Scene, spp: int, runs: int) -> dict[str, float]:
+    """Median seconds per render of each integrator, interleaved."""
+    integrators = {
+        "path": mi.load_dict(integrator_dict(scene, "path")),
+        "light_paths (all channels)": mi.load_dict(integrator_dict(scene, "global")),
+        "light_paths (no channels)": mi.load_dict(integrator_dict(scene, "global",
+                                                                  options={"channels": "none"})),
+    }
+    for integrator in integrators.values():  # compile and cache the kernels
+        timed_render(scene.mi_scene, integrator, spp, 0)
+    times: dict[str, list[float]] = {name: [] for name in integrators}
+    for run in range(runs):
+        for name, integrator in integrators.items():
+            times[name].append(timed_render(scene.mi_scene, integrator, spp, run + 1))
+    return {name: statistics.median(values) for name, values in times.items()}
+
+
+def compare_cost(scene: pk.Scene, spp: int) -> tuple[float, float, int]:
+    """(compare's wall time, one path render of its global spp, that spp)."""
+    pk.compare(scene, spp=spp)  # compile every kernel once
+    start = time.perf_counter()
+    comparison = pk.compare(scene, spp=spp)
+    compare_s = time.perf_counter() - start
+    global_spp = comparison.metrics["spp"]["global"]
+    path = mi.load_dict(integrator_dict(scene, "path"))
+    timed_render(scene.mi_scene, path, global_spp, 0)
+    path_s = min(timed_render(scene.mi_scene, path, global_spp, seed) for seed in (1, 2))
+    return compare_s, path_s, global_spp
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("scene", nargs="?", default="cornell_box")
+    parser.add_argument("--res", type=int, default=256)
+    parser.add_argument("--spp", type=int, default=16)
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--compare-spp", type=int, default=16,
+                        help="local spp of the compare run (its reference: 16x)")
+    parser.add_argument("--skip-compare", action="store_true")
+    args = parser.parse_args()
+
+    scene = pk.load_scene(args.scene, res=args.res)
+    samples = args.res * args.res * args.spp
+    print(f"{scene.name}, {args.res}x{args.res}, {args.spp} spp, {scene.rfilter} filter, "
+          f"{mi.variant()}, {dr.thread_count()} threads, median of {args.runs}")
+    seconds = throughput(scene, args.spp, args.runs)
+    missed = 0
+    for name, s in seconds.items():
+        ratio = s / seconds["path"]
+        target = TARGETS.get(name)
+        verdict = "" if target is None else (f"(target <= {target}x) "
+                                              + ("ok" if ratio <= target else "MISSED"))
+        missed += target is not None and ratio > target
+        print(f"  {name:<28} {samples / s / 1e6:7.2f} Msamples/s  {s * 1e3:8.1f} ms  "
+              f"{ratio:5.3f}x path  {verdict}")
+    if not args.skip_compare:
+        compare_s, path_s, global_spp = compare_cost(scene, args.compare_spp)
+        ratio = compare_s / path_s
+        missed += ratio > COMPARE_TARGET
+        print(f"  compare (spp {args.compare_spp}, global {global_spp}, no cache) "
+              f"{compare_s:.2f} s vs path at {global_spp} spp {path_s:.2f} s: {ratio:.3f}x "
+              f"(target <= {COMPARE_TARGET}x) {'ok' if ratio <= COMPARE_TARGET else 'MISSED'}")
+    return 1 if missed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
