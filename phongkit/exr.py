@@ -341,7 +341,7 @@ def read_exr(path: PathLike) -> ExrImage:
     if not src.exists():
         raise ExrFileError(f"{src}: no such file")
     if src.is_dir():
-        raise ExrFileError(f"{src}: is a folder, not an EXR file")
+        raise ExrFileError(f"{src}: is a folder, not a regular file")
     if not src.is_file():
         raise ExrFileError(f"{src}: is not a regular file")
     if not OpenEXR.isOpenExrFile(str(src)):

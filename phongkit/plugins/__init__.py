@@ -1,4 +1,5 @@
-"""phongkit's Mitsuba plugins: the ``phong`` BSDF and the ``local_phong`` integrator.
+"""phongkit's Mitsuba plugins: the ``phong`` BSDF, the ``local_phong`` and ``light_paths``
+integrators.
 
 They know nothing of the comparison built on them. Their classes derive from
 the *active* variant's ``mi.BSDF`` / ``mi.SamplingIntegrator``, so the modules
@@ -8,9 +9,11 @@ are (re)imported for each variant by :func:`register_all`, which
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import math
 import sys
+from collections.abc import Iterator
 
 #: The local_phong integrator's AOVs, each an RGB triple. The first four sum to
 #: the image; ``ka`` is the ambient reflectance, which the best-fit ambient needs.
@@ -48,7 +51,80 @@ def rgb_values(value: object) -> list[float]:
     return [float(v) for v in (array if array.size == 3 else np.repeat(array[:1], 3))]
 
 
-_MODULES = ("phong_bsdf", "local_phong")  # in dependency order
+def light_keys(emitters: list) -> list[str]:
+    """The channel key of each emitter: its id, else its index in ``scene.emitters()``.
+
+    Dots would split a channel name into layers, so they become underscores; a key that
+    is taken already gets its index appended.
+    """
+    keys: list[str] = []
+    for index, emitter in enumerate(emitters):
+        key = (emitter.id() or str(index)).replace(".", "_")
+        keys.append(key if key not in keys else f"{key}_{index}")
+    return keys
+
+
+def padded_aov_names(rgb_names: list[str], film_channels: int) -> list[str]:
+    """``name.R``, ``name.G``, ``name.B`` for each name, then zero ``pad.N`` channels, so that
+    the film's total channel count is a power of two exactly when its own
+    ``film_channels`` (R, G, B, [A,] weight) are.
+
+    Mitsuba's film adds up the samples of a pixel in one order when its channel count is
+    a power of two (a packet scatter) and in another otherwise (measured, Mitsuba 3.9.1):
+    an image rendered with AOVs is bitwise the one rendered without them only when both
+    counts are on the same side (rgb films have 4 channels, rgba films 5).
+    """
+    names = [f"{name}.{c}" for name in rgb_names for c in "RGB"]
+    if not names:
+        return names
+    total = film_channels + len(names)
+    if _is_power_of_two(film_channels):
+        padding = (1 << (total - 1).bit_length()) - total
+    else:
+        padding = 1 if _is_power_of_two(total) else 0
+    return names + [f"pad.{i}" for i in range(padding)]
+
+
+def _is_power_of_two(n: int) -> bool:
+    return n > 0 and n & (n - 1) == 0
+
+
+#: Most memory the expanded scatter of a film with AOVs may take (all threads' copies).
+EXPAND_BUDGET_BYTES = 2 << 30
+
+
+@contextlib.contextmanager
+def film_scatter_as_without_aovs(film: object, n_aov_channels: int) -> Iterator[None]:
+    """Let the film add up samples the way it would without the AOVs.
+
+    Dr.Jit's LLVM backend adds samples into an image block of at most
+    ``dr.expand_threshold()`` entries (1M) through per-thread copies, in sample order,
+    and into larger ones with atomics, in another order. A film with AOVs is larger than
+    the same film without, so a 256x256 render with AOVs would round its image
+    differently from Mitsuba's ``path`` (measured: up to 2e-6). Within this block the
+    threshold is raised to the film's size when the film alone is under it, unless the
+    copies would take more than EXPAND_BUDGET_BYTES (then the image may differ from a
+    render without AOVs by float rounding).
+    """
+    import drjit as dr
+
+    width, height = (int(v) for v in film.crop_size())
+    film_channels = film.base_channels_count() + 1
+    alone = width * height * film_channels
+    ours = alone + width * height * n_aov_channels
+    default = dr.expand_threshold()
+    raise_to = (alone <= default < ours
+                and ours * 4 * dr.thread_count() <= EXPAND_BUDGET_BYTES)
+    if raise_to:
+        dr.set_expand_threshold(ours)
+    try:
+        yield
+    finally:
+        if raise_to:
+            dr.set_expand_threshold(default)
+
+
+_MODULES = ("phong_bsdf", "local_phong", "light_paths")  # in dependency order
 
 
 def register_all() -> None:
