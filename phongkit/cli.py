@@ -272,9 +272,11 @@ def run_comparison(scene: str, options: dict, progress: TerminalProgress):  # no
 
 
 def _json(metrics: object) -> str:
-    from .metrics import BLACK_GLOBAL_REASON, to_json
+    """metrics.json's text: strict JSON, an undefined number is null with its reason."""
+    from .decompose import UNDEFINED_REASON
+    from .metrics import to_json
 
-    return to_json(metrics, {"decomposition": BLACK_GLOBAL_REASON}).rstrip("\n")
+    return to_json(metrics, {"decomposition": UNDEFINED_REASON}).rstrip("\n")
 
 
 @cli.command("compare")
@@ -301,11 +303,9 @@ def compare_command(scene: str, output: str | None, **options: object) -> None:
         sys.exit(EXIT_OVER_THRESHOLD)
 
 
-VALIDATION_TITLES = {"local_shadowed_vs_direct": "local_shadowed vs Mitsuba direct",
-                     "light_paths_vs_path": "light_paths vs Mitsuba path"}
-
-
 def _failed_validations(m: dict) -> str:
+    from .report import VALIDATION_TITLES
+
     return ", ".join(VALIDATION_TITLES.get(name, name) for name, v in m["validation"].items()
                      if v.get("passed") is False)
 
@@ -333,6 +333,8 @@ def _largest_missing_piece(d: dict) -> str:
 
 
 def _print_summary(m: dict, out: Path) -> None:
+    from .report import VALIDATION_TITLES
+
     d = m["decomposition"]
     if d.get("undefined"):
         click.echo(f"{m['scene']}: fractions undefined: {d['undefined']}")

@@ -26,11 +26,9 @@ from phongkit.errors import PhongkitError
 from phongkit.exr import check_same_shape
 
 __all__ = [
-    "BLACK_GLOBAL_REASON",
     "DEFAULT_FLIP_EXPOSURE",
     "FORMULAS",
     "ImagePair",
-    "MAX_LIGHTS_SPLIT",
     "Metric",
     "PER_PIXEL_FORMULAS",
     "SUMMARY_METRICS",
@@ -52,8 +50,6 @@ __all__ = [
     "signed_error_map",
     "squared_error_map",
     "summary",
-    "fraction",
-    "per_light_note",
     "to_json",
     "undefined_to_null",
     "z_test",
@@ -131,28 +127,6 @@ FORMULAS = {
 
 
 # ------------------------------------------------------- undefined numbers, in words
-
-#: Why the fractions of the global render's light are undefined when it is black.
-BLACK_GLOBAL_REASON = ("the global render is black (no light reaches the camera), so "
-                       "fractions of its light are undefined")
-#: Scenes with up to this many lights get the shadow term split per light.
-MAX_LIGHTS_SPLIT = 8
-
-
-def fraction(part: float, total: float) -> float | None:
-    """``part / total``, or None (JSON null) when ``total`` is not a positive number."""
-    if not (math.isfinite(total) and total > 0) or not math.isfinite(part):
-        return None
-    return part / total
-
-
-def per_light_note(n_lights: int) -> str | None:
-    """Why ``decomposition.per_light`` is absent for a scene with ``n_lights``, or None."""
-    if n_lights <= MAX_LIGHTS_SPLIT:
-        return None
-    return (f"the per-light split is left out above {MAX_LIGHTS_SPLIT} lights (this scene "
-            f"has {n_lights}): it costs two local renders per light")
-
 
 def undefined_to_null(tree: object, reasons: Mapping[str, str] | None = None) -> object:
     """A copy of a metrics tree with every NaN or infinite float replaced by None.

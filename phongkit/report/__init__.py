@@ -287,7 +287,7 @@ def _scene_context(comparison: Comparison, staging: Path) -> dict:
         "histogram": "images/histogram.svg", "files": _file_list(m),
         "materials": getattr(comparison.scene, "materials", "original"),
         "metric_rows": _metric_rows(), "formulas": mx.FORMULAS,
-        "per_light_note": _per_light_note(m), "version": __version__,
+        "version": __version__,
     }
 
 
@@ -363,12 +363,6 @@ def _file_list(m: dict) -> list[dict]:
 def _metric_rows() -> list[dict]:
     return [{"label": metric.label, "key": f"local_vs_global.{metric.name}",
              "fmt": metric.fmt, "formula": metric.formula} for metric in mx.SUMMARY_METRICS]
-
-
-def _per_light_note(m: dict) -> str | None:
-    """Why the page has no per-light split: the comparison's note, else the same rule."""
-    return (m.get("decomposition") or {}).get("per_light_note") or \
-        mx.per_light_note(int(m.get("lights", 0)))
 
 
 VALIDATION_TITLES = {
