@@ -15,12 +15,6 @@ from __future__ import annotations
 import importlib
 import sys
 import types
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("phongkit")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.1.0"
 
 #: public name -> the module that defines it
 _EXPORTS = {
@@ -31,7 +25,19 @@ _EXPORTS = {
 __all__ = [*_EXPORTS, "__version__"]
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("phongkit")
+    except PackageNotFoundError:  # running from a source tree that is not installed
+        return "0.1.0"
+
+
 def __getattr__(name: str) -> object:
+    if name == "__version__":  # importlib.metadata costs ~30 ms: only when asked
+        globals()[name] = _version()
+        return globals()[name]
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'phongkit' has no attribute {name!r}")

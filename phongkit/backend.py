@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 import re
+import signal
+import threading
 import warnings
 from collections.abc import Callable
 
@@ -99,6 +101,7 @@ def init(variant: str | None = None) -> str:
                       "llvm_ad_rgb; use it only for tiny renders", stacklevel=2)
     if current != variant:
         mi.set_variant(variant)
+    watch_for_cancelled_renders()
     if _registered_for != variant:
         from .plugins import register_all
 
@@ -115,26 +118,65 @@ def ensure_ready() -> str:
 
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
+#: What Mitsuba logs when Ctrl-C cancels a render: it then returns the partial image as
+#: if it were finished and, with nested renders, swallows the signal (measured: `render
+#: -t global` wrote a half-rendered EXR and exited 0).
+_CANCELLED = "Received interrupt signal"
+_cancelled = False
 
 
 class _LogAppender(mi.Appender):
-    """Mitsuba's log lines, without colour codes, to a function (the CLI's stderr)."""
+    """Notes Mitsuba's cancellations; sends its log lines, without colour codes, to a
+    function (the CLI's stderr) when given one."""
 
-    def __init__(self, write: Callable[[str], None]) -> None:
+    def __init__(self, write: Callable[[str], None] | None) -> None:
         super().__init__()
         self._write = write
 
     def append(self, level: mi.LogLevel, text: str) -> None:
-        self._write(_ANSI.sub("", text).rstrip())
+        global _cancelled
+        if _CANCELLED in text:
+            _cancelled = True  # raising here would unwind through Mitsuba's C++ (abort)
+            return  # whoever checks says so, in one line
+        if self._write is not None:
+            self._write(_ANSI.sub("", text).rstrip())
 
     def log_progress(self, *args: object) -> None:  # Mitsuba's progress bars: not wanted
         pass
 
 
+def watch_for_cancelled_renders() -> None:
+    """Listen for Mitsuba's Ctrl-C cancellations (see :func:`after_render`),
+    keeping its own log output as it is."""
+    logger = mi.logger()
+    if not any(isinstance(logger.appender(i), _LogAppender)
+               for i in range(logger.appender_count())):
+        logger.add_appender(_LogAppender(None))
+
+
+def after_render() -> None:
+    """Call after every ``mi.render``; it undoes two things Mitsuba 3.9 does on Ctrl-C.
+
+    1. A render with a Python integrator (local_phong, light_paths) leaves Mitsuba's own
+       SIGINT handler installed, and a later Ctrl-C then crashes the process (measured:
+       "free(): invalid pointer", SIGSEGV): Python's handler is put back.
+    2. Ctrl-C during a render cancels it and Mitsuba returns the partial image as if it
+       were finished: raise KeyboardInterrupt instead, so that it is never used.
+    """
+    global _cancelled
+    if threading.current_thread() is threading.main_thread():
+        handler = signal.getsignal(signal.SIGINT)
+        if handler is not None:  # None: a handler Python did not install; leave it
+            signal.signal(signal.SIGINT, handler)
+    if _cancelled:
+        _cancelled = False
+        raise KeyboardInterrupt
+
+
 def send_log_to(write: Callable[[str], None] | None) -> None:
     """Send Mitsuba's log (warnings and errors; it prints them on stdout otherwise) to
-    ``write(line)``, or nowhere with ``None``: stdout stays free for results."""
+    ``write(line)``, or nowhere with ``None``: stdout stays free for results.
+    Cancellations are still noticed."""
     logger = mi.logger()
     logger.clear_appenders()
-    if write is not None:
-        logger.add_appender(_LogAppender(write))
+    logger.add_appender(_LogAppender(write))

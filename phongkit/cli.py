@@ -14,13 +14,13 @@ Ctrl-C while Mitsuba loads is an interruption like any other.
 
 from __future__ import annotations
 
-import signal
 import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import click
 
+from . import interrupts
 from .errors import PhongkitError
 
 EXIT_OK, EXIT_OVER_THRESHOLD, EXIT_BAD_INPUT = 0, 1, 2
@@ -29,11 +29,6 @@ EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
 DIFF_EXIT = {"ok": 0, "warning": 1, "failure": 2, "mismatch": 3, "file": 4}
 #: Alpha channels must agree to idiff's default tolerance (the metrics are on R, G, B).
 ALPHA_TOLERANCE = 1e-6
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised like Ctrl-C so that every clean-up runs (staging folders, temporary
-    files); the CLI exits with 143 instead of 130."""
 
 
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> None:
@@ -113,7 +108,7 @@ def _route_messages(progress: TerminalProgress) -> None:
 
     warnings.showwarning = show
     warnings.simplefilter("always", PhongkitWarning)
-    backend.send_log_to(None if progress.quiet else lambda line: click.echo(line, err=True))
+    backend.send_log_to(lambda line: click.echo(line, err=True))
 
 
 # ----------------------------------------------------------------------
@@ -144,6 +139,7 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     moments); `-t path` is Mitsuba's own path tracer, bitwise the same image at the same
     seed and spp.
     """
+    from . import backend
     from .files import check_output_tree
     from .render import LOCAL_TECHNIQUES, TECHNIQUES, render
     from .scenes import load_scene
@@ -169,6 +165,7 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     loaded = load_scene(scene, res=resolution, variant=variant, materials=materials)
     _check_render_budget(loaded, technique, spp or loaded.spp, options)
     image = render(loaded, technique, spp=spp, seed=seed, options=options)
+    backend.after_render()  # Ctrl-C in Mitsuba's render: a partial image
     written = image.save(out)
     click.echo(f"{written}  ({technique}, {image.resolution[0]}x{image.resolution[1]}, "
                f"{image.spp} spp, {image.time_s:.2f} s)")
@@ -260,15 +257,18 @@ def _prepare_output(out: Path, files: list[str]) -> None:
 
 def run_comparison(scene: str, options: dict, progress: TerminalProgress):  # noqa: ANN201
     """Load SCENE and compare it with the shared options; returns the Comparison."""
+    from . import backend
     from .compare import compare
     from .scenes import load_scene
 
     cache = _cache_from_options(options["no_cache"], options["cache_dir"])
     loaded = load_scene(scene, res=_resolution(options["res"]), variant=options["variant"],
                         materials=options["materials"])
-    return compare(loaded, spp=options["spp"], global_spp=options["global_spp"],
-                   noise=options["noise"], seed=options["seed"], cache=cache,
-                   progress=progress)
+    comparison = compare(loaded, spp=options["spp"], global_spp=options["global_spp"],
+                         noise=options["noise"], seed=options["seed"], cache=cache,
+                         progress=progress)
+    backend.after_render()  # Ctrl-C in one of Mitsuba's renders: partial images
+    return comparison
 
 
 def _json(metrics: object) -> str:
@@ -554,41 +554,39 @@ def _diff_lines(result: object, reference: str, test: str) -> Iterator[str]:
 #  main
 # ----------------------------------------------------------------------
 
-def _raise_on_signal(signum: int, frame: object) -> None:
-    raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
-
-
-def _install_signal_handlers() -> None:
-    """Ctrl-C and SIGTERM raise, so that temporary files and staging folders are removed;
-    in the main thread only (tests call :func:`main` from elsewhere too)."""
-    import threading
-
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, _raise_on_signal)
-        signal.signal(signal.SIGTERM, _raise_on_signal)
-
-
 def _interrupted(error: BaseException) -> None:
-    if isinstance(error, Terminated) or isinstance(error.__cause__, Terminated):
-        fail("terminated; nothing was written", EXIT_TERMINATED)
-    fail("interrupted; nothing was written", EXIT_INTERRUPTED)
+    # Finished files (a report's pages of the scenes done) stay; nothing is half-written.
+    interrupts.stop_listening()
+    if isinstance(error, interrupts.Terminated) or isinstance(error.__cause__,
+                                                                interrupts.Terminated):
+        fail("terminated; nothing half-written was left behind", EXIT_TERMINATED)
+    fail("interrupted; nothing half-written was left behind", EXIT_INTERRUPTED)
 
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point: turns every user-fixable problem into one line and exit code 2."""
-    _install_signal_handlers()
-    args = sys.argv[1:] if argv is None else list(argv)
+    previous = interrupts.install()
+    try:
+        _run(sys.argv[1:] if argv is None else list(argv))
+    finally:  # a caller that is not a terminal (a test, a notebook) keeps its own handlers
+        interrupts.restore(previous)
+
+
+def _run(args: list[str]) -> None:
     try:
         if not args:  # bare `phongkit`: the help, as `phongkit --help` prints it
             args = ["--help"]
-        cli.main(args=args, prog_name="phongkit", standalone_mode=False)
+        # What cli.main() does, without its handling of errors (ours is below) and the
+        # empty line it prints on Ctrl-C.
+        with cli.make_context("phongkit", args) as ctx:
+            cli.invoke(ctx)
     except click.exceptions.Exit as e:
         sys.exit(e.exit_code)
     except click.UsageError as e:
         command = e.ctx.command_path if e.ctx else "phongkit"
         code = DIFF_EXIT["file"] if e.ctx and e.ctx.info_name == "diff" else EXIT_BAD_INPUT
         fail(f"{e.format_message().rstrip('.')}; see {command} --help", code)
-    except click.Abort as e:
+    except click.Abort as e:  # click's prompts, should a command ever use one
         _interrupted(e)
     except DiffError as e:
         fail(str(e), e.code)
@@ -598,6 +596,11 @@ def main(argv: list[str] | None = None) -> None:
         _interrupted(e)
     except OSError as e:
         fail(f"{e.strerror or e}: {e.filename or ''}".rstrip(": "))
+    except Exception as e:
+        interrupt = interrupts.interrupt_in(e)
+        if interrupt is None:
+            raise  # a bug: its traceback is what a report needs
+        _interrupted(interrupt)
     sys.exit(EXIT_OK)
 
 

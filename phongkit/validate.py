@@ -25,7 +25,6 @@ __all__ = [
     "check_comparison",
     "check_light",
     "check_noise",
-    "check_passes",
     "check_render_budget",
     "check_scene",
     "check_seed",
@@ -49,8 +48,7 @@ BYTES_PER_CHANNEL = 4 * 4
 #: Channels every film has besides the image and the AOVs: alpha and the filter weight.
 FILM_EXTRA_CHANNELS = 2
 #: CLI option names for :func:`check_comparison`'s messages.
-CLI_NAMES = {"spp": "--spp", "global_spp": "--global-spp", "noise": "--noise",
-             "passes": "passes"}
+CLI_NAMES = {"spp": "--spp", "global_spp": "--global-spp", "noise": "--noise"}
 
 
 def _integer(value: object, name: str) -> int:
@@ -90,23 +88,14 @@ def check_noise(noise: object, name: str = "noise") -> float:
     return float(noise)
 
 
-def check_passes(passes: object, name: str = "passes") -> int:
-    """Independent passes per image: at least 2, to estimate a variance."""
-    value = _integer(passes, name)
-    if value < 2:
-        raise InvalidValueError(f"{name} must be an integer >= 2 to estimate a variance, "
-                                f"got {value}")
-    return value
-
-
 def check_comparison(*, spp: object = None, global_spp: object = None, noise: object = None,
-                     passes: object = None, names: Mapping[str, str] | None = None) -> None:
-    """The sample settings of a comparison: spp, global_spp or noise (not both), passes.
+                     names: Mapping[str, str] | None = None) -> None:
+    """The sample settings of a comparison: spp, and global_spp or noise (not both).
 
     ``None`` means "the default" for each; ``names`` maps the keywords to how the caller
     spells them (:data:`CLI_NAMES` for the command line).
     """
-    names = {key: key for key in ("spp", "global_spp", "noise", "passes")} | dict(names or {})
+    names = {key: key for key in ("spp", "global_spp", "noise")} | dict(names or {})
     if spp is not None:
         check_spp(spp, names["spp"])
     if global_spp is not None:
@@ -116,8 +105,6 @@ def check_comparison(*, spp: object = None, global_spp: object = None, noise: ob
                                 "not both")
     if noise is not None:
         check_noise(noise, names["noise"])
-    if passes is not None:
-        check_passes(passes, names["passes"])
 
 
 def check_light(light: object, n_emitters: int) -> int | None:
