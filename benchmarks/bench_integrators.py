@@ -7,7 +7,9 @@ Every integrator renders the same scene, film and spp; each is run once to
 compile its kernel (Dr.Jit caches it) and then ``--runs`` times; the median
 time gives Msamples/s. Results are printed as ratios, with the targets:
 ``local`` >= 0.9x ``path`` max_depth=1 (the same primary ray and film: the floor)
-and >= 1.0x Mitsuba ``direct``; ``local_shadowed`` >= 0.9x ``direct``.
+and >= 1.0x Mitsuba ``direct``; ``local_shadowed`` >= 0.9x ``direct``; and
+``pk.render(scene, "local")`` end to end (integrator, kernel, numpy, AOV layers) >= 1.0x
+Mitsuba's own direct illumination (``path`` at max_depth=2, kernel only).
 Exit status 1 if a target is missed.
 """
 
@@ -29,6 +31,7 @@ TARGETS = [
     ("local / path(max_depth=1)", "local", "path_1", 0.9),
     ("local / direct", "local", "direct", 1.0),
     ("local_shadowed / direct", "local_shadowed", "direct", 0.9),
+    ("pk.render(local) / path(max_depth=2)", "pk.render(local)", "path_2", 1.0),
 ]
 
 
@@ -41,6 +44,18 @@ def time_render(scene: mi.Scene, integrator: mi.Integrator, spp: int, runs: int)
         image = mi.render(scene, integrator=integrator, spp=spp, seed=run + 1)
         dr.eval(image)
         dr.sync_thread()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def time_end_to_end(scene: pk.Scene, spp: int, runs: int) -> float:
+    """``pk.render`` as a user calls it: the integrator, the kernel, the numpy image and
+    its AOV layers."""
+    pk.render(scene, "local", spp=spp, seed=0)
+    times = []
+    for run in range(runs):
+        start = time.perf_counter()
+        pk.render(scene, "local", spp=spp, seed=run + 1)
         times.append(time.perf_counter() - start)
     return statistics.median(times)
 
@@ -71,6 +86,10 @@ def main() -> int:
         seconds = time_render(scene.mi_scene, mi.load_dict(config), args.spp, args.runs)
         rate[name] = samples / seconds / 1e6
         print(f"  {name:<16} {rate[name]:8.2f} Msamples/s  ({seconds * 1e3:7.1f} ms)")
+    seconds = time_end_to_end(scene, args.spp, args.runs)
+    rate["pk.render(local)"] = samples / seconds / 1e6
+    print(f"  {'pk.render(local)':<16} {rate['pk.render(local)']:8.2f} Msamples/s  "
+          f"({seconds * 1e3:7.1f} ms, end to end)")
 
     missed = 0
     print("ratios:")
@@ -78,7 +97,7 @@ def main() -> int:
         ratio = rate[num] / rate[den]
         ok = ratio >= minimum
         missed += not ok
-        print(f"  {label:<28} {ratio:5.2f}x  (target >= {minimum}x) {'ok' if ok else 'MISSED'}")
+        print(f"  {label:<38} {ratio:5.2f}x  (target >= {minimum}x) {'ok' if ok else 'MISSED'}")
     return 1 if missed else 0
 
 
