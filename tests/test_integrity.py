@@ -395,7 +395,7 @@ def test_case08_cuda_variant_without_a_gpu_is_one_line(make_scene, tmp_path, cap
                                                        (signal.SIGTERM, 143, "terminated")])
 def test_case08_ctrl_c_or_sigterm_in_the_first_half_second(tmp_path, delay, signum, code, word):
     scene = tmp_path / "s.xml"
-    scene.write_text(scene_xml(FLOOR_AND_BOX + LIGHT, res=48, spp=256))
+    scene.write_text(scene_xml(FLOOR_AND_BOX + LIGHT, res=64, spp=512))
     out = tmp_path / "o.exr"
     # (a path-traced render that takes a second or two: still running at 0.5 s)
     process = subprocess.Popen([sys.executable, "-m", "phongkit", "render", str(scene),
@@ -774,3 +774,28 @@ def test_metrics_json_formulas_are_the_metric_table():
 
     assert compare.FORMULAS is metrics.FORMULAS or all(
         compare.FORMULAS[k] == v for k, v in metrics.FORMULAS.items())
+
+
+def test_the_report_computes_flip_and_ciede2000_at_most_once(tmp_path, monkeypatch):
+    from phongkit import metrics
+    from phongkit.report import write_report
+
+    comparison = pk.compare(pk.load_scene("cornell_box", res=16), spp=2, global_spp=4)
+    calls = {"flip": 0, "delta_e2000": 0}
+    for name in calls:
+        real = getattr(metrics, name)
+
+        def counted(*args, _real=real, _name=name, **kwargs):
+            calls[_name] += 1
+            return _real(*args, **kwargs)
+
+        monkeypatch.setattr(metrics, name, counted)
+    write_report([comparison], tmp_path / "r")
+    assert calls == {"flip": 1, "delta_e2000": 1}
+    # a comparison that kept its evaluation (compare's ImagePair) is not evaluated again
+    comparison.pair = metrics.ImagePair(comparison.images["local"].rgb,
+                                        comparison.images["global"].rgb)
+    comparison.pair.flip, comparison.pair.delta_e2000  # noqa: B018 - computed here, once
+    calls.update(flip=0, delta_e2000=0)
+    write_report([comparison], tmp_path / "r2")
+    assert calls == {"flip": 0, "delta_e2000": 0}
