@@ -234,8 +234,8 @@ def clear_stale_staging(folder: PathLike) -> list[Path]:
         if not entry.name.startswith(STAGING_PREFIX) or not entry.is_dir() or entry.is_symlink():
             continue
         match = _STAGING_NAME.match(entry.name)
-        if match and _pid_alive(int(match.group(1))) and int(match.group(1)) != os.getpid():
-            continue  # a run that is still writing
+        if match and _pid_alive(int(match.group(1))):
+            continue  # a run that is still writing (this one included)
         shutil.rmtree(entry, ignore_errors=True)
         removed.append(entry)
     return removed
