@@ -267,3 +267,21 @@ def test_shadow_term_split_per_light(make_scene):
     # and each light's direct + indirect add up to the global image (emission aside)
     assert sum(r["direct"] + r["indirect"] for r in rows.values()) == pytest.approx(
         1 - d["emission_fraction"], rel=1e-5)
+
+
+def test_moment_validation_passes_clean_renders_and_catches_a_bias(make_scene):
+    """The z-test with moment variances (benchmarks/bench_ztest.py measures it over 300
+    seeds: 100 % of clean renders pass, 90 % of 5 % biased ones fail)."""
+    from phongkit.compare import GLOBAL_SEED_OFFSET, _validate_local, direct_of, render_reference
+    from phongkit.render import Image
+
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + AREA + LIGHT, res=24))
+    for seed in range(3):
+        shadowed = pk.render(scene, "local_shadowed", spp=64, seed=seed,
+                             options={"moments": True})
+        direct = direct_of(render_reference(scene, spp=1024, seed=seed + GLOBAL_SEED_OFFSET))
+        assert _validate_local(scene, "physical", shadowed, direct, seed)["passed"] is True
+        brighter = Image(rgb=shadowed.rgb * 1.1, technique="local_shadowed", spp=64,
+                         seed=seed, variant=shadowed.variant,
+                         variance=shadowed.variance * 1.1**2)
+        assert _validate_local(scene, "physical", brighter, direct, seed)["passed"] is False

@@ -392,23 +392,42 @@ def mis_weight(pdf_a: mi.Float, pdf_b: mi.Float) -> mi.Float:
     return dr.select(dr.isfinite(w), w, 0)
 
 
-def _context(flags: mi.BSDFFlags) -> mi.BSDFContext:
+def _context(bits: int) -> mi.BSDFContext:
     ctx = mi.BSDFContext()
-    ctx.type_mask = +flags
+    ctx.type_mask = bits
     return ctx
+
+
+#: The smooth (evaluable) lobes' flag bits, by the channel they go to; glossy is the rest.
+SMOOTH_DIFFUSE = int(mi.BSDFFlags.DiffuseReflection)
+SMOOTH_TRANSMISSION = int(mi.BSDFFlags.DiffuseTransmission | mi.BSDFFlags.GlossyTransmission)
+SMOOTH = int(mi.BSDFFlags.Diffuse | mi.BSDFFlags.Glossy)
+
+
+def _has_any(flags: mi.UInt32, bits: int) -> mi.Bool:
+    return (flags & bits) != 0
 
 
 def lobe_ratios(bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
                 f: mi.Color3f, active: mi.Bool) -> tuple[mi.Color3f, mi.Color3f]:
     """(f_diffuse / f, f_transmission / f) per channel at ``wo``; f = the whole f_r cos.
 
-    Divided, not multiplied by 1/f: a purely diffuse f_r then weighs exactly 1."""
-    f_diffuse = bsdf.eval(_context(mi.BSDFFlags.DiffuseReflection), si, wo, active)
-    f_transmission = bsdf.eval(_context(mi.BSDFFlags.Transmission), si, wo, active)
+    A BSDF whose smooth lobes are all of one kind weighs exactly 1 for it and 0 for the
+    others, without evaluating anything; a mixed one evaluates the lobe (divided, not
+    multiplied by 1/f, so that the weights of a lobe that is all of f_r are exactly 1)."""
+    return (_ratio(bsdf, si, wo, f, active, SMOOTH_DIFFUSE),
+            _ratio(bsdf, si, wo, f, active, SMOOTH_TRANSMISSION))
+
+
+def _ratio(bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f, wo: mi.Vector3f, f: mi.Color3f,
+           active: mi.Bool, lobe: int) -> mi.Color3f:
+    flags = bsdf.flags()
+    has = _has_any(flags, lobe)
+    others = _has_any(flags, SMOOTH & ~lobe)
+    f_lobe = bsdf.eval(_context(lobe), si, wo, active & has & others)
     positive = f > 0
-    safe_f = dr.select(positive, f, 1)
-    return (dr.select(positive, f_diffuse / safe_f, 0),
-            dr.select(positive, f_transmission / safe_f, 0))
+    ratio = dr.select(positive, f_lobe / dr.select(positive, f, 1), 0)
+    return dr.select(has, dr.select(others, ratio, 1), 0)
 
 
 def sampled_lobe_weights(bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f,
@@ -416,7 +435,11 @@ def sampled_lobe_weights(bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f,
                          ) -> tuple[mi.Color3f, mi.Color3f]:
     """Lobe weights of a sampled direction: the f_r ratios for a smooth sample; a delta
     sample counts as glossy when reflected, as transmission when transmitted or null."""
-    f = bsdf.eval(mi.BSDFContext(), si, bs.wo, active)
+    flags = bsdf.flags()
+    mixed = mi.Bool(False)
+    for lobe in (SMOOTH_DIFFUSE, SMOOTH_TRANSMISSION):  # where a ratio is needed
+        mixed |= _has_any(flags, lobe) & _has_any(flags, SMOOTH & ~lobe)
+    f = bsdf.eval(mi.BSDFContext(), si, bs.wo, active & mixed)
     w_diffuse, w_transmission = lobe_ratios(bsdf, si, bs.wo, f, active)
     delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)  # Delta includes Null
     passed = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Transmission)  # includes Null
