@@ -250,6 +250,17 @@ def _largest_missing_piece(d: dict) -> str:
     return " (largest pieces: " + "; ".join(pieces) + ")"
 
 
+def _print_ladder(ladder: list[dict]) -> None:
+    """The ladder as a compact table: each rung's error against global."""
+    if not ladder:
+        return
+    width = max(len(row["label"]) for row in ladder)
+    click.echo(f"  ladder: {'rung':<{width}}  relMSE   missing")
+    for row in ladder:
+        click.echo(f"          {row['label']:<{width}}  {row['relmse']:.4f}  "
+                   f"{_percent(row['missing_fraction']):>8}")
+
+
 def _print_summary(m: dict, out: Path) -> None:
     d = m["decomposition"]
     if d.get("undefined"):
@@ -263,6 +274,7 @@ def _print_summary(m: dict, out: Path) -> None:
         click.echo(f"  validation {VALIDATION_TITLES.get(name, name)}: {status} "
                    f"({v['method']})")
     lg = m["local_vs_global"]
+    _print_ladder(m.get("ladder", []))
     click.echo(f"  local vs global: relMSE {lg['relmse']:.4f}, FLIP {lg['flip']:.3f}, "
                f"CIEDE2000 {lg['delta_e2000_mean']:.2f}; best ambient "
                f"{', '.join(f'{c:.3f}' for c in m['best_ambient'])}")

@@ -40,6 +40,7 @@ from .decompose import (
 )
 from .errors import PhongkitError
 from .exr import write_exr
+from .ladder import Rung, fit_ambients, measure, rungs
 from .plugins import light_keys
 from .render import Image, combine, moment_variance, render, require_jit_variant
 from .scenes import Scene, check_spp
@@ -59,6 +60,9 @@ BOUNCES = 4
 LIGHT_GROUPS = 8
 #: The light_paths vs path check renders this many samples per pixel.
 CHECK_SPP = 1
+#: The ambient-occlusion rung traces at least this many AO rays per pixel (spread over
+#: its samples), so that its noise does not decide its error.
+AO_RAYS_PER_PIXEL = 64
 FORMULAS = {
     "relmse": "mean((x - r)^2 / (r^2 + eps)), eps = 1e-2",
     "mae": "mean(|x - r|)",
@@ -89,6 +93,7 @@ class Comparison:
     variances: dict[str, np.ndarray]
     terms: Terms
     metrics: dict
+    ladder: list[Rung] = field(default_factory=list)
     files: dict[str, str] = field(default_factory=dict)
 
     @property
@@ -122,6 +127,12 @@ class Comparison:
                           attributes={"term": name, "scene": self.scene.name,
                                       "scene_hash": self.scene.content_hash})
                 self.files[f"terms/{name}"] = f"terms/{name}.exr"
+            for rung in self.ladder:
+                write_exr(staging / "ladder" / f"{rung.id}.exr", rung.image.astype(np.float32),
+                          attributes={"rung": rung.id, "label": rung.label,
+                                      "scene": self.scene.name,
+                                      "scene_hash": self.scene.content_hash})
+                self.files[f"ladder/{rung.id}"] = f"ladder/{rung.id}.exr"
             self.metrics["files"] = dict(self.files)
             (staging / "metrics.json").write_text(json.dumps(self.metrics, indent=2) + "\n")
             for path in sorted(staging.rglob("*")):
@@ -284,6 +295,10 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
         scene, "local_shadowed", spp=spp, seed=seed,
         options={"light_aovs": True, "moments": True}))
     progress("local_shadowed", 1, 1)
+    occluded = timed("local_ao", lambda: render(
+        scene, "local_ao", spp=spp, seed=seed,
+        options={"ao_samples": max(1, -(-AO_RAYS_PER_PIXEL // spp))}))
+    progress("local_ao", 1, 1)
 
     # ---------------- the path-traced reference, once ----------------
     if global_spp is None and noise is None:
@@ -292,7 +307,8 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
         scene, spp=global_spp, noise=noise, seed=seed + GLOBAL_SEED_OFFSET,
         max_spp=max_global_spp, cache=cache, progress=progress))
     direct = direct_of(global_)
-    images = {"local": local, "local_shadowed": shadowed, "direct": direct, "global": global_}
+    images = {"local": local, "local_shadowed": shadowed, "local_ao": occluded,
+              "direct": direct, "global": global_}
 
     # ---------------- the two validations ----------------
     form = scene.local_config.get("form", "physical")
@@ -313,13 +329,14 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
                       interreflection=interreflection_of(global_))
     report = _metrics(scene, form, images, terms, validation, noise)
     timings["metrics"] = time.perf_counter() - start
+    ladder = timed("ladder", lambda: _ladder(images, report))
     report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
     if cache is not None:
         report["cache"] = {"dir": str(cache.root), "hits": cache.hits, "misses": cache.misses}
     variances = {name: image.variance for name, image in images.items()
                  if image.variance is not None}
     return Comparison(scene=scene, images=images, variances=variances, terms=terms,
-                      metrics=report)
+                      metrics=report, ladder=ladder)
 
 
 def _check_reference_request(global_spp: int | None, noise: float | None) -> None:
@@ -375,6 +392,26 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
         "formulas": FORMULAS,
         "versions": _versions(),
     }
+
+
+def _ladder(images: dict[str, Image], report: dict) -> list[Rung]:
+    """The ladder of DESIGN.md 3.6, measured; its rows and fits go into ``report``."""
+    local, shadowed, occluded, global_ = (images[t] for t in
+                                          ("local", "local_shadowed", "local_ao", "global"))
+    ao = occluded.aovs["ao"]
+    fits = fit_ambients(shadowed.rgb, local.aovs["ka"], ao, global_.rgb)
+    ladder = measure(rungs(local=local.rgb, ambient=local.aovs["ambient"], ka=local.aovs["ka"],
+                           shadowed=shadowed.rgb, ambient_occlusion=occluded.rgb, ao=ao,
+                           global_=global_.rgb, channels=global_.aovs, bounces=BOUNCES,
+                           fits=fits), global_.rgb)
+    report["ladder"] = [rung.as_dict() for rung in ladder]
+    report["ladder_fits"] = {
+        name: {"Ia": fit.Ia, "rmse_before": fit.rmse_before, "rmse_after": fit.rmse_after,
+               "clamped": fit.clamped}
+        for name, fit in (("best_ambient", fits.constant),
+                          ("best_ambient_occlusion", fits.occlusion))}
+    report["best_ambient_occlusion"] = fits.occlusion.Ia
+    return ladder
 
 
 def _noise(global_: Image, direct: Image, target: float | None) -> dict:

@@ -19,11 +19,12 @@ from .scenes import Scene, check_spp
 TECHNIQUES = {
     "local": "local_phong as the scene configures it, shadows off",
     "local_shadowed": "local_phong with shadow rays, ambient 0",
+    "local_ao": "local_phong with shadow rays and its ambient weighted by ambient occlusion",
     "direct": "light_paths, max_depth=2: Mitsuba's path tracer, direct light only",
     "global": "light_paths, max_depth=-1: the rendering equation, split by light path",
     "path": "Mitsuba's own path integrator, max_depth=-1 (to check light_paths against)",
 }
-LOCAL_TECHNIQUES = ("local", "local_shadowed")
+LOCAL_TECHNIQUES = ("local", "local_shadowed", "local_ao")
 #: Rendered by light_paths, a Dr.Jit megakernel: JIT variants only.
 LIGHT_PATHS_TECHNIQUES = ("direct", "global")
 #: The film formats phongkit reads: its images are linear RGB.
@@ -97,6 +98,8 @@ def integrator_dict(scene: Scene, technique: str, light: int | None = None,
     elif technique == "local_shadowed":
         without_ambient = {k: v for k, v in local.items() if not k.startswith("Ia_")}
         config = {**without_ambient, "shadows": True, "ambient": 0.0, "aovs": True}
+    elif technique == "local_ao":
+        config = {**local, "shadows": True, "ambient_occlusion": True, "aovs": True}
     elif technique == "path":
         config = {"type": "path", "max_depth": -1, "hide_emitters": hide}
     else:

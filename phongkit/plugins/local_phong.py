@@ -83,6 +83,20 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
      * - light_groups
        - |int|
        - Lights with AOVs of their own. (Default: 8)
+     * - ambient_occlusion
+       - |bool|
+       - Weigh the ambient term by ambient occlusion, :math:`k_a I_a AO(x)`: the
+         cosine-weighted fraction of directions that leave x unoccluded within
+         ``ao_distance`` (Mitsuba 0.6's ``ao`` integrator), written as the ``ao`` AOV.
+         Its rays are traced after the lights', so the lights see the same samples as
+         without it. (Default: |false|)
+     * - ao_distance
+       - |float|
+       - Length of the ambient occlusion rays. (Default: the scene's bounding-sphere
+         radius)
+     * - ao_samples
+       - |int|
+       - Ambient occlusion rays per camera sample. (Default: 1)
      * - moments
        - |bool|
        - Output ``m2``, the per-sample second moment of the image: with a box filter the
@@ -129,6 +143,10 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         self.light_aovs = bool(props.get("light_aovs", False))
         self.light_groups = int(props.get("light_groups", 8))
         self.moments = bool(props.get("moments", False))
+        self.ambient_occlusion = bool(props.get("ambient_occlusion", False))
+        self.ao_samples = int(props.get("ao_samples", 1))
+        distance = props.get("ao_distance", None)
+        self.ao_distance = None if distance is None else float(distance)
         self.light = int(props.get("light", -1))
         self.kc = float(props.get("kc", 0.0))
         self.kl = float(props.get("kl", 0.0))
@@ -144,6 +162,7 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         self.keys: list[str] = []
         self.has_other = False
         self.film_channels = 4
+        self.ao_reach = 1.0
 
     @property
     def config(self) -> dict:
@@ -152,10 +171,13 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
             "type": "local_phong", "form": self.form, "shadows": self.shadows,
             "area_lights": self.area_lights, "hide_emitters": self.hide_emitters,
             "aovs": self.aovs, "light_aovs": self.light_aovs, "light_groups": self.light_groups,
-            "moments": self.moments, "light": self.light,
+            "moments": self.moments, "ambient_occlusion": self.ambient_occlusion,
+            "ao_samples": self.ao_samples, "light": self.light,
             "kc": self.kc, "kl": self.kl, "kq": self.kq,
             "ambient": _rgb(self.Ia),
         }
+        if self.ao_distance is not None:
+            config["ao_distance"] = self.ao_distance
         for prefix, per_light in self.overrides.items():
             config.update({prefix + key: _rgb(value) for key, value in per_light.items()})
         return config
@@ -168,6 +190,11 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         coeffs = (self.kc, self.kl, self.kq)
         if any(not math.isfinite(k) or k < 0 for k in coeffs) or sum(coeffs) == 0:
             _reject(f"attenuation kc, kl, kq = {coeffs} must be >= 0 and not all 0")
+        if self.ao_samples < 1:
+            _reject(f"ao_samples must be >= 1, got {self.ao_samples}")
+        if self.ao_distance is not None and not (math.isfinite(self.ao_distance)
+                                                 and self.ao_distance > 0):
+            _reject(f"ao_distance must be a positive length, got {self.ao_distance}")
         if self.form != "classic" and (self.overrides["Id_"] or self.overrides["Is_"]):
             _reject("per-light Id_/Is_ overrides apply to form='classic' only; "
                     "set <string name=\"form\" value=\"classic\"/>")
@@ -184,12 +211,16 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         self.keys = light_keys(emitters)[: self.light_groups]
         self.has_other = len(emitters) > self.light_groups
         self.film_channels = film.base_channels_count() + 1
+        self.ao_reach = (self.ao_distance if self.ao_distance is not None
+                         else float(scene.bbox().bounding_sphere().radius))
         with film_scatter_as_without_aovs(film, len(self.aov_names())):
             return super().render(scene, sensor, seed, spp, develop, evaluate)
 
     def channel_names(self) -> list[str]:
         """The RGB AOVs written, without padding."""
         names = list(AOV_NAMES) if self.aovs else []
+        if self.ambient_occlusion:
+            names.append("ao")
         if self.light_aovs:
             keys = self.keys + (["other"] if self.has_other else [])
             names += [f"{term}.{key}" for key in keys for term in ("diffuse", "specular")]
@@ -259,9 +290,17 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
                     per_light[2 * g] += d_l
                     per_light[2 * g + 1] += s_l
 
+        # ---------------- ambient occlusion, after the lights' samples ----------------
+        ao = mi.Float(1)
+        if self.ambient_occlusion:
+            ao = self._ambient_occlusion(scene, si, sampler, hit)
+            ambient = ambient * ao
+
         # ---------------- L = Le + ka Ia + sum_l V_l (diffuse_l + specular_l) ------------
         L = Le + ambient + direct
         channels = [ambient, diffuse, specular, Le, ka] if self.aovs else []
+        if self.ambient_occlusion:
+            channels.append(mi.Color3f(ao))
         channels += per_light
         if self.moments:
             image = dr.select(valid, L, 0)
@@ -281,6 +320,19 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         if is_area and self.area_lights == "point":
             return _area_light_as_point(emitter, si, active)
         return emitter.sample_direction(si, sample, active)
+
+    def _ambient_occlusion(self, scene: mi.Scene, si: mi.SurfaceInteraction3f,
+                           sampler: mi.Sampler, active: mi.Bool) -> mi.Float:
+        """AO(x): the fraction of cosine-distributed directions around the shading normal,
+        on the side the viewer sees, whose ray meets nothing within ao_distance."""
+        unoccluded = mi.Float(0)
+        for _ in range(self.ao_samples):
+            d = mi.warp.square_to_cosine_hemisphere(sampler.next_2d())
+            d.z = dr.mulsign(d.z, mi.Frame3f.cos_theta(si.wi))
+            ray = si.spawn_ray(si.to_world(d))
+            ray.maxt = self.ao_reach
+            unoccluded += dr.select(scene.ray_test(ray, active), 0.0, 1.0)
+        return unoccluded / self.ao_samples
 
     def _physical_terms(self, bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f,
                         wo: mi.Vector3f, E_l: mi.Color3f, active: mi.Bool

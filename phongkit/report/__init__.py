@@ -67,6 +67,8 @@ FILE_NOTES = {
               "max_depth=2 (variance)",
     "global": "light_paths (Mitsuba's path, bitwise), max_depth=-1: the reference, with its "
               "light-path channels as layers (variance)",
+    "local_ao": "local Phong with shadow rays and ambient occlusion (AOV ao): the ladder's "
+                "ambient-occlusion rung",
     "terms/ambient": "term A", "terms/shadow": "term S", "terms/interreflection": "term R",
     "terms/error": "term E = local \u2212 global", "terms/model": "term M",
 }
@@ -253,6 +255,14 @@ def _scene_context(comparison: Comparison, staging: Path) -> dict:
         phong[1]["formula"] = "a(d)/\u03c0 \u00b7 kd max(0, n\u00b7l) Id"
         phong[2]["formula"] = "a(d)/\u03c0 \u00b7 ks max(0, r\u00b7v)^\u03b1 Is"
 
+    # ---------------- the ladder: a chart and its rungs, at the page's exposure ----------------
+    ladder = []
+    if comparison.ladder:
+        _write_text(staging / "images" / "ladder.svg", im.ladder_svg(m["ladder"]))
+        ladder = [{"index": i, "id": rung.id, "label": rung.label,
+                   "src": radiance(f"ladder_{rung.id}", rung.image)}
+                  for i, rung in enumerate(comparison.ladder)]
+
     # ---------------- plots ----------------
     _write_text(staging / "images" / "histogram.svg", im.error_histogram_svg(
         signed_y, de_map, de_mean=de_mean, de_p95=de_p95))
@@ -267,6 +277,7 @@ def _scene_context(comparison: Comparison, staging: Path) -> dict:
         "exposure": exposure, "width": w, "height": h, "src": src,
         "differences": differences, "terms": terms, "term_scale": term_scale,
         "phong": phong, "histogram": "images/histogram.svg", "files": files,
+        "ladder": ladder,
         "materials": getattr(comparison.scene, "materials", "original"),
         "metric_rows": _metric_rows(m), "version": __version__,
     }

@@ -239,3 +239,36 @@ def fractions_svg(names: Sequence[str], decompositions: Sequence[dict]) -> str:
         ax.set_xlim(min(0.0, 1.2 * min(every)), max(1.0, 1.12 * max(every)))
         fig.tight_layout()
         return _svg(fig)
+
+
+def ladder_svg(ladder: Sequence[dict]) -> str:
+    """The ladder: each rung's relMSE against global and the share of light it misses."""
+    import matplotlib
+    from matplotlib.figure import Figure
+
+    labels = [row["label"] for row in ladder]
+    relmse = [row["relmse"] for row in ladder]
+    missing = [100.0 * (row["missing_fraction"] or 0.0) for row in ladder]
+    positions = range(len(ladder))
+    with matplotlib.rc_context(_RC):
+        fig = Figure(figsize=(12.0, 0.9 + 0.32 * len(ladder)))
+        ax_error, ax_missing = fig.subplots(1, 2, sharey=True)
+        ax_error.barh(positions, relmse, color="#2b6cb0")
+        for y, v in zip(positions, relmse):
+            ax_error.annotate(f"{v:.3g}", (v, y), xytext=(3, 0), textcoords="offset points",
+                              va="center", fontsize=8)
+        ax_error.set_xlabel("relMSE against global (lower is better)")
+        ax_error.set_xlim(0, 1.18 * max(max(relmse), 1e-9))
+        colours = ["#c05621" if v < 0 else "#718096" for v in missing]
+        ax_missing.barh(positions, missing, color=colours)
+        for y, v in zip(positions, missing):
+            ax_missing.annotate(f"{v:.1f} %", (max(v, 0.0), y), xytext=(3, 0),
+                                textcoords="offset points", va="center", fontsize=8)
+        ax_missing.axvline(0, color="black", lw=0.8)
+        ax_missing.set_xlabel("% of the global light still missing (negative: too bright)")
+        low, high = min(missing + [0.0]), max(missing + [1.0])
+        ax_missing.set_xlim(1.25 * low if low < 0 else 0.0, 1.18 * high)
+        ax_error.set_yticks(list(positions), labels)
+        ax_error.invert_yaxis()
+        fig.tight_layout()
+        return _svg(fig)
