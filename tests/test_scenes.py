@@ -19,7 +19,10 @@ from phongkit.scenes import SCENES_DIR
 
 #: The scenes the product promises (README / `phongkit scenes`).
 EXPECTED = ("cornell_box", "cornell_box_area", "teapots", "flat_vs_shaded", "spotlight",
-            "sun", "scattering", "shininess")
+            "sun", "scattering", "shininess", "integrating_sphere")
+#: Scenes whose image is one flat colour on purpose (the point light at the centre of a
+#: diffuse sphere lights every point of it equally).
+UNIFORM_BY_DESIGN = ("integrating_sphere",)
 SCENE_FILES = sorted(SCENES_DIR.glob("*.xml"))
 NAMES = [path.stem for path in SCENE_FILES]
 TECHNIQUES = ("local", "local_shadowed", "direct", "global")
@@ -108,7 +111,8 @@ def test_scene_renders(small_scenes, name, technique):
     assert y.mean() > 0.01, f"{name}/{technique} is (nearly) black: mean {y.mean():.4f}"
     # (scattering's direct light reaches one patch of one wall only: ~10 % of the pixels)
     assert (y > 1e-3).mean() > 0.05, f"{name}/{technique}: (nearly) all of it is black"
-    assert y.std() > 1e-3, f"{name}/{technique} is a blank, uniform image"
+    if name not in UNIFORM_BY_DESIGN:
+        assert y.std() > 1e-3, f"{name}/{technique} is a blank, uniform image"
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -169,3 +173,20 @@ def test_flat_vs_shaded_form_parameter():
     np.testing.assert_allclose(green, np.broadcast_to(green[0, 0], green.shape), atol=1e-6)
     assert green[0, 0, 1] > 2 * green[0, 0, 0]  # and it is the green sphere
     assert np.ptp(luminance(shaded.rgb[centre])) > 0.01
+
+
+@pytest.mark.parametrize("rho", [0.2, 0.5, 0.8])
+def test_integrating_sphere_is_a_furnace(rho):
+    """Direct light rho E0/pi everywhere (E0 = I/R^2, R = 1); the path-traced image
+    1/(1 - rho) times brighter, within 5 standard errors of its mean."""
+    intensity = 0.8
+    scene = pk.load_scene("integrating_sphere", res=RES, spp=4, rho=rho, intensity=intensity)
+    direct_expected = rho * intensity / np.pi
+    for technique in ("local", "local_shadowed", "direct"):
+        rgb = pk.render(scene, technique, seed=0).rgb
+        np.testing.assert_allclose(rgb, direct_expected, rtol=1e-5, err_msg=technique)
+    passes = [pk.render(scene, "global", spp=64, seed=seed).rgb.mean() for seed in range(8)]
+    mean, standard_error = np.mean(passes), np.std(passes, ddof=1) / np.sqrt(len(passes))
+    expected = direct_expected / (1 - rho)
+    assert abs(mean - expected) < 5 * standard_error + 1e-6 * expected, \
+        f"global {mean:.6f} +- {standard_error:.2g}, expected {expected:.6f}"
