@@ -156,10 +156,9 @@ def comparison_options(command):  # noqa: ANN001, ANN201 - a click decorator
     return command
 
 
-def run_comparison(scene: str, options: dict, progress: TerminalProgress):  # noqa: ANN201
-    """Load SCENE and compare it with the shared options; returns the Comparison."""
-    from .compare import compare
-    from .scenes import check_spp, load_scene
+def check_comparison_options(options: dict) -> None:
+    """The sample-count and noise options make sense (before anything renders)."""
+    from .scenes import check_spp
 
     for name in ("spp", "global_spp"):
         if options[name] is not None:
@@ -169,6 +168,14 @@ def run_comparison(scene: str, options: dict, progress: TerminalProgress):  # no
     if options["noise"] is not None and not 0 < options["noise"] < 1:
         raise PhongkitError(f"--noise must be a relative standard error in (0, 1), got "
                             f"{options['noise']}; e.g. --noise 0.02 for 2 %")
+
+
+def run_comparison(scene: str, options: dict, progress: TerminalProgress):  # noqa: ANN201
+    """Load SCENE and compare it with the shared options; returns the Comparison."""
+    from .compare import compare
+    from .scenes import load_scene
+
+    check_comparison_options(options)
     cache = _cache_from_options(options["no_cache"], options["cache_dir"])
     loaded = load_scene(scene, res=_resolution(options["res"]), variant=options["variant"],
                         materials=options["materials"])
@@ -298,6 +305,96 @@ def report_command(scenes: tuple[str, ...], output: str, **options: object) -> N
         progress.warn("validation failed: local_shadowed does not match Mitsuba's direct "
                       "illumination (see the report)")
         sys.exit(EXIT_OVER_THRESHOLD)
+
+
+@cli.command("sweep")
+@click.argument("scenes", nargs=-1, required=True)
+@click.option("--param", "params", multiple=True, metavar="NAME=V1,V2,...|NAME=START:STOP:N",
+              help="A swept parameter: a <default> of the scene files, or res or spp. "
+                   "Repeat for a grid (the cartesian product). An rgb value is written "
+                   "with spaces: light=1 1 1,2 2 2.")
+@click.option("-o", "--output", default=None, type=click.Path(file_okay=False),
+              help="Output folder (default: reports/sweep).")
+@click.option("--workers", type=int, default=None,
+              help="Process workers of the local Dask cluster (default: one per core).")
+@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
+              help="Run on this Dask cluster instead of a local one (its workers need "
+                   "phongkit and must see the output folder and the scene files).")
+@comparison_options
+def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str | None,
+                  workers: int | None, scheduler: str | None, **options: object) -> None:
+    """Compare every SCENE at every point of a parameter grid, on Dask.
+
+    Writes OUTPUT/SCENE/NAME=VALUE,.../ (the point's EXRs, metrics.json and report page),
+    OUTPUT/sweep.csv (one row per point, rewritten as points finish) and OUTPUT/index.html
+    (plots against each parameter, links to the points). Run it again to resume: points
+    already finished with the same settings are skipped. Exit 0 ok; 1 a point's validation
+    failed; 2 bad input or a point that failed (the others are kept); 130 interrupted.
+    """
+    import json
+
+    from .scenes import check_spp
+    from .sweep import DEFAULT_OUT_DIR, SweepInterrupted, parse_param, sweep
+
+    progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
+    _route_warnings(progress)
+    check_comparison_options(options)
+    grid: dict[str, list] = {}
+    for text in params:
+        name, values = parse_param(text)
+        if name in grid:
+            raise PhongkitError(f"--param {name} is given twice; give all its values in one "
+                                f"--param, e.g. {name}=1,2,3")
+        grid[name] = values
+    if workers is not None:
+        check_spp(workers, "--workers")
+    if workers is not None and scheduler is not None:
+        raise PhongkitError("--workers sizes the local cluster; with --scheduler the "
+                            "cluster's own workers run the points: drop --workers")
+    out = Path(output or DEFAULT_OUT_DIR)
+    cache = _cache_from_options(options["no_cache"], options["cache_dir"])
+    try:
+        with _sigterm_as_interrupt():
+            rows = sweep(list(scenes), grid, spp=options["spp"],
+                         global_spp=options["global_spp"], noise=options["noise"],
+                         seed=options["seed"], res=options["res"], variant=options["variant"],
+                         materials=options["materials"], workers=workers, scheduler=scheduler,
+                         out_dir=out, cache=cache, progress=progress)
+    except SweepInterrupted as e:
+        fail(f"interrupted; {len(e.rows)} of {e.total} points are finished and kept in "
+             f"{e.out_dir}/sweep.csv; run the same command again to do the rest",
+             EXIT_INTERRUPTED)
+    failed = [row for row in rows if "error" in row]
+    if options["as_json"]:
+        click.echo(json.dumps(rows, indent=2))
+    elif not options["quiet"]:
+        click.echo(f"{len(rows) - len(failed)} of {len(rows)} points in {out}/sweep.csv")
+    click.echo((out / "index.html").resolve().as_uri())
+    if failed:
+        raise PhongkitError(f"{len(failed)} of {len(rows)} points failed (first: "
+                            f"{failed[0]['point']}: {failed[0]['error']}); the others are "
+                            f"kept in {out}/sweep.csv")
+    if any(row.get("validation.local_shadowed_vs_direct.passed") is False for row in rows):
+        progress.warn("validation failed at some points: local_shadowed does not match "
+                      "Mitsuba's direct illumination (see sweep.csv)")
+        sys.exit(EXIT_OVER_THRESHOLD)
+
+
+class _sigterm_as_interrupt:
+    """SIGTERM stops a sweep the way Ctrl-C does (finished points kept, cluster closed)."""
+
+    def __enter__(self) -> None:
+        import signal
+
+        def interrupt(signum, frame):  # noqa: ANN001 - signal's own signature
+            raise KeyboardInterrupt
+
+        self.previous = signal.signal(signal.SIGTERM, interrupt)
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        signal.signal(signal.SIGTERM, self.previous)
 
 
 @cli.command("diff")

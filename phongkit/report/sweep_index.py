@@ -1,0 +1,129 @@
+"""The index page of a sweep: ``write_sweep_index(out_dir, points, params=...)``.
+
+``out_dir/index.html`` shows the main metrics of every finished point against each swept
+parameter (matplotlib SVGs in ``out_dir/plots/``, one line per scene and combination of
+the other parameters) and a table of the points linking each point's report page
+(``<folder>/index.html``, written by :func:`phongkit.report.write_scene_page`). Static and
+self-contained like the other pages: nothing is fetched from the network.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from .. import __version__
+from . import _metric_function, _render, _staging, _validation, _write_text, lookup
+from . import images as im
+
+__all__ = ["write_sweep_index", "sweep_plot_svg", "MAIN_METRICS"]
+
+#: (metrics.json key, axis label, format in the table): what the plots and the table show.
+MAIN_METRICS = (
+    ("decomposition.indirect_fraction", "indirect fraction", "pct"),
+    ("decomposition.shadow_leak_fraction", "shadow leak fraction", "pct"),
+    ("decomposition.ambient_fraction", "ambient fraction", "pct"),
+    ("local_vs_global.relmse", "relMSE local vs global", "sig4"),
+    ("best_ambient", "best ambient Ia* (R, G, B)", "fix3"),
+)
+#: best_ambient's channels: one line style each.
+CHANNEL_STYLES = (("R", "-"), ("G", "--"), ("B", ":"))
+
+
+def write_sweep_index(out_dir: str | os.PathLike, points: Sequence[Mapping], *,
+                      params: Sequence[str], total: int | None = None,
+                      command: str = "") -> Path:
+    """Write ``out_dir/index.html`` for the finished ``points`` of a sweep.
+
+    Each point is ``{"folder", "scene", "params": {NAME: value}, "metrics": dict | None,
+    "error": str | None}``; ``params`` are the swept names in order, ``total`` the number
+    of points in the grid (more than ``len(points)`` while a sweep is unfinished).
+    """
+    out = Path(out_dir)
+    done = [p for p in points if p.get("metrics") is not None]
+    rows = [{"folder": p["folder"], "href": f"{p['folder']}/index.html", "scene": p["scene"],
+             "params": p["params"], "error": p.get("error"),
+             "m": _metric_function(p["metrics"]) if p.get("metrics") else None,
+             "best_ambient": p["metrics"]["best_ambient"] if p.get("metrics") else None,
+             "validation": _validation(p["metrics"]) if p.get("metrics") else None}
+            for p in points]
+    with _staging(out) as staging:
+        plots = []
+        for name in params:
+            if len({repr(p["params"][name]) for p in done}) < 2:
+                continue  # one value: nothing to plot against
+            href = f"plots/{_file_name(name)}.svg"
+            _write_text(staging / href, sweep_plot_svg(name, done))
+            plots.append({"param": name, "src": href})
+        context = {"rows": rows, "params": list(params), "plots": plots,
+                   "n_total": total if total is not None else len(points),
+                   "n_done": len(done), "n_failed": sum(1 for p in points if p.get("error")),
+                   "metrics": MAIN_METRICS, "command": command, "cwd": os.getcwd(),
+                   "version": __version__}
+        _write_text(staging / "index.html", _render("sweep.html", context, None))
+    return out / "index.html"
+
+
+def sweep_plot_svg(param: str, points: Sequence[Mapping]) -> str:
+    """The main metrics against ``param``: one panel per metric, one line per scene and
+    combination of the other parameters. Numbers are placed on a numeric axis, anything
+    else (rgb values, names) in the order swept."""
+    import matplotlib
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    values = list(dict.fromkeys(p["params"][param] for p in points))
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+    position = {v: (v if numeric else i) for i, v in enumerate(values)}
+    lines: dict[str, list[Mapping]] = {}
+    for p in points:
+        others = [f"{k}={v}" for k, v in p["params"].items() if k != param]
+        lines.setdefault(", ".join([p["scene"], *others]), []).append(p)
+
+    with matplotlib.rc_context(im._RC):
+        fig = Figure(figsize=(14.0, 3.0))
+        axes = fig.subplots(1, len(MAIN_METRICS))
+        for ax, (key, label, fmt) in zip(axes, MAIN_METRICS):
+            for colour, (line, members) in zip(_colours(len(lines)), lines.items()):
+                members = sorted(members, key=lambda p: position[p["params"][param]])
+                x = [position[p["params"][param]] for p in members]
+                series = [lookup(p["metrics"], key) for p in members]
+                if key == "best_ambient":
+                    for channel, (_, style) in enumerate(CHANNEL_STYLES):
+                        ax.plot(x, [s[channel] for s in series], style, marker=".",
+                                color=colour)
+                    continue
+                scale = 100.0 if fmt == "pct" else 1.0
+                ax.plot(x, [_number(s) * scale for s in series], "-", marker="o", ms=3.5,
+                        color=colour, label=line)
+            ax.set_title(label + (" (%)" if fmt == "pct" else ""), fontsize=9.5)
+            ax.set_xlabel(param)
+            if key == "local_vs_global.relmse":
+                ax.set_yscale("log")
+            if not numeric:
+                ax.set_xticks(range(len(values)), [str(v) for v in values], rotation=30,
+                              fontsize=8)
+        handles, labels = axes[0].get_legend_handles_labels()
+        if 1 < len(lines) <= 12:
+            fig.legend(handles, labels, loc="lower center", ncol=min(len(lines), 4),
+                       frameon=False, fontsize=8, bbox_to_anchor=(0.5, 1.0))
+        axes[-1].legend([Line2D([], [], color="black", ls=style) for _, style in CHANNEL_STYLES],
+                        [name for name, _ in CHANNEL_STYLES], frameon=False, fontsize=7)
+        fig.tight_layout()
+        return im._svg(fig)
+
+
+def _colours(n: int) -> list:
+    from matplotlib import colormaps
+
+    cmap = colormaps["tab10" if n <= 10 else "viridis"]
+    return [cmap(i if n <= 10 else i / max(n - 1, 1)) for i in range(n)]
+
+
+def _number(value: object) -> float:
+    return float("nan") if value is None else float(value)  # type: ignore[arg-type]
+
+
+def _file_name(param: str) -> str:
+    return "".join(c if c.isalnum() or c in "_-" else "_" for c in param)

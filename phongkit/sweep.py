@@ -1,0 +1,771 @@
+"""Sweeps: one comparison per point of a parameter grid, run on Dask distributed.
+
+``sweep(scenes, params={"rho": [0.2, 0.5, 0.8]}, ...)`` takes the cartesian product of the
+scenes and the values of their XML ``<default>`` parameters (and of ``res`` and ``spp``),
+runs :func:`~phongkit.compare.compare` once per point and writes, under ``out_dir``:
+
+* ``<scene>/<name>=<value>,.../``: the point's comparison (EXRs, ``terms/``,
+  ``metrics.json``), its report page ``index.html`` and ``point.json`` (what was rendered,
+  for resuming);
+* ``sweep.csv``: one row per point, the parameters and every scalar of metrics.json with
+  flattened names (``decomposition.indirect_fraction``, ``best_ambient.0``), rewritten
+  atomically each time a point finishes;
+* ``index.html``: plots of the main metrics against each swept parameter and a table
+  linking every point's page.
+
+The steps: plan the grid and check every input before anything renders; skip the points a
+previous run finished; start a Dask ``LocalCluster`` (or connect to ``scheduler``); submit
+one task per point; collect the results as they finish.
+
+Each task loads its scene itself (Mitsuba objects do not pickle: only names, paths and
+parameters travel), renders into a staging folder and renames it into place, so a point
+is either complete or absent, and a retried point (its worker was killed) simply renders
+again. With ``scheduler``, the output folder, the cache and the scene files must be on a
+filesystem that every worker sees.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import logging
+import math
+import os
+import re
+import shlex
+import shutil
+import threading
+import time
+import uuid
+import warnings
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from . import __version__
+from .cache import PhongkitWarning, ReferenceCache
+from .compare import check_output_folder
+from .errors import PhongkitError
+from .scenes import SCENES_DIR, check_spp, parse_resolution, resolve_scene_path
+
+if TYPE_CHECKING:
+    from distributed import Client
+
+__all__ = ["sweep", "parse_param", "parse_values", "flatten_metrics", "SweepInterrupted",
+           "DEFAULT_OUT_DIR"]
+
+DEFAULT_OUT_DIR = "reports/sweep"
+#: Parameters that are not ``<default>``s of the file but load_scene's own overrides.
+SCENE_OVERRIDES = ("res", "spp")
+#: How long to wait for a scheduler given with ``scheduler=`` before giving up.
+SCHEDULER_TIMEOUT_S = 5.0
+#: metrics.json sections that are documentation or file lists, the same for every point:
+#: left out of the CSV rows (they stay in each point's metrics.json).
+NOT_IN_ROWS = ("formulas", "files")
+#: Keys a finished point's metrics.json must have (anything less is re-rendered).
+REQUIRED_METRICS = ("scene", "decomposition", "local_vs_global", "best_ambient")
+POINT_FILE = "point.json"
+STAGING = ".staging"
+
+#: progress(stage, done, total), the convention of compare() and the CLI.
+Progress = Callable[[str, int, int], None]
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM stopped the sweep; the finished points and their rows are kept."""
+
+    def __init__(self, rows: list[dict], total: int, out_dir: Path) -> None:
+        super().__init__(f"sweep interrupted: {len(rows)} of {total} points finished")
+        self.rows, self.total, self.out_dir = rows, total, out_dir
+
+
+# ======================================================================
+#  The grid
+# ======================================================================
+
+_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_PARAM_HELP = "give NAME=V1,V2,... or NAME=START:STOP:N, e.g. rho=0.2,0.5,0.8 or rho=0.1:0.9:5"
+
+
+def parse_param(text: str) -> tuple[str, list]:
+    """``"rho=0.2,0.5"`` -> ``("rho", [0.2, 0.5])``; ``"rho=0:1:5"`` -> 5 values from 0 to 1."""
+    name, equals, spec = text.partition("=")
+    name = name.strip()
+    if not equals or not _NAME.fullmatch(name):
+        raise PhongkitError(f"--param {text!r} is malformed; {_PARAM_HELP}")
+    return name, parse_values(name, spec)
+
+
+def parse_values(name: str, spec: str) -> list:
+    """A parameter's values: ``V1,V2,...`` (numbers or text; an rgb value is written
+    with spaces, ``light=1 1 1,2 2 2``) or ``START:STOP:N`` (N evenly spaced numbers)."""
+    spec = spec.strip()
+    if ":" in spec:
+        return _range_values(name, spec)
+    texts = [v.strip() for v in spec.split(",")]
+    if not spec or "" in texts:
+        raise PhongkitError(f"--param {name}={spec} has an empty value; {_PARAM_HELP}")
+    return [_scalar(v) for v in texts]
+
+
+def _range_values(name: str, spec: str) -> list:
+    parts = spec.split(":")
+    start, stop = (_scalar(p.strip()) for p in parts[:2]) if len(parts) == 3 else (None, None)
+    count = _scalar(parts[2].strip()) if len(parts) == 3 else None
+    if not all(isinstance(v, (int, float)) for v in (start, stop)):
+        raise PhongkitError(f"--param {name}={spec}: START and STOP of START:STOP:N must be "
+                            f"numbers; {_PARAM_HELP}")
+    if not isinstance(count, int) or count <= 0:
+        raise PhongkitError(f"--param {name}={spec}: N of START:STOP:N must be a positive "
+                            f"integer, got {parts[2].strip()!r}; e.g. {name}=0.1:0.9:5")
+    values = np.linspace(float(start), float(stop), count)
+    if all(isinstance(v, int) for v in (start, stop)) and np.all(values == np.round(values)):
+        return [int(v) for v in values]
+    return [float(f"{v:.12g}") for v in values]  # 0.3, not 0.30000000000000004
+
+
+def _scalar(text: str) -> object:
+    """'3' -> 3, '0.5' -> 0.5, anything else stays text (rgb values, 'true', names)."""
+    for kind in (int, float):
+        try:
+            value = kind(text)
+        except ValueError:
+            continue
+        if isinstance(value, float) and not math.isfinite(value):
+            break
+        return value
+    return text
+
+
+@dataclass(frozen=True)
+class Point:
+    """One point of the grid: what a worker needs to render it (names, not objects)."""
+
+    index: int
+    scene: str            # a bundled name or an absolute path to the XML file
+    label: str            # the scene's folder name (its stem, made unique)
+    params: dict          # NAME -> value, in the order they were swept
+    folder: str           # "<label>/<name>=<value>,...", relative to the output folder
+
+
+def plan_points(scenes: Sequence[str], params: Mapping[str, Sequence]) -> list[Point]:
+    """The cartesian grid: every scene with every combination of the values, in order."""
+    names = list(params)
+    labels = _unique_labels(scenes)
+    points = []
+    for scene, label in zip(scenes, labels):
+        for values in itertools.product(*(params[n] for n in names)):
+            combination = dict(zip(names, values))
+            points.append(Point(index=len(points), scene=_portable_scene(scene), label=label,
+                                params=combination,
+                                folder=f"{label}/{_folder_name(combination)}"))
+    return points
+
+
+def _portable_scene(scene: str) -> str:
+    """Bundled scenes travel by name (each worker finds its own copy), files by path."""
+    path = resolve_scene_path(scene)
+    return path.stem if path == SCENES_DIR / f"{path.stem}.xml" and path.stem == scene \
+        else str(path)
+
+
+def _unique_labels(scenes: Sequence[str]) -> list[str]:
+    labels: list[str] = []
+    for scene in scenes:
+        base = resolve_scene_path(scene).stem
+        label, k = base, 2
+        while label in labels:
+            label, k = f"{base}-{k}", k + 1
+        labels.append(label)
+    return labels
+
+
+def _folder_name(combination: Mapping[str, object]) -> str:
+    """``rho=0.2,light_y=0.5``; values that are not file-name safe get a short hash."""
+    if not combination:
+        return "defaults"
+    text = ",".join(f"{k}={v}" for k, v in combination.items())
+    safe = re.sub(r"[^A-Za-z0-9_.=,+-]", "_", text)
+    if safe != text:
+        import hashlib
+
+        safe += "~" + hashlib.sha256(text.encode()).hexdigest()[:8]
+    return safe
+
+
+# ======================================================================
+#  Settings shared by every point
+# ======================================================================
+
+@dataclass(frozen=True)
+class Settings:
+    """The comparison options every point uses (recorded in point.json for resuming)."""
+
+    spp: int | None = None
+    global_spp: int | None = None
+    noise: float | None = None
+    seed: int = 0
+    res: tuple[int, int] | None = None
+    variant: str | None = None
+    materials: str = "original"
+
+    def check(self) -> None:
+        """The checks compare() makes, made before the first render."""
+        if self.spp is not None:
+            check_spp(self.spp, "spp")
+        if self.global_spp is not None:
+            check_spp(self.global_spp, "global_spp")
+        if self.global_spp is not None and self.noise is not None:
+            raise PhongkitError("give either global_spp or noise, not both")
+        if self.noise is not None and not (isinstance(self.noise, (int, float))
+                                           and 0 < self.noise < 1):
+            raise PhongkitError(f"noise must be a relative standard error in (0, 1), got "
+                                f"{self.noise!r}; e.g. --noise 0.02 for 2 %")
+
+
+def _check_override_values(params: Mapping[str, Sequence], settings: Settings) -> None:
+    """``res`` and ``spp`` may be swept, but not also given as options."""
+    for name in SCENE_OVERRIDES:
+        if name not in params:
+            continue
+        if getattr(settings, name) is not None:
+            raise PhongkitError(f"{name} is both swept and given as --{name}; drop one")
+        for value in params[name]:
+            if name == "spp":
+                check_spp(value, f"--param spp={value}")
+            else:
+                parse_resolution(value)
+
+
+# ======================================================================
+#  One point (runs on a Dask worker)
+# ======================================================================
+
+#: One render at a time per worker process, however many threads the worker has:
+#: Dr.Jit already spreads one render over the threads it was given.
+_ONE_POINT_AT_A_TIME = threading.Lock()
+_prepared_for: tuple | None = None
+
+
+def _prepare_this_process(variant: str | None, workers_per_host: Mapping[str, int]) -> None:
+    """Once per worker process: Dr.Jit's thread count = cores / worker processes on this
+    host (DRJIT_NUM_THREADS is not read here: use dr.set_thread_count), then the Mitsuba
+    variant and phongkit's plugins."""
+    global _prepared_for
+    import socket
+
+    import drjit as dr
+
+    from .backend import init
+
+    host = _worker_host() or socket.gethostname()
+    sharing = max(1, workers_per_host.get(host, 1))
+    threads = max(1, _cpu_count() // sharing)
+    if _prepared_for != (variant, threads):
+        dr.set_thread_count(threads)
+        init(variant)
+        _prepared_for = (variant, threads)
+
+
+def _worker_host() -> str | None:
+    try:
+        from distributed import get_worker
+
+        return _host_of(get_worker().address)
+    except (ImportError, ValueError):  # not running inside a Dask worker
+        return None
+
+
+def _host_of(address: str) -> str:
+    return address.split("://")[-1].rsplit(":", 1)[0]
+
+
+def _cpu_count() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def run_point(point: Point, settings: Settings, out_dir: str, cache_dir: str | None,
+              command: str, workers_per_host: Mapping[str, int]) -> dict:
+    """Load, compare and publish one point; returns its metrics (or the error that stopped
+    it) and the warnings it raised, which the client re-issues."""
+    from .compare import compare
+    from .report import write_scene_page
+    from .scenes import load_scene
+
+    out = Path(out_dir)
+    with _ONE_POINT_AT_A_TIME, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            _prepare_this_process(settings.variant, workers_per_host)
+            overrides = {k: v for k, v in point.params.items() if k not in SCENE_OVERRIDES}
+            scene = load_scene(point.scene, res=point.params.get("res", settings.res),
+                               spp=point.params.get("spp"), variant=settings.variant,
+                               materials=settings.materials, **overrides)
+            cache = ReferenceCache(cache_dir) if cache_dir else None
+            comparison = compare(scene, spp=settings.spp, global_spp=settings.global_spp,
+                                 noise=settings.noise, seed=settings.seed, cache=cache)
+            staging = out / STAGING / uuid.uuid4().hex
+            write_scene_page(comparison, staging, command=command,
+                             index_href="../../index.html")
+            record = {"point": _identity(point, settings), "rendered_by": _who_renders()}
+            _write_json(staging / POINT_FILE, record)
+            _publish(staging, out / point.folder)
+        except PhongkitError as e:
+            return {"index": point.index, "error": str(e), "warnings": []}
+        except OSError as e:
+            return {"index": point.index, "warnings": [],
+                    "error": f"cannot write the point into {out} ({e.strerror or e}); with "
+                             "--scheduler the output folder must be on a filesystem every "
+                             "worker sees"}
+    metrics = json.loads(json.dumps(comparison.metrics))  # exactly what metrics.json holds
+    return {"index": point.index, "metrics": metrics,
+            "warnings": [str(w.message) for w in caught]}
+
+
+def _identity(point: Point, settings: Settings) -> dict:
+    """What makes a point's result: a finished point with the same identity is skipped."""
+    from .exr import file_sha256
+
+    return {"scene": point.scene, "scene_sha256": file_sha256(resolve_scene_path(point.scene)),
+            "params": point.params, "settings": asdict(settings), "phongkit": __version__}
+
+
+def _who_renders() -> dict:
+    import socket
+
+    return {"host": socket.gethostname(), "pid": os.getpid(),
+            "worker": getattr(_current_worker(), "address", None),
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+
+
+def _current_worker():  # noqa: ANN202 - a distributed.Worker or None
+    try:
+        from distributed import get_worker
+
+        return get_worker()
+    except (ImportError, ValueError):
+        return None
+
+
+def _publish(staging: Path, final: Path) -> None:
+    """Rename the finished staging folder to the point's folder, replacing an old one.
+
+    A crash between the two renames leaves no point folder: the point renders again."""
+    final.parent.mkdir(parents=True, exist_ok=True)
+    old = staging.with_name(staging.name + "-replaced")
+    if final.exists():
+        os.replace(final, old)
+    os.replace(staging, final)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+# ======================================================================
+#  Resuming
+# ======================================================================
+
+def finished_metrics(out: Path, point: Point, settings: Settings) -> dict | None:
+    """A previous run's metrics for this point, if it finished with the same identity."""
+    folder = out / point.folder
+    try:
+        record = json.loads((folder / POINT_FILE).read_text(encoding="utf-8"))
+        metrics = json.loads((folder / "metrics.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if record.get("point") != json.loads(json.dumps(_identity(point, settings))):
+        return None
+    if not isinstance(metrics, dict) or any(k not in metrics for k in REQUIRED_METRICS):
+        return None
+    written = [*metrics.get("files", {}).values(), "index.html"]
+    if not all((folder / name).is_file() for name in written):
+        return None
+    return metrics
+
+
+# ======================================================================
+#  Rows and sweep.csv
+# ======================================================================
+
+def flatten_metrics(metrics: Mapping, prefix: str = "") -> dict:
+    """Every scalar of a metrics dict under a dotted name; list items by their index."""
+    flat: dict = {}
+    items = metrics.items() if isinstance(metrics, Mapping) else enumerate(metrics)
+    for key, value in items:
+        name = f"{prefix}{key}"
+        if isinstance(value, (Mapping, list, tuple)):
+            flat.update(flatten_metrics(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def make_row(point: Point, metrics: Mapping | None, error: str | None = None) -> dict:
+    """The point's CSV row: where it is, its scene and parameters, then its metrics."""
+    row = {"point": point.folder, "scene": point.label, **point.params}
+    if metrics is not None:
+        shown = {k: v for k, v in metrics.items() if k not in NOT_IN_ROWS}
+        for key, value in flatten_metrics(shown).items():
+            row.setdefault(key, value)  # a parameter keeps its column name
+    if error is not None:
+        row["error"] = error
+    return row
+
+
+def write_csv(path: Path, rows: Sequence[Mapping]) -> None:
+    """All rows, the columns in order of first appearance; atomically replaced."""
+    columns = list(dict.fromkeys(key for row in rows for key in row))
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _csv_value(v) for k, v in row.items()})
+    _write_atomically(path, buffer.getvalue())
+
+
+def _csv_value(value: object) -> object:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return repr(value) if isinstance(value, float) else value
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _write_json(path: Path, data: object) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _write_atomically(path, json.dumps(data, indent=2) + "\n")
+
+
+# ======================================================================
+#  Progress: points done / total, rate, time left
+# ======================================================================
+
+class _Meter:
+    """Feeds ``progress(stage, done, total)`` with the rate and an estimate of the time
+    left, counted over the points rendered by this run (skipped ones are free)."""
+
+    def __init__(self, progress: Progress, total: int, already_done: int) -> None:
+        self.progress, self.total, self.done = progress, total, already_done
+        self.rendered, self.start = 0, time.monotonic()
+
+    def show(self) -> None:
+        stage = "sweep"
+        if self.rendered:
+            rate = self.rendered / max(time.monotonic() - self.start, 1e-9)
+            left = (self.total - self.done) / rate
+            stage = f"sweep {60 * rate:.3g} points/min, ETA {_duration(left)}"
+        self.progress(stage, self.done, self.total)
+
+    def finished_one(self) -> None:
+        self.done += 1
+        self.rendered += 1
+        self.show()
+
+
+def _duration(seconds: float) -> str:
+    seconds = int(round(seconds))
+    if seconds < 60:
+        return f"{seconds} s"
+    if seconds < 3600:
+        return f"{seconds // 60} min {seconds % 60:02d} s"
+    return f"{seconds // 3600} h {seconds % 3600 // 60:02d} min"
+
+
+def _silent(stage: str, done: int, total: int) -> None:
+    pass
+
+
+# ======================================================================
+#  The Dask cluster
+# ======================================================================
+
+@contextmanager
+def dask_client(*, workers: int | None, scheduler: str | None, n_points: int
+                ) -> Iterator[tuple[Client, dict[str, int]]]:
+    """A client of a new LocalCluster (``workers`` process workers, one thread each) or
+    of the cluster at ``scheduler``; with the number of worker processes per host."""
+    from distributed import Client, LocalCluster
+
+    cluster = None
+    if scheduler is None:
+        n = workers or max(1, min(_cpu_count(), n_points))
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR,
+                               preload=[__name__])  # runs dask_setup below in each worker
+        client = Client(cluster)
+    else:
+        client = _connect(scheduler)
+    try:
+        yield client, _worker_processes_per_host(client)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def dask_setup(worker: object) -> None:
+    """Dask's preload hook, run in each worker process of the local cluster.
+
+    It moves the worker out of the terminal's process group: Ctrl-C then reaches only the
+    sweep, which closes the cluster, and not the workers, where Mitsuba would catch it and
+    cut the running render short (its SIGINT handler cancels the render)."""
+    try:
+        os.setpgid(0, 0)
+    except (AttributeError, OSError):  # not POSIX, or already a group leader
+        pass
+
+
+def check_scheduler_address(address: str) -> str:
+    """``tcp://HOST:PORT`` (``HOST:PORT`` means tcp); anything else is an input error."""
+    full = address if "://" in address else f"tcp://{address}"
+    if not re.fullmatch(r"(tcp|tls|ws|wss|ucx)://[^\s/:]+:\d{1,5}", full):
+        raise PhongkitError(f"--scheduler {address!r} is not a Dask scheduler address; give "
+                            "tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786")
+    return full
+
+
+def _connect(address: str) -> Client:
+    from distributed import Client
+
+    try:
+        client = Client(address, timeout=SCHEDULER_TIMEOUT_S)
+    except (OSError, TimeoutError) as e:
+        raise PhongkitError(f"cannot reach the Dask scheduler at {address} within "
+                            f"{SCHEDULER_TIMEOUT_S:g} s ({type(e).__name__}); start one with "
+                            f"`dask scheduler`, or leave out --scheduler to run locally") \
+            from None
+    try:
+        client.wait_for_workers(1, timeout=SCHEDULER_TIMEOUT_S)
+    except (OSError, TimeoutError):
+        client.close()
+        raise PhongkitError(f"the Dask scheduler at {address} has no workers; start some "
+                            f"with `dask worker {address} --nthreads 1`") from None
+    return client
+
+
+def _worker_processes_per_host(client: Client) -> dict[str, int]:
+    try:
+        workers = client.scheduler_info(n_workers=-1)["workers"]
+    except TypeError:  # distributed before 2025 lists every worker without being asked
+        workers = client.scheduler_info()["workers"]
+    counts: dict[str, int] = {}
+    for address in workers:
+        host = _host_of(address)
+        counts[host] = counts.get(host, 0) + 1
+    return counts
+
+
+# ======================================================================
+#  The sweep
+# ======================================================================
+
+def sweep(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | None = None, *,
+          spp: int | None = None, global_spp: int | None = None, noise: float | None = None,
+          seed: int = 0, res: int | str | tuple[int, int] | None = None,
+          variant: str | None = None, materials: str = "original",
+          workers: int | None = None, scheduler: str | None = None,
+          out_dir: str | os.PathLike = DEFAULT_OUT_DIR,
+          cache: ReferenceCache | str | os.PathLike | None = None,
+          progress: Progress | None = None, command: str | None = None) -> list[dict]:
+    """Compare every scene at every combination of ``params``; returns the rows.
+
+    ``params`` maps a scene's ``<default>`` parameter (or ``res``/``spp``) to its values:
+    a sequence, or a string as ``phongkit sweep --param`` takes it (``"0.2,0.5"``,
+    ``"0.1:0.9:5"``). ``spp``, ``global_spp``, ``noise``, ``seed``, ``res``, ``variant`` and
+    ``materials`` are the comparison's options, the same at every point. ``workers``
+    process workers of a local Dask cluster (default: one per core, at most one per point)
+    or the cluster at ``scheduler`` (``tcp://HOST:PORT``) run the points; points that
+    ``out_dir`` already holds, finished with the same settings, are not rendered again.
+    ``cache`` (a :class:`~phongkit.cache.ReferenceCache` or its folder) is shared by all
+    points. Each row holds ``point`` (its folder), ``scene``, the parameters and every
+    scalar of the point's metrics.json (or ``error``). Ctrl-C raises
+    :class:`SweepInterrupted` after closing the cluster, with the finished rows kept.
+    """
+    progress = progress or _silent
+    settings = Settings(spp=spp, global_spp=global_spp, noise=noise, seed=seed,
+                        res=None if res is None else parse_resolution(res), variant=variant,
+                        materials=materials)
+    out = Path(out_dir).resolve()
+    points, names = _plan(scenes, params, settings, workers, scheduler, out)
+    cache_dir = None if cache is None else str(Path(getattr(cache, "root", cache)).resolve())
+    command = command or _sweep_command(points, names, settings, out)
+
+    # ---------------- what a previous run already finished ----------------
+    metrics: dict[int, dict] = {}
+    errors: dict[int, str] = {}
+    _pick_up_finished(out, points, settings, metrics)
+    meter = _Meter(progress, len(points), len(metrics))
+    meter.show()
+    todo = [p for p in points if p.index not in metrics]
+    shutil.rmtree(out / STAGING, ignore_errors=True)  # leftovers of a killed run
+
+    def rows() -> list[dict]:
+        return [make_row(p, metrics.get(p.index), errors.get(p.index)) for p in points
+                if p.index in metrics or p.index in errors]
+
+    # ---------------- the points left, on the cluster ----------------
+    interrupted = False
+    try:
+        if todo:
+            with dask_client(workers=workers, scheduler=scheduler, n_points=len(todo)) \
+                    as (client, workers_per_host):
+                _run_points(client, todo, settings, out, cache_dir, command,
+                            workers_per_host, metrics, errors, meter,
+                            lambda: write_csv(out / "sweep.csv", rows()))
+    except KeyboardInterrupt:  # the cluster is closed by now
+        interrupted = True
+    finally:
+        if scheduler is None:  # the local workers are gone: nobody writes there any more
+            shutil.rmtree(out / STAGING, ignore_errors=True)
+        # points that workers finished while the sweep was being stopped count too
+        _pick_up_finished(out, [p for p in todo if p.index not in errors], settings, metrics)
+        if rows():
+            write_csv(out / "sweep.csv", rows())
+        _write_index(out, points, names, metrics, errors, command)
+    if interrupted:
+        raise SweepInterrupted(rows(), len(points), out)
+    return rows()
+
+
+def _pick_up_finished(out: Path, points: Sequence[Point], settings: Settings,
+                      metrics: dict[int, dict]) -> None:
+    for point in points:
+        if point.index not in metrics:
+            found = finished_metrics(out, point, settings)
+            if found is not None:
+                metrics[point.index] = found
+
+
+def _plan(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | None,
+          settings: Settings, workers: int | None, scheduler: str | None, out: Path
+          ) -> tuple[list[Point], list[str]]:
+    """Every check that needs no render: the grid, the options, the folder, the names."""
+    scene_list = [scenes] if isinstance(scenes, (str, os.PathLike)) else list(scenes)
+    if not scene_list:
+        raise PhongkitError("give at least one scene to sweep")
+    scene_list = [str(s) for s in scene_list]
+    grid = {name: _values(name, values) for name, values in (params or {}).items()}
+    settings.check()
+    _check_override_values(grid, settings)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers <= 0):
+        raise PhongkitError(f"workers must be a positive integer, got {workers!r}")
+    if scheduler is not None:
+        check_scheduler_address(scheduler)
+    check_output_folder(out)
+    points = plan_points(scene_list, grid)
+    _check_scene_parameters(points, settings)
+    return points, list(grid)
+
+
+def _values(name: str, values: Sequence | str) -> list:
+    if not _NAME.fullmatch(str(name)):
+        raise PhongkitError(f"parameter name {name!r} is not a name; {_PARAM_HELP}")
+    if isinstance(values, str):
+        values = parse_values(name, values)
+    elif not isinstance(values, (Sequence, np.ndarray)):
+        values = [values]
+    values = [v.item() if isinstance(v, np.generic) else v for v in values]
+    if not values:
+        raise PhongkitError(f"parameter {name} has no values; {_PARAM_HELP}")
+    if len(set(map(repr, values))) != len(values):
+        raise PhongkitError(f"parameter {name} repeats a value ({values}); give each once")
+    return values
+
+
+def _check_scene_parameters(points: Sequence[Point], settings: Settings) -> None:
+    """Load each scene once, at its first point: unknown parameter names and files that do
+    not load fail here, before any render (load_scene names the <default>s there are)."""
+    from .scenes import load_scene
+
+    seen: set[str] = set()
+    for point in points:
+        if point.scene in seen:
+            continue
+        seen.add(point.scene)
+        overrides = {k: v for k, v in point.params.items() if k not in SCENE_OVERRIDES}
+        load_scene(point.scene, res=point.params.get("res", settings.res),
+                   spp=point.params.get("spp"), variant=settings.variant,
+                   materials=settings.materials, **overrides)
+
+
+def _run_points(client: Client, todo: Sequence[Point], settings: Settings, out: Path,
+                cache_dir: str | None, command: str, workers_per_host: dict[str, int],
+                metrics: dict[int, dict], errors: dict[int, str], meter: _Meter,
+                on_finished) -> None:  # noqa: ANN001 - a callback
+    """Submit one task per point and collect the results as they come."""
+    from distributed import as_completed
+    from distributed.scheduler import KilledWorker
+
+    futures = [client.submit(run_point, p, settings, str(out), cache_dir, command,
+                             workers_per_host, key=f"phongkit-{p.folder}-{uuid.uuid4().hex}",
+                             pure=False)
+               for p in todo]
+    by_future = dict(zip(futures, todo))
+    try:
+        for future in as_completed(futures):
+            point = by_future[future]
+            try:
+                result = future.result()
+            except KilledWorker as e:
+                result = {"error": f"the worker died each time it rendered this point ({e})",
+                          "warnings": []}
+            for message in result["warnings"]:
+                warnings.warn(f"{point.folder}: {message}", PhongkitWarning, stacklevel=2)
+            if "metrics" in result:
+                metrics[point.index] = result["metrics"]
+            else:
+                errors[point.index] = result["error"]
+            on_finished()
+            meter.finished_one()
+    finally:
+        client.cancel(futures)
+
+
+def _write_index(out: Path, points: Sequence[Point], names: Sequence[str],
+                 metrics: Mapping[int, dict], errors: Mapping[int, str], command: str) -> None:
+    from .report.sweep_index import write_sweep_index
+
+    finished = [{"folder": p.folder, "scene": p.label, "params": p.params,
+                 "metrics": metrics.get(p.index), "error": errors.get(p.index)}
+                for p in points if p.index in metrics or p.index in errors]
+    if finished:
+        write_sweep_index(out, finished, params=names, total=len(points), command=command)
+
+
+def _sweep_command(points: Sequence[Point], names: Sequence[str], settings: Settings,
+                   out: Path) -> str:
+    """The ``phongkit sweep`` command line that runs (or resumes) this sweep."""
+    scenes = list(dict.fromkeys(p.scene for p in points))
+    args = ["phongkit", "sweep", *scenes]
+    for name in names:
+        values = list(dict.fromkeys(p.params[name] for p in points))
+        args += ["--param", f"{name}={','.join(map(str, values))}"]
+    args += ["-o", str(out)]
+    if settings.res is not None:
+        args += ["--res", "{}x{}".format(*settings.res)]
+    for option in ("spp", "global_spp", "noise", "variant"):
+        value = getattr(settings, option)
+        if value is not None:
+            args += [f"--{option.replace('_', '-')}", str(value)]
+    if settings.seed:
+        args += ["--seed", str(settings.seed)]
+    if settings.materials != "original":
+        args += ["--materials", settings.materials]
+    return shlex.join(args)

@@ -1,0 +1,415 @@
+"""phongkit sweep: the grid, the analytic integrating-sphere sweep, resuming, interrupts and a
+real Dask scheduler whose worker is killed mid-sweep.
+
+Every sweep here is small (16x16, 16 spp local, 256 spp global): a point takes well under a
+second once a worker is warm; starting a local cluster of two workers takes a few seconds.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import phongkit as pk
+from phongkit.cli import main
+from phongkit.errors import PhongkitError
+from phongkit.exr import read_exr
+from phongkit.metrics import LUMINANCE_WEIGHTS
+
+sw = importlib.import_module("phongkit.sweep")  # the module; pk.sweep is its function
+RHOS = [0.2, 0.5, 0.8]
+SMALL = {"res": 16, "spp": 16, "global_spp": 256}
+SMALL_ARGS = ["--res", "16", "--spp", "16", "--global-spp", "256"]
+#: Metrics that differ between two runs of the same point by design.
+NOT_REPRODUCIBLE = ("timings_s.", "cache.")
+BIN = Path(sys.executable).parent  # the venv's phongkit and dask commands
+
+
+def reproducible(row: dict) -> dict:
+    return {k: v for k, v in row.items() if not k.startswith(NOT_REPRODUCIBLE)}
+
+
+# ----------------------------------------------------------------------
+#  The grid
+# ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("text, name, values", [
+    ("rho=0.2,0.5,0.8", "rho", [0.2, 0.5, 0.8]),
+    ("rho=0.1:0.9:5", "rho", [0.1, 0.3, 0.5, 0.7, 0.9]),
+    ("spp=16:64:4", "spp", [16, 32, 48, 64]),
+    ("x=0:1:1", "x", [0]),
+    ("x=0.5:1:1", "x", [0.5]),
+    ("light=1 1 1,2 2 2", "light", ["1 1 1", "2 2 2"]),
+    ("form=classic,physical", "form", ["classic", "physical"]),
+])
+def test_parse_param(text, name, values):
+    assert sw.parse_param(text) == (name, values)
+    assert all(type(v) is type(w) for v, w in zip(sw.parse_param(text)[1], values))
+
+
+@pytest.mark.parametrize("text, says", [
+    ("rho", "malformed"), ("=0.5", "malformed"), ("2rho=1", "malformed"),
+    ("rho=", "empty value"), ("rho=0.2,,0.5", "empty value"),
+    ("rho=0:1:0", "positive integer"), ("rho=0:1:-3", "positive integer"),
+    ("rho=0:1:2.5", "positive integer"), ("rho=a:1:3", "must be numbers"),
+    ("rho=0:1", "must be numbers"),
+])
+def test_parse_param_errors(text, says):
+    with pytest.raises(PhongkitError, match=says):
+        sw.parse_param(text)
+
+
+def test_grid_is_the_cartesian_product_in_order():
+    points = sw.plan_points(["integrating_sphere", "cornell_box"],
+                            {"ambient": [0, 0.1], "spp": [4, 8, 16]})
+    assert len(points) == 2 * 2 * 3
+    assert [p.index for p in points] == list(range(12))
+    assert points[0].params == {"ambient": 0, "spp": 4}
+    assert points[1].params == {"ambient": 0, "spp": 8}
+    assert points[6].scene == "cornell_box"
+    assert points[5].folder == "integrating_sphere/ambient=0.1,spp=16"
+    assert len({p.folder for p in points}) == 12
+    # values that are not safe in a file name keep distinct folders
+    rgb = sw.plan_points(["cornell_box"], {"light": ["1 1 1", "1_1_1"]})
+    assert rgb[0].folder != rgb[1].folder and " " not in rgb[0].folder
+
+
+def test_flatten_metrics():
+    flat = sw.flatten_metrics({"a": {"b": 1.5, "c": [1, 2, {"d": None}]}, "e": "x"})
+    assert flat == {"a.b": 1.5, "a.c.0": 1, "a.c.1": 2, "a.c.2.d": None, "e": "x"}
+
+
+# ----------------------------------------------------------------------
+#  Bad input: one line, exit 2, before anything renders
+# ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("args, says", [
+    (["--param", "albedo=0.2,0.5"], "has no parameter 'albedo'; its <default> parameters: "
+                                    "res, spp, rho, intensity, ambient"),
+    (["--param", "rho"], "--param 'rho' is malformed"),
+    (["--param", "rho=0:1:0"], "N of START:STOP:N must be a positive integer"),
+    (["--param", "rho=0.2", "--param", "rho=0.5"], "--param rho is given twice"),
+    (["--param", "rho=0.2", "--workers", "0"], "--workers must be a positive integer"),
+    (["--param", "rho=0.2", "--spp", "0"], "--spp must be a positive integer"),
+    (["--param", "spp=4,8", "--spp", "8"], "spp is both swept and given as --spp"),
+    (["--param", "rho=0.2", "--global-spp", "64", "--noise", "0.1"], "not both"),
+    (["--param", "rho=0.2", "--scheduler", "localhost"], "is not a Dask scheduler address"),
+    (["--param", "rho=0.2", "--scheduler", "tcp://127.0.0.1:{port}"],
+     "cannot reach the Dask scheduler at tcp://127.0.0.1:{port} within 1 s"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch, args, says):
+    monkeypatch.setattr(sw, "SCHEDULER_TIMEOUT_S", 1.0)
+    port = _free_port()
+    args = [a.format(port=port) for a in args]
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sweep", "integrating_sphere", *args, "-o", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert exit_info.value.code == 2
+    assert err.startswith("phongkit: error: ") and "\n" not in err, err
+    assert says.format(port=port) in err
+    assert not out.exists(), "nothing is written for bad input"
+
+
+def test_unwritable_output_folder(tmp_path, capsys):
+    (tmp_path / "file").write_text("not a folder")
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sweep", "integrating_sphere", "--param", "rho=0.2",
+              "-o", str(tmp_path / "file" / "out")])
+    assert exit_info.value.code == 2
+    assert "is not a writable folder" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------
+#  The analytic sweep: the integrating sphere's indirect fraction is rho
+# ----------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def sphere_sweep(tmp_path_factory):
+    """rho in {0.2, 0.5, 0.8} on a local cluster of two workers, with a reference cache."""
+    root = tmp_path_factory.mktemp("sphere")
+    calls = []
+    rows = pk.sweep("integrating_sphere", {"rho": RHOS}, **SMALL, workers=2,
+                    out_dir=root / "out", cache=root / "cache",
+                    progress=lambda *a: calls.append(a))
+    return root / "out", rows, calls
+
+
+def _indirect_fraction_standard_error(point: Path) -> float:
+    """Standard error of f = 1 - D/G (D, G: summed luminance of direct and global) from the
+    per-pixel variances of the two independent references (their EXRs' variance layer):
+    var(f) = (D/G)^2 (var(D)/D^2 + var(G)/G^2). Channels are taken fully correlated
+    (exact for this grey scene): sd(Y) = sum_c w_c sd_c."""
+    ratio_variance = 0.0
+    for technique in ("direct", "global"):
+        image = read_exr(point / f"{technique}.exr")
+        total = float((image.rgb @ LUMINANCE_WEIGHTS).sum())
+        variance = float(((np.sqrt(image.aovs["variance"]) @ LUMINANCE_WEIGHTS) ** 2).sum())
+        ratio_variance += variance / total**2
+        if technique == "direct":
+            direct = total
+    return direct / total * math.sqrt(ratio_variance)
+
+
+def test_indirect_fraction_equals_rho(sphere_sweep):
+    """Each point: |indirect_fraction - rho| < 4 standard errors of its estimate (about
+    1e-5 to 5e-4 here; at rho = 0.2 the global image is nearly noise-free)."""
+    out, rows, _ = sphere_sweep
+    assert [row["rho"] for row in rows] == RHOS
+    for row in rows:
+        fraction = row["decomposition.indirect_fraction"]
+        standard_error = _indirect_fraction_standard_error(out / row["point"])
+        assert 0 < standard_error < 2e-3
+        assert abs(fraction - row["rho"]) < 4 * standard_error, \
+            f"rho {row['rho']}: indirect fraction {fraction:.6f} +- {standard_error:.2g}"
+        assert row["validation.local_shadowed_vs_direct.passed"] is True
+        # The point light at the centre of a closed sphere: no shadows, no leak.
+        assert abs(row["decomposition.shadow_leak_fraction"]) < 1e-6
+
+
+def test_rows_csv_and_pages(sphere_sweep):
+    out, rows, calls = sphere_sweep
+    assert [r["point"] for r in rows] == [f"integrating_sphere/rho={rho}" for rho in RHOS]
+    on_disk = list(csv.DictReader((out / "sweep.csv").open()))
+    assert len(on_disk) == 3
+    for row, written in zip(rows, on_disk):
+        metrics = json.loads((out / row["point"] / "metrics.json").read_text())
+        assert row["best_ambient.1"] == metrics["best_ambient"][1]
+        assert row["noise.global_mrse"] == metrics["noise"]["global_mrse"]
+        assert float(written["decomposition.indirect_fraction"]) == \
+            row["decomposition.indirect_fraction"]  # full precision in the CSV
+        assert written.keys() == row.keys()
+        assert (out / row["point"] / "index.html").is_file()
+    page = (out / "index.html").read_text()
+    for row in rows:
+        assert f'href="{row["point"]}/index.html"' in page
+    assert 'src="plots/rho.svg"' in page and (out / "plots" / "rho.svg").is_file()
+    assert "http://" not in page and "https://" not in page  # self-contained
+    assert not (out / ".staging").exists()
+    # progress: points done out of 3, with a rate and a time left once points finish
+    assert calls[0] == ("sweep", 0, 3) and calls[-1][1:] == (3, 3)
+    assert "points/min, ETA" in calls[-1][0]
+
+
+# ----------------------------------------------------------------------
+#  Resuming
+# ----------------------------------------------------------------------
+
+def test_second_run_renders_nothing(sphere_sweep, monkeypatch):
+    out, rows, _ = sphere_sweep
+
+    def no_cluster(**kwargs):
+        raise AssertionError("a finished sweep must not start a cluster")
+
+    monkeypatch.setattr(sw, "dask_client", no_cluster)
+    calls = []
+    again = pk.sweep("integrating_sphere", {"rho": RHOS}, **SMALL, workers=2,
+                     out_dir=out, progress=lambda *a: calls.append(a))
+    assert again == rows
+    assert calls == [("sweep", 3, 3)]
+
+
+def test_only_unfinished_or_changed_points_render_again(sphere_sweep, tmp_path):
+    """A point with a truncated metrics.json renders again (with its references from the
+    shared cache); a different setting does not match any finished point."""
+    out, rows, _ = sphere_sweep
+    settings = sw.Settings(spp=16, global_spp=256, res=(16, 16))
+    points = sw.plan_points(["integrating_sphere"], {"rho": RHOS})
+    assert all(sw.finished_metrics(out, p, settings) is not None for p in points)
+    other_seed = sw.Settings(spp=16, global_spp=256, res=(16, 16), seed=1)
+    assert all(sw.finished_metrics(out, p, other_seed) is None for p in points)
+
+    import shutil
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    metrics_file = copy / rows[1]["point"] / "metrics.json"
+    metrics_file.write_text(metrics_file.read_text()[:100])
+    before = {r["point"]: (copy / r["point"] / "point.json").read_text() for r in rows}
+    calls = []
+    again = pk.sweep("integrating_sphere", {"rho": RHOS}, **SMALL, workers=1, out_dir=copy,
+                     cache=out.parent / "cache", progress=lambda *a: calls.append(a))
+    assert calls[0] == ("sweep", 2, 3) and calls[-1][1:] == (3, 3)
+    after = {r["point"]: (copy / r["point"] / "point.json").read_text() for r in rows}
+    assert [p for p in before if before[p] != after[p]] == [rows[1]["point"]]
+    assert [reproducible(r) for r in again] == [reproducible(r) for r in rows]
+    assert again[1]["cache.misses"] == 0 < again[1]["cache.hits"]  # all from the cache
+
+
+# ----------------------------------------------------------------------
+#  Ctrl-C: the finished points are kept, the cluster is closed, nothing is half-written
+# ----------------------------------------------------------------------
+
+def test_ctrl_c_keeps_finished_points(tmp_path):
+    out = tmp_path / "out"
+    # Ctrl-C in a terminal signals the whole foreground process group: do the same.
+    sweep = subprocess.Popen(
+        [str(BIN / "phongkit"), "sweep", "cornell_box", "--param", "light_y=0.1:0.8:8",
+         "--res", "32", "--spp", "16", "--global-spp", "1024", "--no-cache", "-o", str(out),
+         "--workers", "2"], start_new_session=True, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "sweep.csv").exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        workers = _children(sweep.pid)
+        assert workers, "the local cluster's worker processes"
+        os.killpg(sweep.pid, signal.SIGINT)
+        _, err = sweep.communicate(timeout=60)
+    finally:
+        if sweep.poll() is None:
+            sweep.kill()
+            sweep.wait()
+    assert sweep.returncode == 130
+    assert err.strip().startswith("phongkit: error: interrupted; ")
+    assert "\n" not in err.strip() and "Traceback" not in err
+    rows = list(csv.DictReader((out / "sweep.csv").open()))
+    assert 1 <= len(rows) < 8
+    finished = sorted(p.parent.relative_to(out).as_posix()
+                      for p in out.glob("cornell_box/*/point.json"))
+    assert finished == sorted(r["point"] for r in rows)
+    assert not (out / ".staging").exists()
+    assert not list(out.rglob("*.tmp")) and not list(out.rglob(".phongkit-*"))
+    deadline = time.monotonic() + 10
+    while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(_alive(pid) for pid in workers), "the cluster's workers were left running"
+
+
+# ----------------------------------------------------------------------
+#  A real Dask scheduler; one worker killed with kill -9 mid-sweep
+# ----------------------------------------------------------------------
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    """`dask scheduler` and two `dask worker` processes (no nanny, one thread each) on
+    127.0.0.1; stops exactly these processes afterwards."""
+    scheduler_file = tmp_path / "scheduler.json"
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    started: dict[str, subprocess.Popen] = {}
+
+    def start(name: str, *args: str) -> None:
+        with (logs / f"{name}.log").open("w") as log:
+            started[name] = subprocess.Popen([str(BIN / "dask"), *args], stdout=log,
+                                             stderr=subprocess.STDOUT, cwd=tmp_path)
+
+    try:
+        start("scheduler", "scheduler", "--host", "127.0.0.1", "--port", "0",
+              "--no-dashboard", "--scheduler-file", str(scheduler_file))
+        _wait_for(lambda: scheduler_file.is_file(), 60, "the scheduler file")
+        address = json.loads(scheduler_file.read_text())["address"]
+        for name in ("w1", "w2"):
+            start(name, "worker", address, "--name", name, "--nthreads", "1", "--no-nanny",
+                  "--host", "127.0.0.1", "--no-dashboard")
+        from distributed import Client
+
+        with Client(address, timeout=30) as client:
+            client.wait_for_workers(2, timeout=60)
+        yield address, started
+    finally:
+        for process in started.values():
+            if process.poll() is None:
+                process.kill()
+            process.wait(timeout=30)
+
+
+def test_killed_worker_point_is_retried_elsewhere(dask_cluster, sphere_sweep, tmp_path):
+    address, processes = dask_cluster
+    out = tmp_path / "out"
+    sweep = subprocess.Popen(
+        [str(BIN / "phongkit"), "sweep", "integrating_sphere", "--param", "rho=0.2,0.5,0.8",
+         *SMALL_ARGS, "-o", str(out), "--scheduler", address, "--cache-dir",
+         str(tmp_path / "cache"), "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True)
+    try:
+        from distributed import Client
+
+        with Client(address, timeout=30) as client:
+            names = {a: w["name"] for a, w in client.scheduler_info()["workers"].items()}
+
+            def busy_worker() -> tuple[str, str] | None:
+                return next(((a, keys[0]) for a, keys in client.processing().items()
+                             if keys and a in names), None)
+
+            _wait_for(busy_worker, 60, "a worker processing a point")
+            time.sleep(1.0)  # into the point (a fresh worker's first one takes seconds)
+            victim, key = _wait_for(busy_worker, 60, "a worker processing a point")
+            killed_pid, killed_point = processes[names[victim]].pid, _point_of(key)
+            processes[names[victim]].send_signal(signal.SIGKILL)  # kill -9
+            processes[names[victim]].wait(timeout=10)
+        _, err = sweep.communicate(timeout=180)
+    finally:
+        if sweep.poll() is None:
+            sweep.kill()
+            sweep.wait()
+    assert sweep.returncode == 0, err
+    rows = list(csv.DictReader((out / "sweep.csv").open()))
+    assert [r["point"] for r in rows] == [f"integrating_sphere/rho={rho}" for rho in RHOS]
+    for row in rows:
+        assert (out / row["point"] / "index.html").is_file()
+    # the point the killed worker was rendering was finished by the other one
+    record = json.loads((out / killed_point / "point.json").read_text())
+    assert record["rendered_by"]["pid"] not in (killed_pid, None)
+
+    # The same numbers as the local run, bit for bit (same seeds; the CSV holds every
+    # float at full precision).
+    local = list(csv.DictReader((sphere_sweep[0] / "sweep.csv").open()))
+    assert [reproducible(r) for r in rows] == [reproducible(r) for r in local]
+
+
+# ----------------------------------------------------------------------
+#  Helpers
+# ----------------------------------------------------------------------
+
+def _point_of(key: str) -> str:
+    """The point folder in a task key, "phongkit-<folder>-<token>"."""
+    return key.removeprefix("phongkit-").rsplit("-", 1)[0]
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_for(condition, timeout: float, what: str):  # noqa: ANN001, ANN202
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = condition()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _children(pid: int) -> list[int]:
+    children = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            children.append(int(stat.parent.name))
+    return children
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
