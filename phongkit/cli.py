@@ -328,8 +328,9 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
     Writes OUTPUT/SCENE/NAME=VALUE,.../ (the point's EXRs, metrics.json and report page),
     OUTPUT/sweep.csv (one row per point, rewritten as points finish) and OUTPUT/index.html
     (plots against each parameter, links to the points). Run it again to resume: points
-    already finished with the same settings are skipped. Exit 0 ok; 1 a point's validation
-    failed; 2 bad input or a point that failed (the others are kept); 130 interrupted.
+    already finished with the same settings are skipped. --json prints the rows. Exit 0
+    ok; 1 a point's validation failed; 2 bad input or a point that failed (the others are
+    kept); 130 interrupted (the finished points are kept).
     """
     import json
 

@@ -21,7 +21,8 @@ Each task loads its scene itself (Mitsuba objects do not pickle: only names, pat
 parameters travel), renders into a staging folder and renames it into place, so a point
 is either complete or absent, and a retried point (its worker was killed) simply renders
 again. With ``scheduler``, the output folder, the cache and the scene files must be on a
-filesystem that every worker sees.
+filesystem that every worker sees. The local cluster spawns its workers: a script that
+calls :func:`sweep` needs an ``if __name__ == "__main__":`` guard.
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ from . import __version__
 from .cache import PhongkitWarning, ReferenceCache
 from .compare import check_output_folder
 from .errors import PhongkitError
-from .scenes import SCENES_DIR, check_spp, parse_resolution, resolve_scene_path
+from .scenes import SCENES_DIR, check_spp, load_scene, parse_resolution, resolve_scene_path
 
 if TYPE_CHECKING:
     from distributed import Client
@@ -266,27 +267,32 @@ def _prepare_this_process(variant: str | None, workers_per_host: Mapping[str, in
 
     host = _worker_host() or socket.gethostname()
     sharing = max(1, workers_per_host.get(host, 1))
-    threads = max(1, _cpu_count() // sharing)
+    threads = max(1, available_cores() // sharing)
     if _prepared_for != (variant, threads):
         dr.set_thread_count(threads)
         init(variant)
         _prepared_for = (variant, threads)
 
 
-def _worker_host() -> str | None:
+def _current_worker():  # noqa: ANN202 - a distributed.Worker, or None outside one
     try:
         from distributed import get_worker
 
-        return _host_of(get_worker().address)
-    except (ImportError, ValueError):  # not running inside a Dask worker
+        return get_worker()
+    except (ImportError, ValueError):
         return None
+
+
+def _worker_host() -> str | None:
+    worker = _current_worker()
+    return None if worker is None else _host_of(worker.address)
 
 
 def _host_of(address: str) -> str:
     return address.split("://")[-1].rsplit(":", 1)[0]
 
 
-def _cpu_count() -> int:
+def available_cores() -> int:
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
@@ -299,36 +305,45 @@ def run_point(point: Point, settings: Settings, out_dir: str, cache_dir: str | N
     it) and the warnings it raised, which the client re-issues."""
     from .compare import compare
     from .report import write_scene_page
-    from .scenes import load_scene
 
     out = Path(out_dir)
+    staging = out / STAGING / uuid.uuid4().hex
     with _ONE_POINT_AT_A_TIME, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             _prepare_this_process(settings.variant, workers_per_host)
-            overrides = {k: v for k, v in point.params.items() if k not in SCENE_OVERRIDES}
-            scene = load_scene(point.scene, res=point.params.get("res", settings.res),
-                               spp=point.params.get("spp"), variant=settings.variant,
-                               materials=settings.materials, **overrides)
+            scene = load_point_scene(point, settings)
             cache = ReferenceCache(cache_dir) if cache_dir else None
             comparison = compare(scene, spp=settings.spp, global_spp=settings.global_spp,
                                  noise=settings.noise, seed=settings.seed, cache=cache)
-            staging = out / STAGING / uuid.uuid4().hex
             write_scene_page(comparison, staging, command=command,
                              index_href="../../index.html")
             record = {"point": _identity(point, settings), "rendered_by": _who_renders()}
             _write_json(staging / POINT_FILE, record)
             _publish(staging, out / point.folder)
-        except PhongkitError as e:
-            return {"index": point.index, "error": str(e), "warnings": []}
-        except OSError as e:
-            return {"index": point.index, "warnings": [],
-                    "error": f"cannot write the point into {out} ({e.strerror or e}); with "
-                             "--scheduler the output folder must be on a filesystem every "
-                             "worker sees"}
+        except (PhongkitError, OSError) as e:
+            shutil.rmtree(staging, ignore_errors=True)
+            message = str(e) if isinstance(e, PhongkitError) else (
+                f"cannot write the point into {out} ({e.strerror or e}); with --scheduler "
+                "the output folder must be on a filesystem every worker sees")
+            return {"index": point.index, "error": message, "warnings": []}
     metrics = json.loads(json.dumps(comparison.metrics))  # exactly what metrics.json holds
     return {"index": point.index, "metrics": metrics,
-            "warnings": [str(w.message) for w in caught]}
+            "warnings": [str(w.message) for w in caught if _ours(w)]}
+
+
+def _ours(warning: warnings.WarningMessage) -> bool:
+    """phongkit's warnings travel back to the client; libraries' deprecations do not."""
+    return issubclass(warning.category, PhongkitWarning) or \
+        Path(warning.filename).resolve().is_relative_to(Path(__file__).resolve().parent)
+
+
+def load_point_scene(point: Point, settings: Settings):  # noqa: ANN201 - a phongkit Scene
+    """The point's scene: its parameters set, res and spp as load_scene's overrides."""
+    defaults = {k: v for k, v in point.params.items() if k not in SCENE_OVERRIDES}
+    return load_scene(point.scene, res=point.params.get("res", settings.res),
+                      spp=point.params.get("spp"), variant=settings.variant,
+                      materials=settings.materials, **defaults)
 
 
 def _identity(point: Point, settings: Settings) -> dict:
@@ -345,15 +360,6 @@ def _who_renders() -> dict:
     return {"host": socket.gethostname(), "pid": os.getpid(),
             "worker": getattr(_current_worker(), "address", None),
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-
-
-def _current_worker():  # noqa: ANN202 - a distributed.Worker or None
-    try:
-        from distributed import get_worker
-
-        return get_worker()
-    except (ImportError, ValueError):
-        return None
 
 
 def _publish(staging: Path, final: Path) -> None:
@@ -504,7 +510,7 @@ def dask_client(*, workers: int | None, scheduler: str | None, n_points: int
 
     cluster = None
     if scheduler is None:
-        n = workers or max(1, min(_cpu_count(), n_points))
+        n = workers or max(1, min(available_cores(), n_points))
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.ERROR,
                                preload=[__name__])  # runs dask_setup below in each worker
@@ -690,19 +696,20 @@ def _values(name: str, values: Sequence | str) -> list:
 
 
 def _check_scene_parameters(points: Sequence[Point], settings: Settings) -> None:
-    """Load each scene once, at its first point: unknown parameter names and files that do
-    not load fail here, before any render (load_scene names the <default>s there are)."""
-    from .scenes import load_scene
-
-    seen: set[str] = set()
+    """Load each scene with each value of each parameter once: unknown names, values the
+    file cannot take and files that do not load fail here, before any render (load_scene
+    names the <default>s there are). The points loaded are those that differ from their
+    scene's first point in one parameter at most: one per value in a cartesian grid."""
+    first_of: dict[str, Point] = {}
     for point in points:
-        if point.scene in seen:
-            continue
-        seen.add(point.scene)
-        overrides = {k: v for k, v in point.params.items() if k not in SCENE_OVERRIDES}
-        load_scene(point.scene, res=point.params.get("res", settings.res),
-                   spp=point.params.get("spp"), variant=settings.variant,
-                   materials=settings.materials, **overrides)
+        first = first_of.setdefault(point.scene, point)
+        if sum(point.params[k] != first.params[k] for k in point.params) <= 1:
+            try:
+                load_point_scene(point, settings)
+            except PhongkitError as e:
+                where = ", ".join(f"{k}={v}" for k, v in point.params.items())
+                raise PhongkitError(f"{e} (at {where or 'its defaults'}); fix the --param "
+                                    "values or the scene") from None
 
 
 def _run_points(client: Client, todo: Sequence[Point], settings: Settings, out: Path,

@@ -98,6 +98,7 @@ def test_flatten_metrics():
     (["--param", "albedo=0.2,0.5"], "has no parameter 'albedo'; its <default> parameters: "
                                     "res, spp, rho, intensity, ambient"),
     (["--param", "rho"], "--param 'rho' is malformed"),
+    (["--param", "rho=0.2,abc"], 'could not parse RGB value "abc" (at rho=abc); fix'),
     (["--param", "rho=0:1:0"], "N of START:STOP:N must be a positive integer"),
     (["--param", "rho=0.2", "--param", "rho=0.5"], "--param rho is given twice"),
     (["--param", "rho=0.2", "--workers", "0"], "--workers must be a positive integer"),
@@ -129,6 +130,29 @@ def test_unwritable_output_folder(tmp_path, capsys):
               "-o", str(tmp_path / "file" / "out")])
     assert exit_info.value.code == 2
     assert "is not a writable folder" in capsys.readouterr().err
+
+
+def test_a_point_that_fails_is_an_error_row(tmp_path):
+    """A point that cannot be rendered returns its error and leaves nothing behind; the
+    CSV and the index list it beside the finished points."""
+    point = sw.plan_points(["integrating_sphere"], {"rho": ["abc"]})[0]
+    result = sw.run_point(point, sw.Settings(res=(8, 8)), str(tmp_path), None, "", {})
+    assert "could not parse" in result["error"] and "metrics" not in result
+    assert not (tmp_path / point.folder).exists()
+    assert not list(tmp_path.rglob("*.exr"))
+    row = sw.make_row(point, None, result["error"])
+    assert row == {"point": point.folder, "scene": "integrating_sphere", "rho": "abc",
+                   "error": result["error"]}
+    sw.write_csv(tmp_path / "sweep.csv", [row])
+    assert list(csv.DictReader((tmp_path / "sweep.csv").open())) == [row]
+    from phongkit.report.sweep_index import write_sweep_index
+
+    page = write_sweep_index(tmp_path, [{"folder": point.folder, "scene": point.label,
+                                         "params": point.params, "metrics": None,
+                                         "error": result["error"]}], params=["rho"], total=3)
+    html = page.read_text()
+    assert f'data-failed="{point.folder}"' in html and "could not parse" in html
+    assert 'data-done="0" data-failed="1" data-total="3"' in html
 
 
 # ----------------------------------------------------------------------
