@@ -28,6 +28,7 @@ calls :func:`sweep` needs an ``if __name__ == "__main__":`` guard.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import itertools
 import json
@@ -194,8 +195,6 @@ def _folder_name(combination: Mapping[str, object]) -> str:
     text = ",".join(f"{k}={v}" for k, v in combination.items())
     safe = re.sub(r"[^A-Za-z0-9_.=,+-]", "_", text)
     if safe != text:
-        import hashlib
-
         safe += "~" + hashlib.sha256(text.encode()).hexdigest()[:8]
     return safe
 
@@ -293,6 +292,7 @@ def _host_of(address: str) -> str:
 
 
 def available_cores() -> int:
+    """The cores this process may run on."""
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
@@ -613,17 +613,12 @@ def sweep(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
     command = command or _sweep_command(points, names, settings, out)
 
     # ---------------- what a previous run already finished ----------------
-    metrics: dict[int, dict] = {}
-    errors: dict[int, str] = {}
-    _pick_up_finished(out, points, settings, metrics)
-    meter = _Meter(progress, len(points), len(metrics))
+    results = _Results(points, out / "sweep.csv")
+    results.pick_up_finished(out, points, settings)
+    meter = _Meter(progress, len(points), len(results.metrics))
     meter.show()
-    todo = [p for p in points if p.index not in metrics]
+    todo = [p for p in points if p.index not in results.metrics]
     shutil.rmtree(out / STAGING, ignore_errors=True)  # leftovers of a killed run
-
-    def rows() -> list[dict]:
-        return [make_row(p, metrics.get(p.index), errors.get(p.index)) for p in points
-                if p.index in metrics or p.index in errors]
 
     # ---------------- the points left, on the cluster ----------------
     interrupted = False
@@ -632,30 +627,53 @@ def sweep(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
             with dask_client(workers=workers, scheduler=scheduler, n_points=len(todo)) \
                     as (client, workers_per_host):
                 _run_points(client, todo, settings, out, cache_dir, command,
-                            workers_per_host, metrics, errors, meter,
-                            lambda: write_csv(out / "sweep.csv", rows()))
+                            workers_per_host, results, meter)
     except KeyboardInterrupt:  # the cluster is closed by now
         interrupted = True
     finally:
         if scheduler is None:  # the local workers are gone: nobody writes there any more
             shutil.rmtree(out / STAGING, ignore_errors=True)
         # points that workers finished while the sweep was being stopped count too
-        _pick_up_finished(out, [p for p in todo if p.index not in errors], settings, metrics)
-        if rows():
-            write_csv(out / "sweep.csv", rows())
-        _write_index(out, points, names, metrics, errors, command)
+        results.pick_up_finished(out, [p for p in todo if p.index not in results.errors],
+                                 settings)
+        results.write_csv()
+        _write_index(out, points, names, results, command)
     if interrupted:
-        raise SweepInterrupted(rows(), len(points), out)
-    return rows()
+        raise SweepInterrupted(results.rows(), len(points), out)
+    return results.rows()
 
 
-def _pick_up_finished(out: Path, points: Sequence[Point], settings: Settings,
-                      metrics: dict[int, dict]) -> None:
-    for point in points:
-        if point.index not in metrics:
-            found = finished_metrics(out, point, settings)
-            if found is not None:
-                metrics[point.index] = found
+class _Results:
+    """What is known of each point so far (its metrics, or the error that stopped it) and
+    its row; ``write_csv`` rewrites sweep.csv with every row, in grid order."""
+
+    def __init__(self, points: Sequence[Point], csv_path: Path) -> None:
+        self.points, self.csv_path = points, csv_path
+        self.metrics: dict[int, dict] = {}
+        self.errors: dict[int, str] = {}
+        self._rows: dict[int, dict] = {}
+
+    def finished(self, point: Point, metrics: dict) -> None:
+        self.metrics[point.index] = metrics
+        self._rows[point.index] = make_row(point, metrics)
+
+    def failed(self, point: Point, error: str) -> None:
+        self.errors[point.index] = error
+        self._rows[point.index] = make_row(point, None, error)
+
+    def pick_up_finished(self, out: Path, points: Sequence[Point], settings: Settings) -> None:
+        for point in points:
+            if point.index not in self.metrics:
+                found = finished_metrics(out, point, settings)
+                if found is not None:
+                    self.finished(point, found)
+
+    def rows(self) -> list[dict]:
+        return [self._rows[p.index] for p in self.points if p.index in self._rows]
+
+    def write_csv(self) -> None:
+        if self._rows:
+            write_csv(self.csv_path, self.rows())
 
 
 def _plan(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | None,
@@ -669,9 +687,8 @@ def _plan(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
     grid = {name: _values(name, values) for name, values in (params or {}).items()}
     settings.check()
     _check_override_values(grid, settings)
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
-                                or workers <= 0):
-        raise PhongkitError(f"workers must be a positive integer, got {workers!r}")
+    if workers is not None:
+        check_spp(workers, "workers")  # (a positive integer, as spp)
     if scheduler is not None:
         check_scheduler_address(scheduler)
     check_output_folder(out)
@@ -714,8 +731,7 @@ def _check_scene_parameters(points: Sequence[Point], settings: Settings) -> None
 
 def _run_points(client: Client, todo: Sequence[Point], settings: Settings, out: Path,
                 cache_dir: str | None, command: str, workers_per_host: dict[str, int],
-                metrics: dict[int, dict], errors: dict[int, str], meter: _Meter,
-                on_finished) -> None:  # noqa: ANN001 - a callback
+                results: _Results, meter: _Meter) -> None:
     """Submit one task per point and collect the results as they come."""
     from distributed import as_completed
     from distributed.scheduler import KilledWorker
@@ -730,28 +746,28 @@ def _run_points(client: Client, todo: Sequence[Point], settings: Settings, out: 
             point = by_future[future]
             try:
                 result = future.result()
-            except KilledWorker as e:
+            except KilledWorker as e:  # Dask retried it on other workers, and they died too
                 result = {"error": f"the worker died each time it rendered this point ({e})",
                           "warnings": []}
             for message in result["warnings"]:
                 warnings.warn(f"{point.folder}: {message}", PhongkitWarning, stacklevel=2)
             if "metrics" in result:
-                metrics[point.index] = result["metrics"]
+                results.finished(point, result["metrics"])
             else:
-                errors[point.index] = result["error"]
-            on_finished()
+                results.failed(point, result["error"])
+            results.write_csv()
             meter.finished_one()
     finally:
         client.cancel(futures)
 
 
 def _write_index(out: Path, points: Sequence[Point], names: Sequence[str],
-                 metrics: Mapping[int, dict], errors: Mapping[int, str], command: str) -> None:
+                 results: _Results, command: str) -> None:
     from .report.sweep_index import write_sweep_index
 
     finished = [{"folder": p.folder, "scene": p.label, "params": p.params,
-                 "metrics": metrics.get(p.index), "error": errors.get(p.index)}
-                for p in points if p.index in metrics or p.index in errors]
+                 "metrics": results.metrics.get(p.index), "error": results.errors.get(p.index)}
+                for p in points if p.index in results.metrics or p.index in results.errors]
     if finished:
         write_sweep_index(out, finished, params=names, total=len(points), command=command)
 

@@ -271,12 +271,15 @@ def test_only_unfinished_or_changed_points_render_again(sphere_sweep, tmp_path):
 
 
 # ----------------------------------------------------------------------
-#  Ctrl-C: the finished points are kept, the cluster is closed, nothing is half-written
+#  Ctrl-C and SIGTERM: the finished points are kept, the cluster closed, nothing half-written
 # ----------------------------------------------------------------------
 
-def test_ctrl_c_keeps_finished_points(tmp_path):
+@pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
+def test_interrupt_keeps_finished_points(tmp_path, how):
+    """Ctrl-C in a terminal signals the whole foreground process group (the workers too);
+    SIGTERM (``kill PID``) only the sweep. Either way: exit 130, one line, the finished
+    points in sweep.csv, no partial file, no worker left running."""
     out = tmp_path / "out"
-    # Ctrl-C in a terminal signals the whole foreground process group: do the same.
     sweep = subprocess.Popen(
         [str(BIN / "phongkit"), "sweep", "cornell_box", "--param", "light_y=0.1:0.8:8",
          "--res", "32", "--spp", "16", "--global-spp", "1024", "--no-cache", "-o", str(out),
@@ -288,7 +291,10 @@ def test_ctrl_c_keeps_finished_points(tmp_path):
             time.sleep(0.1)
         workers = _children(sweep.pid)
         assert workers, "the local cluster's worker processes"
-        os.killpg(sweep.pid, signal.SIGINT)
+        if how == "ctrl-c":
+            os.killpg(sweep.pid, signal.SIGINT)
+        else:
+            sweep.send_signal(signal.SIGTERM)
         _, err = sweep.communicate(timeout=60)
     finally:
         if sweep.poll() is None:
@@ -378,6 +384,7 @@ def test_killed_worker_point_is_retried_elsewhere(dask_cluster, sphere_sweep, tm
             sweep.kill()
             sweep.wait()
     assert sweep.returncode == 0, err
+    assert err == "", "nothing but the CLI's own lines on the terminal (-q: none)"
     rows = list(csv.DictReader((out / "sweep.csv").open()))
     assert [r["point"] for r in rows] == [f"integrating_sphere/rho={rho}" for rho in RHOS]
     for row in rows:
