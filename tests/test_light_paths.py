@@ -160,26 +160,13 @@ def test_channel_groups_can_be_switched_off(make_scene):
 #  Analytic: the integrating sphere
 # ----------------------------------------------------------------------
 
-INTEGRATING_SPHERE = """<scene version="3.0.0">
-  <sensor type="perspective"><float name="fov" value="70"/>
-    <transform name="to_world"><lookat origin="0, 0, 0.5" target="0, 0, -1" up="0, 1, 0"/></transform>
-    <film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="16"/></film>
-    <sampler type="independent"><integer name="sample_count" value="64"/></sampler></sensor>
-  <shape type="sphere"><float name="radius" value="1"/><boolean name="flip_normals" value="true"/>
-    <bsdf type="diffuse"><rgb name="reflectance" value="{rho}"/></bsdf></shape>
-  <emitter type="point"><point name="position" value="0, 0, 0"/><rgb name="intensity" value="1"/></emitter>
-</scene>"""
-
-
 @pytest.mark.parametrize("rho", [0.3, 0.7])
-def test_integrating_sphere_bounces_are_geometric(tmp_path, rho):
+def test_integrating_sphere_bounces_are_geometric(rho):
     """Point light at the centre: every wall point receives E = I/R^2 along its normal and
     reflects rho of what it receives, so bounce k carries (1 - rho) rho^(k-1) of the light
     and the indirect fraction is rho. Bounces 1-4 are deterministic (cosine sampling of a
     diffuse wall weighs rho exactly); only Russian roulette (from depth 5) adds noise."""
-    path = tmp_path / "sphere.xml"
-    path.write_text(INTEGRATING_SPHERE.format(rho=rho))
-    scene = pk.load_scene(path)
+    scene = pk.load_scene("integrating_sphere", res=16, rho=rho, intensity=1)
     comparison = pk.compare(scene, spp=4, global_spp=256)
     d = comparison.metrics["decomposition"]
     expected = [(1 - rho) * rho ** (k - 1) for k in (1, 2, 3)] + [rho ** 3]
