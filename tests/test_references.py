@@ -41,6 +41,9 @@ LOCAL_SPP, LOCAL_SEED = 16, 0
 PATH_TRACED = ("direct", "global")
 REF_SPP, REF_PASSES = 1024, 32
 TEST_SPP, TEST_SEED = 1024, 1_000_003  # not one of the reference's seeds 0..31
+#: Caustics (light through the glass and off the mirror onto the room) are the heaviest
+#: tail of all: at 1024 spp 1 seed in 10 fails mirror_and_glass's global, at 8192 none.
+TEST_SPP_OF = {"mirror_and_glass": 8192}
 PASS_FRACTION = 0.99
 
 
@@ -58,7 +61,8 @@ def test_reference(phongkit_reference, scene_name: str, technique: str) -> None:
             mean = pk.render(scene, technique, spp=REF_SPP * REF_PASSES, seed=0)
             phongkit_reference(name, mean, variance=mean.variance)
         else:
-            image = pk.render(scene, technique, spp=TEST_SPP, seed=TEST_SEED)
+            image = pk.render(scene, technique, spp=TEST_SPP_OF.get(scene_name, TEST_SPP),
+                              seed=TEST_SEED)
             phongkit_reference(name, image, pass_fraction=PASS_FRACTION)
     else:
         image = pk.render(scene, technique, spp=LOCAL_SPP, seed=LOCAL_SEED)

@@ -19,7 +19,7 @@ from phongkit.scenes import SCENES_DIR
 
 #: The scenes the product promises (README / `phongkit scenes`).
 EXPECTED = ("cornell_box", "cornell_box_area", "teapots", "flat_vs_shaded", "spotlight",
-            "sun", "scattering", "shininess", "integrating_sphere")
+            "sun", "scattering", "shininess", "mirror_and_glass", "integrating_sphere")
 #: Scenes whose image is one flat colour on purpose (the point light at the centre of a
 #: diffuse sphere lights every point of it equally).
 UNIFORM_BY_DESIGN = ("integrating_sphere",)
@@ -190,3 +190,17 @@ def test_integrating_sphere_is_a_furnace(rho):
     expected = direct_expected / (1 - rho)
     assert abs(mean - expected) < 5 * standard_error + 1e-6 * expected, \
         f"global {mean:.6f} +- {standard_error:.2g}, expected {expected:.6f}"
+
+
+def test_mirror_and_glass_need_ray_tracing():
+    """The local model paints the delta spheres black; Whitted ray tracing (the light-path
+    channel) shows the room in them, and the glass sends light on as transmission."""
+    scene = pk.load_scene("mirror_and_glass", res=32, spp=4)
+    local = pk.render(scene, "local", seed=0)
+    paths = pk.render(scene, "global", spp=64, seed=0)
+    spheres = local.aovs["ka"].sum(axis=2) == 0  # conductor and dielectric: no ka
+    assert spheres.mean() > 0.08
+    assert luminance(local.rgb)[spheres].max() < 1e-6
+    whitted = luminance(paths.aovs["emission"] + paths.aovs["whitted"])
+    assert whitted[spheres].mean() > 0.1
+    assert luminance(paths.aovs["indirect.transmission"]).sum() > 0.05 * luminance(paths.rgb).sum()
