@@ -58,10 +58,12 @@ def throughput(scene: pk.Scene, spp: int, runs: int) -> dict[str, float]:
 
 def compare_cost(scene: pk.Scene, spp: int) -> tuple[float, float, int]:
     """(compare's wall time, one path render of its global spp, that spp)."""
-    pk.compare(scene, spp=spp)  # compile every kernel once
+    pk.compare(scene, spp=spp, global_spp=16)  # compile every kernel once
     start = time.perf_counter()
     comparison = pk.compare(scene, spp=spp)
     compare_s = time.perf_counter() - start
+    print("  compare timings (s):", ", ".join(f"{k} {v:.2f}" for k, v in
+                                              comparison.metrics["timings_s"].items()))
     global_spp = comparison.metrics["spp"]["global"]
     path = mi.load_dict(integrator_dict(scene, "path"))
     timed_render(scene.mi_scene, path, global_spp, 0)
@@ -75,8 +77,9 @@ def main() -> int:
     parser.add_argument("--res", type=int, default=256)
     parser.add_argument("--spp", type=int, default=16)
     parser.add_argument("--runs", type=int, default=5)
-    parser.add_argument("--compare-spp", type=int, default=16,
-                        help="local spp of the compare run (its reference: 16x)")
+    parser.add_argument("--compare-spp", type=int, default=None,
+                        help="local spp of the compare run (default: the scene's; its "
+                             "reference: 16x)")
     parser.add_argument("--skip-compare", action="store_true")
     args = parser.parse_args()
 
@@ -95,10 +98,11 @@ def main() -> int:
         print(f"  {name:<28} {samples / s / 1e6:7.2f} Msamples/s  {s * 1e3:8.1f} ms  "
               f"{ratio:5.3f}x path  {verdict}")
     if not args.skip_compare:
-        compare_s, path_s, global_spp = compare_cost(scene, args.compare_spp)
+        compare_spp = args.compare_spp or pk.load_scene(args.scene).spp
+        compare_s, path_s, global_spp = compare_cost(scene, compare_spp)
         ratio = compare_s / path_s
         missed += ratio > COMPARE_TARGET
-        print(f"  compare (spp {args.compare_spp}, global {global_spp}, no cache) "
+        print(f"  compare (spp {compare_spp}, global {global_spp}, no cache) "
               f"{compare_s:.2f} s vs path at {global_spp} spp {path_s:.2f} s: {ratio:.3f}x "
               f"(target <= {COMPARE_TARGET}x) {'ok' if ratio <= COMPARE_TARGET else 'MISSED'}")
     return 1 if missed else 0

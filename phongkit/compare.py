@@ -403,7 +403,8 @@ def _ladder(images: dict[str, Image], report: dict) -> list[Rung]:
     ladder = measure(rungs(local=local.rgb, ambient=local.aovs["ambient"], ka=local.aovs["ka"],
                            shadowed=shadowed.rgb, ambient_occlusion=occluded.rgb, ao=ao,
                            global_=global_.rgb, channels=global_.aovs, bounces=BOUNCES,
-                           fits=fits), global_.rgb)
+                           fits=fits), global_.rgb,
+                    known_flip={"local": report["local_vs_global"]["flip"]})
     report["ladder"] = [rung.as_dict() for rung in ladder]
     report["ladder_fits"] = {
         name: {"Ia": fit.Ia, "rmse_before": fit.rmse_before, "rmse_after": fit.rmse_after,

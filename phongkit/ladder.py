@@ -86,16 +86,28 @@ def rungs(*, local: np.ndarray, ambient: np.ndarray, ka: np.ndarray, shadowed: n
     return ladder
 
 
-def measure(ladder: list[Rung], global_: np.ndarray) -> list[Rung]:
+def measure(ladder: list[Rung], global_: np.ndarray,
+            known_flip: dict[str, float] | None = None) -> list[Rung]:
     """Each rung's relMSE, HDR-FLIP and MAE against the global render and the luminance
-    it still misses (the global rung is the global image: all exactly 0)."""
+    it still misses (the global rung is the global image: all exactly 0).
+
+    HDR-FLIP is the costly one (~0.4 s at 256x256 on 2 cores): ``known_flip`` gives the
+    values already computed by rung id, and a rung whose image equals the one before it
+    (Whitted ray tracing of a scene without delta surfaces is its direct light) takes
+    that rung's value."""
     fractions = Fractions(global_)
+    flips = dict(known_flip or {})
+    previous: Rung | None = None
     for rung in ladder:
         if rung.id == "global":
             rung.missing_fraction = 0.0 if fractions.defined else None
             continue
         rung.relmse = metrics.relmse(rung.image, global_)
-        rung.flip = metrics.flip(rung.image, global_)[0]
+        if rung.id not in flips and previous is not None and np.array_equal(rung.image,
+                                                                           previous.image):
+            flips[rung.id] = previous.flip
+        rung.flip = flips[rung.id] if rung.id in flips else metrics.flip(rung.image, global_)[0]
+        previous = rung
         rung.mae = metrics.mae(rung.image, global_)
         lacking = fractions.of(np.asarray(global_, dtype=np.float64) - rung.image)
         rung.missing_fraction = lacking
