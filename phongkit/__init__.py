@@ -5,6 +5,7 @@
     img = pk.render(scene, "local", spp=64, seed=0)
     cmp = pk.compare(scene, spp=64, global_spp=1024)
     cmp.save("out/")
+    rows = pk.sweep("integrating_sphere", {"rho": [0.2, 0.5, 0.8]}, out_dir="sweep/")
 
 The names below are imported on first use: ``import phongkit`` (and the pytest plugin,
 and the command line before it parses its arguments) does not load Mitsuba.
@@ -21,6 +22,7 @@ _EXPORTS = {
     "init": "backend", "load_scene": "scenes", "bundled_scenes": "scenes", "Scene": "scenes",
     "render": "render", "Image": "render", "TECHNIQUES": "render",
     "compare": "compare", "Comparison": "compare", "PhongkitError": "errors",
+    "sweep": "sweep",
 }
 __all__ = [*_EXPORTS, "__version__"]
 
@@ -51,12 +53,12 @@ def __dir__() -> list[str]:
 
 
 class _Package(types.ModuleType):
-    """``pk.render`` and ``pk.compare`` are functions that live in modules of the same
-    name; importing those modules must not replace the functions by the modules (the
-    import system sets the package attribute of every submodule it loads)."""
+    """``pk.render``, ``pk.compare`` and ``pk.sweep`` are functions that live in modules of
+    the same name; importing those modules must not replace the functions by the modules
+    (the import system sets the package attribute of every submodule it loads)."""
 
     def __setattr__(self, name: str, value: object) -> None:
-        if name in ("render", "compare") and isinstance(value, types.ModuleType):
+        if name in ("render", "compare", "sweep") and isinstance(value, types.ModuleType):
             return
         super().__setattr__(name, value)
 

@@ -236,7 +236,7 @@ def comparison_files() -> list[str]:
 PAGE_FILES = ("index.html", "images/global.png", "images/histogram.svg")
 
 
-def _check_options(options: dict) -> None:
+def check_comparison_options(options: dict) -> None:
     """Every comparison option, before anything is loaded or rendered."""
     from .validate import CLI_NAMES, check_comparison, check_seed
 
@@ -288,7 +288,7 @@ def compare_command(scene: str, output: str | None, **options: object) -> None:
     """Render SCENE locally and globally; write EXRs, terms/ and metrics.json."""
     progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
     out = Path(output) if output else Path("reports") / Path(scene).stem
-    _check_options(options)
+    check_comparison_options(options)
     _prepare_output(out, comparison_files())
     _route_messages(progress)
     comparison = run_comparison(scene, options, progress)
@@ -332,6 +332,17 @@ def _largest_missing_piece(d: dict) -> str:
     return " (largest pieces: " + "; ".join(pieces) + ")"
 
 
+def _print_ladder(ladder: list[dict]) -> None:
+    """The ladder as a compact table: each rung's error against global."""
+    if not ladder:
+        return
+    width = max(len(row["label"]) for row in ladder)
+    click.echo(f"  ladder: {'rung':<{width}}  relMSE   missing")
+    for row in ladder:
+        click.echo(f"          {row['label']:<{width}}  {row['relmse']:.4f}  "
+                   f"{_percent(row['missing_fraction']):>8}")
+
+
 def _print_summary(m: dict, out: Path) -> None:
     from .report import VALIDATION_TITLES
 
@@ -347,6 +358,7 @@ def _print_summary(m: dict, out: Path) -> None:
         click.echo(f"  validation {VALIDATION_TITLES.get(name, name)}: {status} "
                    f"({v['method']})")
     lg = m["local_vs_global"]
+    _print_ladder(m.get("ladder", []))
     click.echo(f"  local vs global: relMSE {lg['relmse']:.4f}, FLIP {lg['flip']:.3f}, "
                f"CIEDE2000 {lg['delta_e2000_mean']:.2f}; best ambient "
                f"{', '.join(f'{c:.3f}' for c in m['best_ambient'])}")
@@ -374,7 +386,7 @@ def report_command(scenes: tuple[str, ...], output: str, **options: object) -> N
     scenes = scenes or (DEFAULT_SCENE,)
     progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
     out = Path(output)
-    _check_options(options)
+    check_comparison_options(options)
     files = comparison_files() + list(PAGE_FILES)
     _prepare_output(out, ["index.html", *(f"{Path(s).stem}/{f}" for s in scenes
                                           for f in files)])
@@ -428,6 +440,97 @@ def _finish_report(writer: object, scenes: tuple[str, ...], options: dict, out: 
             f"{c.scene.name}: {_failed_validations(c.metrics)}" for c in failed)
             + " (see the report)")
         sys.exit(EXIT_OVER_THRESHOLD)
+
+
+@cli.command("sweep")
+@click.argument("scenes", nargs=-1, required=True)
+@click.option("--param", "params", multiple=True, metavar="NAME=V1,V2,...|NAME=START:STOP:N",
+              help="A swept parameter: a <default> of the scene files, or res or spp. "
+                   "Repeat for a grid (the cartesian product). An rgb value is written "
+                   "with spaces: light=1 1 1,2 2 2.")
+@click.option("-o", "--output", default=None, type=click.Path(file_okay=False),
+              help="Output folder (default: reports/sweep).")
+@click.option("--workers", type=int, default=None,
+              help="Process workers of the local Dask cluster (default: one per core).")
+@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
+              help="Run on this Dask cluster instead of a local one (its workers need "
+                   "phongkit and must see the output folder and the scene files).")
+@comparison_options
+def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str | None,
+                  workers: int | None, scheduler: str | None, **options: object) -> None:
+    """Compare every SCENE at every point of a parameter grid, on Dask.
+
+    Writes OUTPUT/SCENE/NAME=VALUE,.../ (the point's EXRs, metrics.json and report page),
+    OUTPUT/sweep.csv (one row per point, rewritten as points finish) and OUTPUT/index.html
+    (plots against each parameter, links to the points). Run it again to resume: points
+    already finished with the same settings are skipped. --json prints the rows. Exit 0
+    ok; 1 a point's validation failed; 2 bad input or a point that failed (the others are
+    kept); 130 interrupted (the finished points are kept).
+    """
+    import json
+
+    from .scenes import check_spp
+    from .sweep import DEFAULT_OUT_DIR, SweepInterrupted, parse_param, sweep
+
+    progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
+    _route_messages(progress)
+    check_comparison_options(options)
+    grid: dict[str, list] = {}
+    for text in params:
+        name, values = parse_param(text)
+        if name in grid:
+            raise PhongkitError(f"--param {name} is given twice; give all its values in one "
+                                f"--param, e.g. {name}=1,2,3")
+        grid[name] = values
+    if workers is not None:
+        check_spp(workers, "--workers")
+    if workers is not None and scheduler is not None:
+        raise PhongkitError("--workers sizes the local cluster; with --scheduler the "
+                            "cluster's own workers run the points: drop --workers")
+    out = Path(output or DEFAULT_OUT_DIR)
+    cache = _cache_from_options(options["no_cache"], options["cache_dir"])
+    try:
+        with _sigterm_as_interrupt():
+            rows = sweep(list(scenes), grid, spp=options["spp"],
+                         global_spp=options["global_spp"], noise=options["noise"],
+                         seed=options["seed"], res=options["res"], variant=options["variant"],
+                         materials=options["materials"], workers=workers, scheduler=scheduler,
+                         out_dir=out, cache=cache, progress=progress)
+    except SweepInterrupted as e:
+        fail(f"interrupted; {len(e.rows)} of {e.total} points are finished and kept in "
+             f"{e.out_dir}/sweep.csv; run the same command again to do the rest",
+             EXIT_INTERRUPTED)
+    failed = [row for row in rows if "error" in row]
+    if options["as_json"]:
+        click.echo(json.dumps(rows, indent=2))
+    elif not options["quiet"]:
+        click.echo(f"{len(rows) - len(failed)} of {len(rows)} points in {out}/sweep.csv")
+    click.echo((out / "index.html").resolve().as_uri())
+    if failed:
+        raise PhongkitError(f"{len(failed)} of {len(rows)} points failed (first: "
+                            f"{failed[0]['point']}: {failed[0]['error']}); the others are "
+                            f"kept in {out}/sweep.csv")
+    if any(row.get("validation.local_shadowed_vs_direct.passed") is False for row in rows):
+        progress.warn("validation failed at some points: local_shadowed does not match "
+                      "Mitsuba's direct illumination (see sweep.csv)")
+        sys.exit(EXIT_OVER_THRESHOLD)
+
+
+class _sigterm_as_interrupt:
+    """SIGTERM stops a sweep the way Ctrl-C does (finished points kept, cluster closed)."""
+
+    def __enter__(self) -> None:
+        import signal
+
+        def interrupt(signum, frame):  # noqa: ANN001 - signal's own signature
+            raise KeyboardInterrupt
+
+        self.previous = signal.signal(signal.SIGTERM, interrupt)
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        signal.signal(signal.SIGTERM, self.previous)
 
 
 # ----------------------------------------------------------------------

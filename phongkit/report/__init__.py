@@ -81,6 +81,8 @@ FILE_NOTES = {
               "max_depth=2 (variance)",
     "global": "light_paths (Mitsuba's path, bitwise), max_depth=-1: the reference, with its "
               "light-path channels as layers (variance)",
+    "local_ao": "local Phong with shadow rays and ambient occlusion (AOV ao): the ladder's "
+                "ambient-occlusion rung",
     "terms/ambient": "term A", "terms/shadow": "term S", "terms/interreflection": "term R",
     "terms/error": "term E = local \u2212 global", "terms/model": "term M",
 }
@@ -284,6 +286,7 @@ def _scene_context(comparison: Comparison, staging: Path) -> dict:
         "differences": _difference_pictures(comparison, pair, pictures),
         "terms": terms, "term_scale": term_scale,
         "phong": _phong_pictures(local, m.get("form"), pictures),
+        "ladder": _ladder_pictures(comparison, staging, pictures),
         "histogram": "images/histogram.svg", "files": _file_list(m),
         "materials": getattr(comparison.scene, "materials", "original"),
         "metric_rows": _metric_rows(), "formulas": mx.FORMULAS,
@@ -350,6 +353,16 @@ def _phong_pictures(local: object, form: str | None, pictures: _Pictures) -> lis
                       "share": float(im.luminance(values).sum() / total),
                       "src": pictures.radiance(f"phong_{aov}", values)})
     return phong
+
+
+def _ladder_pictures(comparison: Comparison, staging: Path, pictures: _Pictures) -> list[dict]:
+    """The ladder: a chart and its rungs, at the page's exposure."""
+    if not getattr(comparison, "ladder", None):
+        return []
+    _write_text(staging / "images" / "ladder.svg", im.ladder_svg(comparison.metrics["ladder"]))
+    return [{"index": i, "id": rung.id, "label": rung.label,
+             "src": pictures.radiance(f"ladder_{rung.id}", rung.image)}
+            for i, rung in enumerate(comparison.ladder)]
 
 
 def _file_list(m: dict) -> list[dict]:
