@@ -242,11 +242,11 @@ def _read_scene_file(path: Path) -> str:
 
 def _loader_parameters(text: str, path: Path, overrides: dict[str, object]) -> dict[str, str]:
     """Keyword overrides -> Mitsuba loader parameters; each must be a declared <default>."""
-    declared = {d.get("name") for d in ET.fromstring(text).iter("default")}
+    declared = list(dict.fromkeys(d.get("name") for d in ET.fromstring(text).iter("default")))
     params = {}
     for key, value in overrides.items():
         if key not in declared:
-            known = ", ".join(sorted(k for k in declared if k)) or "none"
+            known = ", ".join(k for k in declared if k) or "none"
             raise PhongkitError(f"scene {path.name} has no parameter {key!r}; "
                                 f"its <default> parameters: {known}")
         params[key] = _xml_value(value)

@@ -395,7 +395,7 @@ def test_case08_cuda_variant_without_a_gpu_is_one_line(make_scene, tmp_path, cap
                                                        (signal.SIGTERM, 143, "terminated")])
 def test_case08_ctrl_c_or_sigterm_in_the_first_half_second(tmp_path, delay, signum, code, word):
     scene = tmp_path / "s.xml"
-    scene.write_text(scene_xml(FLOOR_AND_BOX + LIGHT, res=64, spp=512))
+    scene.write_text(scene_xml(FLOOR_AND_BOX + LIGHT, res=128, spp=1024))
     out = tmp_path / "o.exr"
     # (a path-traced render that takes a second or two: still running at 0.5 s)
     process = subprocess.Popen([sys.executable, "-m", "phongkit", "render", str(scene),
