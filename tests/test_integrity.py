@@ -638,8 +638,9 @@ def test_case10_alpha_in_one_image_only_is_a_channel_mismatch(rgb_exr, tmp_path,
     assert code == 2 and "alpha differs" in out and out.strip().endswith("FAILURE")
 
 
-def test_diff_computes_flip_and_ciede2000_once_per_pair(rgb_exr, tmp_path, capsys,
-                                                        monkeypatch):
+@pytest.fixture
+def expensive_calls(monkeypatch) -> dict[str, int]:
+    """How often HDR-FLIP and CIEDE2000 are evaluated (reset it by assigning 0)."""
     from phongkit import metrics
 
     calls = {"flip": 0, "delta_e2000": 0}
@@ -651,6 +652,12 @@ def test_diff_computes_flip_and_ciede2000_once_per_pair(rgb_exr, tmp_path, capsy
             return _real(*args, **kwargs)
 
         monkeypatch.setattr(metrics, name, counted)
+    return calls
+
+
+def test_diff_computes_flip_and_ciede2000_once_per_pair(rgb_exr, tmp_path, capsys,
+                                                        expensive_calls):
+    calls = expensive_calls
     other = write_exr(tmp_path / "b.exr", read_exr(rgb_exr).rgb * 1.1)
     for metric in ("flip", "delta_e", "abs"):
         calls.update(flip=0, delta_e2000=0)
@@ -776,20 +783,13 @@ def test_metrics_json_formulas_are_the_metric_table():
         compare.FORMULAS[k] == v for k, v in metrics.FORMULAS.items())
 
 
-def test_the_report_computes_flip_and_ciede2000_at_most_once(tmp_path, monkeypatch):
+def test_the_report_computes_flip_and_ciede2000_at_most_once(tmp_path, expensive_calls):
     from phongkit import metrics
     from phongkit.report import write_report
 
     comparison = pk.compare(pk.load_scene("cornell_box", res=16), spp=2, global_spp=4)
-    calls = {"flip": 0, "delta_e2000": 0}
-    for name in calls:
-        real = getattr(metrics, name)
-
-        def counted(*args, _real=real, _name=name, **kwargs):
-            calls[_name] += 1
-            return _real(*args, **kwargs)
-
-        monkeypatch.setattr(metrics, name, counted)
+    calls = expensive_calls
+    calls.update(flip=0, delta_e2000=0)
     write_report([comparison], tmp_path / "r")
     assert calls == {"flip": 1, "delta_e2000": 1}
     # a comparison that kept its evaluation (compare's ImagePair) is not evaluated again
