@@ -7,7 +7,9 @@ Every integrator renders the same scene, film and spp; each is run once to
 compile its kernel (Dr.Jit caches it) and then ``--runs`` times; the median
 time gives Msamples/s. Results are printed as ratios, with the targets:
 ``local`` >= 0.9x ``path`` max_depth=1 (the same primary ray and film: the floor)
-and >= 1.0x Mitsuba ``direct``; ``local_shadowed`` >= 0.9x ``direct``.
+and >= 1.0x Mitsuba's ``direct`` integrator; ``local_shadowed`` >= 0.9x ``path``
+max_depth=2 (the same integral); and ``pk.render`` end to end (its AOVs split into numpy
+arrays, the Image built) >= 1.0x ``mi.render`` of Mitsuba's ``direct`` converted to numpy.
 Exit status 1 if a target is missed.
 """
 
@@ -20,6 +22,7 @@ import time
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
 import phongkit as pk
 from phongkit.render import integrator_dict
@@ -28,7 +31,8 @@ from phongkit.render import integrator_dict
 TARGETS = [
     ("local / path(max_depth=1)", "local", "path_1", 0.9),
     ("local / direct", "local", "direct", 1.0),
-    ("local_shadowed / direct", "local_shadowed", "direct", 0.9),
+    ("local_shadowed / path(max_depth=2)", "local_shadowed", "path_2", 0.9),
+    ("pk.render local / direct (end to end)", "pk.render local", "direct to numpy", 1.0),
 ]
 
 
@@ -58,7 +62,7 @@ def main() -> int:
     integrators = {
         "local": integrator_dict(scene, "local"),
         "local_shadowed": integrator_dict(scene, "local_shadowed"),
-        "direct": integrator_dict(scene, "direct"),
+        "direct": {"type": "direct"},
         "path_1": {"type": "path", "max_depth": 1},
         "path_2": {"type": "path", "max_depth": 2},
         "path_-1": {"type": "path", "max_depth": -1},
@@ -72,13 +76,29 @@ def main() -> int:
         rate[name] = samples / seconds / 1e6
         print(f"  {name:<16} {rate[name]:8.2f} Msamples/s  ({seconds * 1e3:7.1f} ms)")
 
+    end_to_end = {
+        "pk.render local": lambda seed: pk.render(scene, "local", spp=args.spp, seed=seed),
+        "direct to numpy": lambda seed: np.asarray(mi.render(
+            scene.mi_scene, integrator=mi.load_dict(integrators["direct"]), spp=args.spp,
+            seed=seed)),
+    }
+    for name, work in end_to_end.items():
+        work(0)
+        times = []
+        for run in range(args.runs):
+            start = time.perf_counter()
+            work(run + 1)
+            times.append(time.perf_counter() - start)
+        rate[name] = samples / statistics.median(times) / 1e6
+        print(f"  {name:<16} {rate[name]:8.2f} Msamples/s  (end to end)")
+
     missed = 0
     print("ratios:")
     for label, num, den, minimum in TARGETS:
         ratio = rate[num] / rate[den]
         ok = ratio >= minimum
         missed += not ok
-        print(f"  {label:<28} {ratio:5.2f}x  (target >= {minimum}x) {'ok' if ok else 'MISSED'}")
+        print(f"  {label:<38} {ratio:5.2f}x  (target >= {minimum}x) {'ok' if ok else 'MISSED'}")
     return 1 if missed else 0
 
 

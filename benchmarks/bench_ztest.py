@@ -59,7 +59,7 @@ def main() -> int:
         clean = biased = 0
         for seed in range(args.seeds):
             shadowed = pk.render(scene, "local_shadowed", spp=args.spp, seed=seed,
-                                 options={"moments": True})
+                                 options={"aovs": "terms, moments"})
             direct = direct_of(render_reference(scene, spp=args.global_spp,
                                                 seed=seed + GLOBAL_SEED_OFFSET))
             clean += bool(_validate_local(scene, "physical", shadowed, direct, seed)["passed"])

@@ -289,11 +289,11 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
 
     # ---------------- local and local_shadowed, with the same seed ----------------
     local = timed("local", lambda: render(scene, "local", spp=spp, seed=seed,
-                                          options={"light_aovs": True}))
+                                          options={"aovs": "terms, ka, lights"}))
     progress("local", 1, 1)
     shadowed = timed("local_shadowed", lambda: render(
         scene, "local_shadowed", spp=spp, seed=seed,
-        options={"light_aovs": True, "moments": True}))
+        options={"aovs": "terms, lights, moments"}))
     progress("local_shadowed", 1, 1)
     occluded = timed("local_ao", lambda: render(
         scene, "local_ao", spp=spp, seed=seed,

@@ -80,8 +80,9 @@ def integrator_dict(scene: Scene, technique: str, light: int | None = None,
     """The integrator that renders ``technique`` on ``scene``, as a load_dict mapping.
 
     ``light`` restricts a local technique to one emitter (its index in the scene);
-    ``options`` are further properties of the integrator (e.g. ``{"moments": True}`` for
-    local_phong, ``{"channels": "none"}`` for light_paths, ``{"max_depth": 2}`` for path).
+    ``options`` are further properties of the integrator (e.g. ``{"aovs": "terms, ka"}``
+    for local_phong, ``{"channels": "none"}`` for light_paths, ``{"max_depth": 2}`` for
+    path).
     """
     if technique not in TECHNIQUES:
         raise PhongkitError(f"unknown technique {technique!r}; use one of "
@@ -94,12 +95,12 @@ def integrator_dict(scene: Scene, technique: str, light: int | None = None,
                                 f"not {technique!r}")
         local["light"] = light
     if technique == "local":
-        config = {**local, "shadows": False, "aovs": True}
+        config = {**local, "shadows": False}
     elif technique == "local_shadowed":
         without_ambient = {k: v for k, v in local.items() if not k.startswith("Ia_")}
-        config = {**without_ambient, "shadows": True, "ambient": 0.0, "aovs": True}
+        config = {**without_ambient, "shadows": True, "ambient": 0.0}
     elif technique == "local_ao":
-        config = {**local, "shadows": True, "ambient_occlusion": True, "aovs": True}
+        config = {**local, "shadows": True, "ambient_occlusion": True}
     elif technique == "path":
         config = {"type": "path", "max_depth": -1, "hide_emitters": hide}
     else:
@@ -119,8 +120,8 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
 
     ``light``: render a local technique with only that emitter (index in the scene);
     ``options``: further integrator properties (see :func:`integrator_dict`). Renders
-    that write second moments (light_paths, local_phong with ``moments``) come back
-    with their ``variance``.
+    that write second moments (light_paths, local_phong with the ``moments`` AOVs) come
+    back with their ``variance``.
     """
     backend.ensure_ready()
     if not isinstance(scene, Scene):
@@ -175,7 +176,8 @@ def split_channels(pixels: np.ndarray, names: list[str]
                    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Film output (H, W, C) -> (RGB image, {layer: (H, W, 3)}), by channel name.
 
-    ``layer.R``, ``layer.G``, ``layer.B`` become one layer; the film's alpha and the
+    ``layer.R``, ``layer.G``, ``layer.B`` become one layer (a view into ``pixels``, not a
+    copy, when the three are consecutive, as films write them); the film's alpha and the
     zero ``pad.*`` channels are dropped.
     """
     if pixels.shape[-1] != len(names):
@@ -184,7 +186,10 @@ def split_channels(pixels: np.ndarray, names: list[str]
     index = {name: i for i, name in enumerate(names)}
 
     def layer(prefix: str) -> np.ndarray:
-        return np.ascontiguousarray(pixels[..., [index[prefix + c] for c in "RGB"]])
+        first = index[prefix + "R"]
+        if [index.get(prefix + c) for c in "GB"] == [first + 1, first + 2]:
+            return pixels[..., first:first + 3]  # a view: no copy
+        return pixels[..., [index[prefix + c] for c in "RGB"]]
 
     rgb = layer("")
     layers = dict.fromkeys(name.rsplit(".", 1)[0] for name in names

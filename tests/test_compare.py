@@ -278,7 +278,7 @@ def test_moment_validation_passes_clean_renders_and_catches_a_bias(make_scene):
     scene = pk.load_scene(make_scene(FLOOR_AND_BOX + AREA + LIGHT, res=24))
     for seed in range(3):
         shadowed = pk.render(scene, "local_shadowed", spp=64, seed=seed,
-                             options={"moments": True})
+                             options={"aovs": "terms, moments"})
         direct = direct_of(render_reference(scene, spp=1024, seed=seed + GLOBAL_SEED_OFFSET))
         assert _validate_local(scene, "physical", shadowed, direct, seed)["passed"] is True
         brighter = Image(rgb=shadowed.rgb * 1.1, technique="local_shadowed", spp=64,

@@ -145,7 +145,8 @@ def _crease_scene(tmp_path, distance: float, wall: str = "") -> pk.Scene:
 
 
 def test_ambient_occlusion_is_one_on_an_open_plane(tmp_path):
-    image = pk.render(_crease_scene(tmp_path, 1.0), "local_ao", spp=16, seed=0)
+    image = pk.render(_crease_scene(tmp_path, 1.0), "local_ao", spp=16, seed=0,
+                      options={"aovs": "terms, ka"})
     assert image.aovs["ao"].min() == 1.0
     np.testing.assert_allclose(image.aovs["ambient"], image.aovs["ka"])
 

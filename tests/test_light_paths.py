@@ -224,7 +224,7 @@ def test_bitwise_where_the_film_with_aovs_outgrows_the_expand_threshold(make_sce
     assert 256 * 256 * 4 <= dr.expand_threshold() < 256 * 256 * 64
     assert_bitwise_path(scene, -1, spp=4)
     ours = pk.render(scene, "local_shadowed", spp=4, seed=2,
-                     options={"light_aovs": True, "moments": True})
+                     options={"aovs": "all"})
     theirs = pk.render(scene, "path", spp=4, seed=2, options={"max_depth": 2})
     np.testing.assert_array_equal(ours.rgb, theirs.rgb)
     assert dr.expand_threshold() == 1 << 20  # restored

@@ -109,7 +109,7 @@ def test_shadowed_equals_path_depth2_bitwise(make_scene, light):
     """With every AOV on (padded to a power-of-two film) and against Mitsuba's own path."""
     scene = pk.load_scene(make_scene(FLOOR_AND_BOX + ONE_LIGHT[light], res=48))
     ours = pk.render(scene, "local_shadowed", spp=4, seed=7,
-                     options={"light_aovs": True, "moments": True})
+                     options={"aovs": "all"})
     mitsuba = pk.render(scene, "path", spp=4, seed=7, options={"max_depth": 2})
     assert ours.rgb.mean() > 0.01 and "diffuse" in ours.aovs and "m2" in ours.aovs
     np.testing.assert_array_equal(ours.rgb, mitsuba.rgb)
@@ -118,7 +118,7 @@ def test_shadowed_equals_path_depth2_bitwise(make_scene, light):
 def _z_test_shadowed_vs_direct(ours_scene: pk.Scene, theirs_scene: pk.Scene | None = None,
                                spp: int = 64) -> metrics.ZTestResult:
     """Variances from the renders' second moments (spp - 1 degrees of freedom)."""
-    ours = pk.render(ours_scene, "local_shadowed", spp=spp, seed=0, options={"moments": True})
+    ours = pk.render(ours_scene, "local_shadowed", spp=spp, seed=0, options={"aovs": "terms, moments"})
     theirs = pk.render(theirs_scene or ours_scene, "direct", spp=spp, seed=100)
     return metrics.z_test(ours.rgb, theirs.rgb, ours.variance, theirs.variance, dof=spp - 1,
                           min_var=metrics.MIN_SAMPLE_VARIANCE / spp)
@@ -222,7 +222,7 @@ def test_per_light_overrides(make_scene):
                       "local", spp=2)
     changed = pk.render(pk.load_scene(make_scene(body, name="b", integrator=base.format(
         '<rgb name="Id_key" value="20, 10, 0"/><rgb name="Ia_key" value="0.1"/>'))), "local",
-        spp=2)
+        spp=2, options={"aovs": "terms, ka"})
     np.testing.assert_allclose(changed.aovs["specular"], plain.aovs["specular"], rtol=1e-6)
     ratio = changed.aovs["diffuse"].sum((0, 1)) / plain.aovs["diffuse"].sum((0, 1))
     np.testing.assert_allclose(ratio, [2.0, 1.0, 0.0], atol=1e-5)

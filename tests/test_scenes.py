@@ -196,7 +196,7 @@ def test_mirror_and_glass_need_ray_tracing():
     """The local model paints the delta spheres black; Whitted ray tracing (the light-path
     channel) shows the room in them, and the glass sends light on as transmission."""
     scene = pk.load_scene("mirror_and_glass", res=32, spp=4)
-    local = pk.render(scene, "local", seed=0)
+    local = pk.render(scene, "local", seed=0, options={"aovs": "terms, ka"})
     paths = pk.render(scene, "global", spp=64, seed=0)
     spheres = local.aovs["ka"].sum(axis=2) == 0  # conductor and dielectric: no ka
     assert spheres.mean() > 0.08

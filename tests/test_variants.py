@@ -28,7 +28,7 @@ def test_scalar_variant_tiny_renders(restore_variant):
     # scalar variants hand out camera samples differently: agreement is statistical
     # (path has no moments: both are means of 256 samples of the same estimator, so the
     # local render's variance stands for both)
-    ours = pk.render(scene, "local_shadowed", spp=256, options={"moments": True})
+    ours = pk.render(scene, "local_shadowed", spp=256, options={"aovs": "terms, moments"})
     theirs = pk.render(scene, "path", spp=256, seed=9, options={"max_depth": 2})
     assert not np.array_equal(ours.rgb, theirs.rgb)
     assert metrics.z_test(ours.rgb, theirs.rgb, ours.variance, ours.variance, dof=255).passed

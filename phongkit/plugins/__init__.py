@@ -15,10 +15,9 @@ import math
 import sys
 from collections.abc import Iterator
 
-#: The local_phong integrator's AOVs, each an RGB triple. The first four sum to
-#: the image; ``ka`` is the ambient reflectance, which the best-fit ambient needs.
+#: The local_phong integrator's Phong-term AOVs (group ``terms``), each an RGB triple:
+#: they sum to the image.
 AOV_TERMS = ("ambient", "diffuse", "specular", "emission")
-AOV_NAMES = (*AOV_TERMS, "ka")
 FORMS = ("physical", "classic", "flat")
 AREA_LIGHT_MODES = ("sample", "point")
 LOBES = ("phong", "blinn")
@@ -49,6 +48,20 @@ def rgb_values(value: object) -> list[float]:
         return [float(array)] * 3
     array = array.reshape(array.shape[0], -1)[:, 0]
     return [float(v) for v in (array if array.size == 3 else np.repeat(array[:1], 3))]
+
+
+def parse_groups(text: object, groups: tuple[str, ...], what: str) -> set[str]:
+    """A comma-separated list of output groups (``all`` and ``none`` allowed) -> a set."""
+    words = {w.strip() for w in str(text).replace(" ", ",").split(",") if w.strip()}
+    if words == {"all"}:
+        return set(groups)
+    if words in (set(), {"none"}):
+        return set()
+    unknown = words - set(groups)
+    if unknown:
+        raise ValueError(f"{what}: unknown groups {sorted(unknown)}; use "
+                         f"{', '.join(groups)}, all or none")
+    return words
 
 
 def light_keys(emitters: list) -> list[str]:

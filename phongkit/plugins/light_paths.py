@@ -5,7 +5,7 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from . import film_scatter_as_without_aovs, light_keys, padded_aov_names
+from . import film_scatter_as_without_aovs, light_keys, padded_aov_names, parse_groups
 
 #: The channel groups, in the order their AOVs are written (DESIGN.md 3.5).
 GROUPS = ("emission", "lobes", "bounces", "lights", "whitted", "moments")
@@ -95,7 +95,8 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         self.rr_depth = int(props.get("rr_depth", 5))
         self.bounces = int(props.get("bounces", 4))
         self.light_groups = int(props.get("light_groups", 8))
-        self.groups = _parse_channels(str(props.get("channels", "all")))
+        self.groups = parse_groups(props.get("channels", "all"), GROUPS,
+                                   "light_paths integrator: channels")
         if max_depth < -1:
             _reject(f"max_depth must be -1 (no limit) or >= 0, got {max_depth}")
         if self.rr_depth <= 0:
@@ -446,19 +447,6 @@ def sampled_lobe_weights(bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f,
     w_diffuse = dr.select(delta, 0, w_diffuse)
     w_transmission = dr.select(delta, dr.select(passed, 1, 0), w_transmission)
     return w_diffuse, w_transmission
-
-
-def _parse_channels(text: str) -> set[str]:
-    words = {w.strip() for w in text.replace(" ", ",").split(",") if w.strip()}
-    if words == {"all"}:
-        return set(GROUPS)
-    if words in (set(), {"none"}):
-        return set()
-    unknown = words - set(GROUPS)
-    if unknown:
-        _reject(f"unknown channel groups {sorted(unknown)}; use {', '.join(GROUPS)}, "
-                "all or none")
-    return words
 
 
 def _reject(problem: str) -> None:

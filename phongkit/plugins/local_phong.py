@@ -8,15 +8,20 @@ import drjit as dr
 import mitsuba as mi
 
 from . import (
-    AOV_NAMES,
+    AOV_TERMS,
     AREA_LIGHT_MODES,
     FORMS,
     film_scatter_as_without_aovs,
     light_keys,
     padded_aov_names,
+    parse_groups,
     rgb_values,
 )
 from .phong_bsdf import PhongBSDF
+
+#: The AOV groups: the Phong terms, the ambient reflectance ka, the per-light terms and
+#: the second moment (``ao`` comes with ambient_occlusion).
+AOV_GROUPS = ("terms", "ka", "lights", "moments")
 
 #: Per-light overrides of the classic model: ``<rgb name="Id_KEY" .../>`` for the
 #: emitter whose id is KEY (the slides' nine light coefficients).
@@ -73,13 +78,15 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
        - Sum only the light with this index in ``scene.emitters()`` (-1: all). Used to
          split the shadow term per light. (Default: -1)
      * - aovs
-       - |bool|
-       - Output the Phong-term AOVs below. (Default: |true|)
-     * - light_aovs
-       - |bool|
-       - Output ``diffuse.KEY`` and ``specular.KEY`` per light (KEY: the emitter's id,
-         else its index; lights past ``light_groups`` share ``other``), so that the image
-         is an exact linear combination of the light intensities. (Default: |false|)
+       - |string|
+       - The AOV groups to write, comma-separated: ``terms`` (``ambient``, ``diffuse``,
+         ``specular``, ``emission``, summing to the image), ``ka`` (the ambient
+         reflectance, for fitting :math:`I_a`), ``lights`` (``diffuse.KEY`` and
+         ``specular.KEY`` per light, KEY the emitter's id, else its index, lights past
+         ``light_groups`` in ``other``: the image is then an exact linear combination of
+         the light intensities), ``moments`` (``m2``, the per-sample second moment of the
+         image: with a box filter the variance of a pixel mean is (m2 - mean^2) /
+         (spp - 1)); ``all`` or ``none``. (Default: ``terms``)
      * - light_groups
        - |int|
        - Lights with AOVs of their own. (Default: 8)
@@ -97,10 +104,6 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
      * - ao_samples
        - |int|
        - Ambient occlusion rays per camera sample. (Default: 1)
-     * - moments
-       - |bool|
-       - Output ``m2``, the per-sample second moment of the image: with a box filter the
-         variance of a pixel mean is (m2 - mean^2) / (spp - 1). (Default: |false|)
 
     :math:`E_l` is what Mitsuba's ``Emitter.sample_direction`` returns: the irradiance at
     normal incidence (:math:`I/d^2` for a point light, times the cone falloff for a spot,
@@ -113,10 +116,8 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
     with :math:`k_q = 1` its diffuse term equals the physical one. :math:`k_a` is the
     ``phong`` BSDF's ``ambient_reflectance`` or the diffuse reflectance of other BSDFs.
 
-    AOVs: ``ambient``, ``diffuse``, ``specular``, ``emission`` (RGB, summing to the
-    image) and ``ka`` (the ambient reflectance, for fitting :math:`I_a`). In the
-    ``physical`` form ``diffuse`` is the BSDF's diffuse component and ``specular``
-    everything else it reflects. The AOV list is padded with zero channels to a
+    In the ``physical`` form the ``diffuse`` AOV is the BSDF's diffuse component and
+    ``specular`` everything else it reflects. The AOV list is padded with zero channels to a
     power-of-two film: with any other channel count Mitsuba's film rounds the image
     differently from a render without AOVs (by up to 1 ulp), and ``shadows=true`` must
     agree with ``path`` bit for bit.
@@ -139,10 +140,9 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         self.shadows = bool(props.get("shadows", False))
         self.area_lights = str(props.get("area_lights", "sample"))
         self.hide_emitters = bool(props.get("hide_emitters", False))
-        self.aovs = bool(props.get("aovs", True))
-        self.light_aovs = bool(props.get("light_aovs", False))
+        self.aovs = parse_groups(props.get("aovs", "terms"), AOV_GROUPS,
+                                 "local_phong integrator: aovs")
         self.light_groups = int(props.get("light_groups", 8))
-        self.moments = bool(props.get("moments", False))
         self.ambient_occlusion = bool(props.get("ambient_occlusion", False))
         self.ao_samples = int(props.get("ao_samples", 1))
         distance = props.get("ao_distance", None)
@@ -170,8 +170,8 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         config = {
             "type": "local_phong", "form": self.form, "shadows": self.shadows,
             "area_lights": self.area_lights, "hide_emitters": self.hide_emitters,
-            "aovs": self.aovs, "light_aovs": self.light_aovs, "light_groups": self.light_groups,
-            "moments": self.moments, "ambient_occlusion": self.ambient_occlusion,
+            "aovs": ",".join(g for g in AOV_GROUPS if g in self.aovs) or "none",
+            "light_groups": self.light_groups, "ambient_occlusion": self.ambient_occlusion,
             "ao_samples": self.ao_samples, "light": self.light,
             "kc": self.kc, "kl": self.kl, "kq": self.kq,
             "ambient": _rgb(self.Ia),
@@ -218,13 +218,15 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
 
     def channel_names(self) -> list[str]:
         """The RGB AOVs written, without padding."""
-        names = list(AOV_NAMES) if self.aovs else []
+        names = list(AOV_TERMS) if "terms" in self.aovs else []
+        if "ka" in self.aovs:
+            names.append("ka")
         if self.ambient_occlusion:
             names.append("ao")
-        if self.light_aovs:
+        if "lights" in self.aovs:
             keys = self.keys + (["other"] if self.has_other else [])
             names += [f"{term}.{key}" for key in keys for term in ("diffuse", "specular")]
-        if self.moments:
+        if "moments" in self.aovs:
             names.append("m2")
         return names
 
@@ -250,7 +252,7 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
             Le = emitter_hit.eval(si, active)
         if isinstance(hit, bool) and not hit:  # a scalar-variant miss (si.bsdf would crash)
             return Le, valid, [0.0] * len(self.aov_names())
-        n_groups = len(self.keys) + self.has_other if self.light_aovs else 0
+        n_groups = len(self.keys) + self.has_other if "lights" in self.aovs else 0
         per_light = [mi.Color3f(0) for _ in range(2 * n_groups)]
         bsdf = si.bsdf(ray)
 
@@ -298,11 +300,13 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
 
         # ---------------- L = Le + ka Ia + sum_l V_l (diffuse_l + specular_l) ------------
         L = Le + ambient + direct
-        channels = [ambient, diffuse, specular, Le, ka] if self.aovs else []
+        channels = [ambient, diffuse, specular, Le] if "terms" in self.aovs else []
+        if "ka" in self.aovs:
+            channels.append(ka)
         if self.ambient_occlusion:
             channels.append(mi.Color3f(ao))
         channels += per_light
-        if self.moments:
+        if "moments" in self.aovs:
             image = dr.select(valid, L, 0)
             channels.append(image * image)
         values = [value for channel in channels for value in channel]
