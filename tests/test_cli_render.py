@@ -148,3 +148,33 @@ def test_too_old_llvm_is_reported_with_the_fix(tmp_path):
     last = result.stderr.strip().splitlines()[-1]
     assert "crashes its LLVM backend" in last and "apt-get install -y libllvm19" in last
     assert not (tmp_path / "o.exr").exists()
+
+
+def test_render_global_is_light_paths_and_path_is_mitsubas_own(make_scene, tmp_path, capsys):
+    """`-t global` writes the light-path layers; `-t path` renders the same pixels."""
+    scene = str(make_scene(FLOOR_AND_BOX + LIGHT, res=16))
+    outputs = {}
+    for technique in ("global", "path"):
+        out = tmp_path / f"{technique}.exr"
+        code, _, _ = run_cli(["render", scene, "-t", technique, "--spp", "8", "--seed", "3",
+                              "-o", str(out)], capsys)
+        assert code == 0
+        outputs[technique] = read_exr(out)
+    ours, theirs = outputs["global"], outputs["path"]
+    np.testing.assert_array_equal(ours.rgb, theirs.rgb)
+    assert {"bounce.2", "light.key.indirect", "whitted", "variance"} <= set(ours.aovs)
+    assert not theirs.aovs
+    code, _, _ = run_cli(["render", scene, "-t", "path", "--max-depth", "2", "--spp", "8",
+                          "--seed", "3", "-o", str(tmp_path / "path2.exr")], capsys)
+    code, _, _ = run_cli(["render", scene, "-t", "direct", "--spp", "8", "--seed", "3",
+                          "-o", str(tmp_path / "direct.exr")], capsys)
+    np.testing.assert_array_equal(read_exr(tmp_path / "path2.exr").rgb,
+                                  read_exr(tmp_path / "direct.exr").rgb)
+
+
+def test_max_depth_is_for_path_traced_techniques(make_scene, capsys):
+    scene = str(make_scene(FLOOR_AND_BOX + LIGHT, res=16))
+    code, _, err = run_cli(["render", scene, "-t", "local", "--max-depth", "3"], capsys)
+    assert_one_line_error(code, err, "--max-depth applies to direct, global and path")
+    code, _, err = run_cli(["render", scene, "-t", "global", "--max-depth", "-2"], capsys)
+    assert_one_line_error(code, err, "--max-depth must be -1")

@@ -285,3 +285,17 @@ def test_moment_validation_passes_clean_renders_and_catches_a_bias(make_scene):
                          seed=seed, variant=shadowed.variant,
                          variance=shadowed.variance * 1.1**2)
         assert _validate_local(scene, "physical", brighter, direct, seed)["passed"] is False
+
+
+def test_spp_is_honoured_exactly_and_channels_are_saved(make_scene, tmp_path):
+    """12 and 100 stay 12 and 100 (no passes to round to); global.exr has the layers."""
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + LIGHT, res=16))
+    comparison = compare(scene, spp=12, global_spp=100)
+    assert comparison.metrics["spp"] == {"local": 12, "global": 100}
+    out = comparison.save(tmp_path / "out")
+    global_ = read_exr(out / "global.exr")
+    assert global_.attributes["spp"] == 100
+    for layer in ("emission", "bounce.1", "bounce.4", "direct.diffuse", "indirect.glossy",
+                  "light.key.direct", "light.key.indirect", "whitted", "m2.image", "variance"):
+        assert layer in global_.aovs, layer
+    assert "99 degrees of freedom" in comparison.metrics["noise"]["method"]
