@@ -278,10 +278,24 @@ def test_moment_validation_passes_clean_renders_and_catches_a_bias(make_scene):
     scene = pk.load_scene(make_scene(FLOOR_AND_BOX + AREA + LIGHT, res=24))
     for seed in range(3):
         shadowed = pk.render(scene, "local_shadowed", spp=64, seed=seed,
-                             options={"moments": True})
+                             options={"aovs": "terms, moments"})
         direct = direct_of(render_reference(scene, spp=1024, seed=seed + GLOBAL_SEED_OFFSET))
         assert _validate_local(scene, "physical", shadowed, direct, seed)["passed"] is True
         brighter = Image(rgb=shadowed.rgb * 1.1, technique="local_shadowed", spp=64,
                          seed=seed, variant=shadowed.variant,
                          variance=shadowed.variance * 1.1**2)
         assert _validate_local(scene, "physical", brighter, direct, seed)["passed"] is False
+
+
+def test_spp_is_honoured_exactly_and_channels_are_saved(make_scene, tmp_path):
+    """12 and 100 stay 12 and 100 (no passes to round to); global.exr has the layers."""
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + LIGHT, res=16))
+    comparison = compare(scene, spp=12, global_spp=100)
+    assert comparison.metrics["spp"] == {"local": 12, "global": 100}
+    out = comparison.save(tmp_path / "out")
+    global_ = read_exr(out / "global.exr")
+    assert global_.attributes["spp"] == 100
+    for layer in ("emission", "bounce.1", "bounce.4", "direct.diffuse", "indirect.glossy",
+                  "light.key.direct", "light.key.indirect", "whitted", "m2.image", "variance"):
+        assert layer in global_.aovs, layer
+    assert "99 degrees of freedom" in comparison.metrics["noise"]["method"]
