@@ -225,11 +225,9 @@ _DISPLAY_OPTIONS = ("output", "quiet", "as_json")
 
 def comparison_files() -> list[str]:
     """What :meth:`Comparison.save` writes into a comparison's folder."""
-    from .decompose import TERM_NAMES
-    from .render import TECHNIQUES
+    from .compare import output_files
 
-    return ([f"{t}.exr" for t in TECHNIQUES] + [f"terms/{n}.exr" for n in TERM_NAMES]
-            + ["metrics.json"])
+    return output_files()
 
 
 #: What a report page adds beside the comparison's files.

@@ -13,11 +13,8 @@ path tracer: bitwise for one delta light, a per-pixel z-test otherwise) and
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import shutil
-import tempfile
 import time
 import warnings
 from collections.abc import Callable
@@ -27,9 +24,10 @@ from pathlib import Path
 import mitsuba as mi
 import numpy as np
 
-from . import __version__, metrics
+from . import __version__, files, metrics, validate
 from .cache import PhongkitWarning, ReferenceCache
 from .decompose import (
+    TERM_NAMES,
     UNDEFINED_REASON,
     Terms,
     best_ambient,
@@ -40,10 +38,10 @@ from .decompose import (
 )
 from .errors import PhongkitError
 from .exr import write_exr
-from .ladder import Rung, fit_ambients, measure, rungs
+from .ladder import Rung, fit_ambients, measure, rung_ids, rungs
 from .plugins import light_keys
 from .render import Image, combine, moment_variance, render, require_jit_variant
-from .scenes import Scene, check_spp
+from .scenes import Scene
 
 #: progress(stage, done, total): called as work advances; the CLI draws it.
 Progress = Callable[[str, int, int], None]
@@ -63,21 +61,8 @@ CHECK_SPP = 1
 #: The ambient-occlusion rung traces at least this many AO rays per pixel (spread over
 #: its samples), so that its noise does not decide its error.
 AO_RAYS_PER_PIXEL = 64
-FORMULAS = {
-    "relmse": "mean((x - r)^2 / (r^2 + eps)), eps = 1e-2",
-    "mae": "mean(|x - r|)",
-    "rmse": "sqrt(mean((x - r)^2))",
-    "psnr_db": "10 log10(1 / mean((srgb(x) - srgb(r))^2)), images clamped to [0, 1]",
-    "flip": "HDR-FLIP mean, exposures pinned to [-3, 4] stops",
-    "delta_e2000": "CIEDE2000 of linear sRGB -> XYZ -> Lab (D65), both scaled by 1/P99(Y_ref)",
-    "z_test": "|a - b| / sqrt(max(var_a + var_b, 1e-4 / spp)), variances from per-sample "
-              "second moments, two-sided Student-t with min(spp) - 1 dof, alpha 0.01 with "
-              "Sidak correction, passes if >= 99.75 % of pixel-channels pass",
-    "variance": "variance of a pixel mean = (m2 - mean^2) / (spp - 1), m2 the mean of the "
-                "squared samples (box filter: every sample belongs to one pixel)",
-    "global_mrse": "mean over pixels of sd(Y) / max(Y, 1e-3) of the global reference",
-    "fractions": "sum of luminance Y (Rec. 709) of the term / sum Y(global)",
-}
+#: The formula of every number metrics.json holds (one table, in phongkit.metrics).
+FORMULAS = metrics.FORMULAS
 
 
 def _silent(stage: str, done: int, total: int) -> None:
@@ -86,7 +71,11 @@ def _silent(stage: str, done: int, total: int) -> None:
 
 @dataclass
 class Comparison:
-    """The four images, their variances, the terms and the metrics of one scene."""
+    """The images, their variances, the terms, the ladder and the metrics of one scene.
+
+    ``pair`` is local against global with its HDR-FLIP and CIEDE2000 maps, evaluated once
+    for metrics.json and reused by the report.
+    """
 
     scene: Scene
     images: dict[str, Image]
@@ -94,6 +83,7 @@ class Comparison:
     terms: Terms
     metrics: dict
     ladder: list[Rung] = field(default_factory=list)
+    pair: metrics.ImagePair | None = None
     files: dict[str, str] = field(default_factory=dict)
 
     @property
@@ -105,16 +95,15 @@ class Comparison:
         return True if True in states else None
 
     def save(self, directory: str | os.PathLike) -> Path:
-        """Write the EXRs, terms/*.exr and metrics.json into ``directory``.
+        """Write the EXRs, terms/*.exr, ladder/*.exr and metrics.json into ``directory``.
 
-        Everything is written into a temporary folder beside it first and then
-        moved into place, so an interrupted save leaves no half-written file.
+        Everything is written into a staging folder inside it first and moved into place
+        when complete (metrics.json last), so an interrupted save leaves no half-written
+        file; every destination is checked before the first render is written.
         """
         out = Path(directory)
-        check_output_folder(out)
-        out.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=".phongkit-", dir=out))
-        try:
+        files.check_output_tree(out, output_files(BOUNCES))
+        with files.staged_folder(out, label="save") as staging:
             for technique, image in self.images.items():
                 aovs = dict(image.aovs)
                 if technique in self.variances:
@@ -122,37 +111,31 @@ class Comparison:
                 write_exr(staging / f"{technique}.exr", image.rgb, aovs=aovs,
                           attributes=image.metadata)
                 self.files[technique] = f"{technique}.exr"
+            provenance = {"scene": self.scene.name, "scene_hash": self.scene.content_hash}
             for name, term in self.terms.as_dict().items():
                 write_exr(staging / "terms" / f"{name}.exr", term.astype(np.float32),
-                          attributes={"term": name, "scene": self.scene.name,
-                                      "scene_hash": self.scene.content_hash})
+                          attributes={"term": name, **provenance})
                 self.files[f"terms/{name}"] = f"terms/{name}.exr"
             for rung in self.ladder:
                 write_exr(staging / "ladder" / f"{rung.id}.exr", rung.image.astype(np.float32),
-                          attributes={"rung": rung.id, "label": rung.label,
-                                      "scene": self.scene.name,
-                                      "scene_hash": self.scene.content_hash})
+                          attributes={"rung": rung.id, "label": rung.label, **provenance})
                 self.files[f"ladder/{rung.id}"] = f"ladder/{rung.id}.exr"
             self.metrics["files"] = dict(self.files)
-            (staging / "metrics.json").write_text(json.dumps(self.metrics, indent=2) + "\n")
-            for path in sorted(staging.rglob("*")):
-                if path.is_file():
-                    target = out / path.relative_to(staging)
-                    target.parent.mkdir(parents=True, exist_ok=True)
-                    os.replace(path, target)
-        finally:
-            shutil.rmtree(staging, ignore_errors=True)
+            files.atomic_write(staging / "metrics.json", metrics.to_json(
+                self.metrics, {"decomposition": UNDEFINED_REASON}))
         return out
 
 
-def check_output_folder(out: Path) -> None:
-    """Fail before any work if nothing can be written into ``out``."""
-    existing = out
-    while not existing.exists():
-        existing = existing.parent
-    if not existing.is_dir() or not os.access(existing, os.W_OK):
-        raise PhongkitError(f"cannot write into {out}: {existing} is not a writable folder; "
-                            "choose another output folder with -o")
+#: The images a comparison saves, beside its terms and ladder.
+SAVED_IMAGES = ("local", "local_shadowed", "local_ao", "direct", "global")
+
+
+def output_files(bounces: int = BOUNCES) -> list[str]:
+    """Every file :meth:`Comparison.save` writes, relative to its folder: what the CLI
+    checks before the first render."""
+    return ([f"{name}.exr" for name in SAVED_IMAGES]
+            + [f"terms/{name}.exr" for name in TERM_NAMES]
+            + [f"ladder/{rung}.exr" for rung in rung_ids(bounces)] + ["metrics.json"])
 
 
 # ----------------------------------------------------------------------
@@ -274,8 +257,10 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     """
     progress = progress or _silent
     require_jit_variant("compare")
-    spp = scene.spp if spp is None else check_spp(spp)
-    _check_reference_request(global_spp, noise)
+    validate.check_comparison(spp=spp, global_spp=global_spp, noise=noise)
+    validate.check_cache(cache)
+    seed = validate.check_seed(seed)
+    spp = scene.spp if spp is None else validate.check_spp(spp)
     if not scene.mi_scene.emitters():
         raise PhongkitError(f"scene {scene.name} has no lights: there is nothing to compare; "
                             "add an emitter")
@@ -327,7 +312,8 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     start = time.perf_counter()
     terms = decompose(local.rgb, local.aovs["ambient"], shadowed.rgb, direct.rgb, global_.rgb,
                       interreflection=interreflection_of(global_))
-    report = _metrics(scene, form, images, terms, validation, noise)
+    pair = metrics.ImagePair(local.rgb, global_.rgb)
+    report = _metrics(scene, form, images, terms, validation, noise, pair)
     timings["metrics"] = time.perf_counter() - start
     ladder = timed("ladder", lambda: _ladder(images, report))
     report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
@@ -336,21 +322,11 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     variances = {name: image.variance for name, image in images.items()
                  if image.variance is not None}
     return Comparison(scene=scene, images=images, variances=variances, terms=terms,
-                      metrics=report, ladder=ladder)
-
-
-def _check_reference_request(global_spp: int | None, noise: float | None) -> None:
-    if global_spp is not None and noise is not None:
-        raise PhongkitError("give either global_spp or noise, not both")
-    if global_spp is not None:
-        check_spp(global_spp, "global_spp")
-    if noise is not None and not (isinstance(noise, (int, float)) and 0 < noise < 1):
-        raise PhongkitError(f"noise must be a relative standard error in (0, 1), got {noise!r}"
-                            "; e.g. --noise 0.02 for 2 %")
+                      metrics=report, ladder=ladder, pair=pair)
 
 
 def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
-             validation: dict, noise: float | None) -> dict:
+             validation: dict, noise: float | None, pair: metrics.ImagePair) -> dict:
     """metrics.json (DESIGN.md 4.1) of a finished comparison."""
     local, shadowed, direct, global_ = (images[t] for t in
                                         ("local", "local_shadowed", "direct", "global"))
@@ -380,7 +356,7 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
         "light_keys": keys,
         "bounces": BOUNCES,
         "validation": validation,
-        "local_vs_global": metrics.summary(local.rgb, global_.rgb),
+        "local_vs_global": pair.summary(),
         "decomposition": decomposition,
         "best_ambient": fit.Ia,
         "best_ambient_fit": {"relmse_before": fit.relmse_before,

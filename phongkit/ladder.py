@@ -26,6 +26,12 @@ from . import metrics
 from .decompose import AmbientFit, Fractions, best_ambient
 
 
+def rung_ids(bounces: int) -> list[str]:
+    """The rung ids from the bottom of the ladder to the top, with ``bounces`` channels."""
+    return (["local", "shadows", "ambient_occlusion", "best_ambient", "best_ambient_occlusion",
+             "whitted"] + [f"bounce_{k}" for k in range(1, bounces)] + ["global"])
+
+
 @dataclass
 class Rung:
     """One step of the ladder: its id, a label for people, its image and its errors."""

@@ -118,9 +118,12 @@ PER_PIXEL_FORMULAS = {
 FORMULAS = {
     **{m.name: m.formula for m in SUMMARY_METRICS},
     "delta_e2000": SUMMARY_METRICS[5].formula,  # the key metrics.json files have used
-    "z_test": "|a - b| / sqrt(var_a + var_b), two-sided Student-t with passes - 1 dof "
-              "(variances estimated from the passes), alpha 0.01 with Sidak correction, "
-              "passes if >= 99.75 % of pixel-channels pass",
+    "z_test": f"|a - b| / sqrt(max(var_a + var_b, {MIN_SAMPLE_VARIANCE:g} / spp)), variances "
+              "from per-sample second moments, two-sided Student-t with min(spp) - 1 dof, "
+              "alpha 0.01 with Sidak correction, passes if >= 99.75 % of pixel-channels "
+              "pass",
+    "variance": "variance of a pixel mean = (m2 - mean^2) / (spp - 1), m2 the mean of the "
+                "squared samples (box filter: every sample belongs to one pixel)",
     "global_mrse": f"mean over pixels of sd(Y) / max(Y, {RSE_EPS:g}) of the global reference",
     "fractions": "sum of luminance Y (Rec. 709) of the term / sum Y(global)",
 }

@@ -11,9 +11,9 @@ from pathlib import Path
 import mitsuba as mi
 import numpy as np
 
-from . import backend
+from . import backend, validate
 from .errors import PhongkitError
-from .scenes import Scene, check_spp
+from .scenes import Scene
 
 #: technique -> what renders it (DESIGN.md 3.3, 3.5).
 TECHNIQUES = {
@@ -124,23 +124,24 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     back with their ``variance``.
     """
     backend.ensure_ready()
-    if not isinstance(scene, Scene):
-        raise PhongkitError(f"render needs a scene from pk.load_scene, got "
-                            f"{type(scene).__name__} {scene!r:.40}; load it first: "
-                            f"pk.render(pk.load_scene(...), ...)")
+    validate.check_scene(scene, "render")
     if scene.variant != mi.variant():
         raise PhongkitError(f"scene was loaded in variant {scene.variant} but "
                             f"{mi.variant()} is active; load it again after switching")
+    light = validate.check_light(light, len(scene.mi_scene.emitters()))
     config = integrator_dict(scene, technique, light, options)
     if config["type"] == "light_paths":
         require_jit_variant(f"the {technique} technique")
-    spp = scene.spp if spp is None else check_spp(spp)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise PhongkitError(f"seed must be an integer >= 0, got {seed!r}")
+    spp = scene.spp if spp is None else validate.check_spp(spp)
+    seed = validate.check_seed(seed)
 
     integrator = mi.load_dict(config)
+    validate.check_render_budget(scene.resolution, spp,
+                                 channels=3 + len(integrator.aov_names()),
+                                 what=f"rendering {technique}")
     start = time.perf_counter()
-    tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=int(seed))
+    tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed)
+    backend.after_render()
     pixels = np.asarray(tensor, dtype=np.float32)
     elapsed = time.perf_counter() - start
 
@@ -148,7 +149,7 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     rgb, aovs = split_channels(pixels, names)
     m2 = aovs.get("m2.image", aovs.get("m2"))
     variance = None if m2 is None or spp < 2 else moment_variance(rgb, m2, spp)
-    return Image(rgb=rgb, technique=technique, spp=spp, seed=int(seed), variant=mi.variant(),
+    return Image(rgb=rgb, technique=technique, spp=spp, seed=seed, variant=mi.variant(),
                  scene_name=scene.name, scene_hash=scene.content_hash, aovs=aovs,
                  time_s=elapsed, variance=variance)
 

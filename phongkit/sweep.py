@@ -50,9 +50,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import __version__
+from . import __version__, files
 from .cache import PhongkitWarning, ReferenceCache
-from .compare import check_output_folder
 from .errors import PhongkitError
 from .scenes import SCENES_DIR, check_spp, load_scene, parse_resolution, resolve_scene_path
 
@@ -433,7 +432,7 @@ def write_csv(path: Path, rows: Sequence[Mapping]) -> None:
     writer.writeheader()
     for row in rows:
         writer.writerow({k: _csv_value(v) for k, v in row.items()})
-    _write_atomically(path, buffer.getvalue())
+    files.atomic_write(path, buffer.getvalue())
 
 
 def _csv_value(value: object) -> object:
@@ -444,18 +443,8 @@ def _csv_value(value: object) -> object:
     return repr(value) if isinstance(value, float) else value
 
 
-def _write_atomically(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def _write_json(path: Path, data: object) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    _write_atomically(path, json.dumps(data, indent=2) + "\n")
+    files.atomic_write(path, json.dumps(data, indent=2) + "\n")
 
 
 # ======================================================================
@@ -691,7 +680,7 @@ def _plan(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
         check_spp(workers, "workers")  # (a positive integer, as spp)
     if scheduler is not None:
         check_scheduler_address(scheduler)
-    check_output_folder(out)
+    files.check_output_tree(out)
     points = plan_points(scene_list, grid)
     _check_scene_parameters(points, settings)
     return points, list(grid)

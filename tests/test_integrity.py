@@ -35,9 +35,6 @@ from phongkit.exr import read_exr, write_exr
 
 LIGHT = POINT.format(id="key", pos="1, 3, 1", I="10")
 SMALL = ["--res", "16", "--spp", "2", "--global-spp", "4", "--no-cache", "-q"]
-WIRED_BY_MERGE = pytest.mark.xfail(strict=True, reason="wired by issue 9 merge")
-
-
 def run_cli(args: list[object], capsys) -> tuple[int, str, str]:
     with pytest.raises(SystemExit) as info:
         main([str(a) for a in args])
@@ -428,7 +425,6 @@ def test_case08_ctrl_c_during_a_path_traced_render_writes_no_partial_image(tmp_p
     assert not out.exists() and stdout == ""
 
 
-@WIRED_BY_MERGE  # render() must call backend.after_render() after each mi.render
 def test_case08_ctrl_c_between_the_renders_of_a_comparison(tmp_path):
     """Mitsuba 3.9 leaves its SIGINT handler behind after a render with a Python
     integrator; Ctrl-C after the first of several renders then crashed (SIGSEGV)."""
@@ -519,7 +515,6 @@ def test_case08_python_arguments_raise_phongkit_errors(small_scene, call, needle
         call(small_scene)
 
 
-@WIRED_BY_MERGE
 @pytest.mark.parametrize(("call", "error", "needle"), [
     (lambda s: pk.render(s, "local", spp=1, seed=2**32), InvalidValueError, "seed"),
     (lambda s: pk.render(s, "local", spp=1, light=5), InvalidValueError, "light 5"),
@@ -775,12 +770,11 @@ def test_the_report_takes_its_formulas_from_the_metric_table():
     assert f"eps = {metrics.RELMSE_EPS:g}" in metrics.FORMULAS["relmse"]
 
 
-@WIRED_BY_MERGE
 def test_metrics_json_formulas_are_the_metric_table():
-    from phongkit import compare, metrics
+    from phongkit import metrics
 
-    assert compare.FORMULAS is metrics.FORMULAS or all(
-        compare.FORMULAS[k] == v for k, v in metrics.FORMULAS.items())
+    compare = importlib.import_module("phongkit.compare")
+    assert compare.FORMULAS is metrics.FORMULAS
 
 
 def test_the_report_computes_flip_and_ciede2000_at_most_once(tmp_path, expensive_calls):
@@ -789,13 +783,12 @@ def test_the_report_computes_flip_and_ciede2000_at_most_once(tmp_path, expensive
 
     comparison = pk.compare(pk.load_scene("cornell_box", res=16), spp=2, global_spp=4)
     calls = expensive_calls
+    # compare keeps its evaluation (an ImagePair): the report evaluates nothing again
+    assert isinstance(comparison.pair, metrics.ImagePair)
     calls.update(flip=0, delta_e2000=0)
     write_report([comparison], tmp_path / "r")
-    assert calls == {"flip": 1, "delta_e2000": 1}
-    # a comparison that kept its evaluation (compare's ImagePair) is not evaluated again
-    comparison.pair = metrics.ImagePair(comparison.images["local"].rgb,
-                                        comparison.images["global"].rgb)
-    comparison.pair.flip, comparison.pair.delta_e2000  # noqa: B018 - computed here, once
-    calls.update(flip=0, delta_e2000=0)
-    write_report([comparison], tmp_path / "r2")
     assert calls == {"flip": 0, "delta_e2000": 0}
+    # a comparison without one is evaluated once
+    comparison.pair = None
+    write_report([comparison], tmp_path / "r2")
+    assert calls == {"flip": 1, "delta_e2000": 1}
