@@ -463,7 +463,7 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
     (plots against each parameter, links to the points). Run it again to resume: points
     already finished with the same settings are skipped. --json prints the rows. Exit 0
     ok; 1 a point's validation failed; 2 bad input or a point that failed (the others are
-    kept); 130 interrupted (the finished points are kept).
+    kept); 130 interrupted, 143 terminated (the finished points are kept).
     """
     import json
 
@@ -488,16 +488,17 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
     out = Path(output or DEFAULT_OUT_DIR)
     cache = _cache_from_options(options["no_cache"], options["cache_dir"])
     try:
-        with _sigterm_as_interrupt():
-            rows = sweep(list(scenes), grid, spp=options["spp"],
-                         global_spp=options["global_spp"], noise=options["noise"],
-                         seed=options["seed"], res=options["res"], variant=options["variant"],
-                         materials=options["materials"], workers=workers, scheduler=scheduler,
-                         out_dir=out, cache=cache, progress=progress)
+        rows = sweep(list(scenes), grid, spp=options["spp"],
+                     global_spp=options["global_spp"], noise=options["noise"],
+                     seed=options["seed"], res=options["res"], variant=options["variant"],
+                     materials=options["materials"], workers=workers, scheduler=scheduler,
+                     out_dir=out, cache=cache, progress=progress)
     except SweepInterrupted as e:
-        fail(f"interrupted; {len(e.rows)} of {e.total} points are finished and kept in "
-             f"{e.out_dir}/sweep.csv; run the same command again to do the rest",
-             EXIT_INTERRUPTED)
+        interrupts.stop_listening()
+        terminated = isinstance(e.signal, interrupts.Terminated)
+        fail(f"{'terminated' if terminated else 'interrupted'}; {len(e.rows)} of {e.total} "
+             f"points are finished and kept in {e.out_dir}/sweep.csv; run the same command "
+             "again to do the rest", EXIT_TERMINATED if terminated else EXIT_INTERRUPTED)
     failed = [row for row in rows if "error" in row]
     if options["as_json"]:
         click.echo(json.dumps(rows, indent=2))
@@ -512,23 +513,6 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
         progress.warn("validation failed at some points: local_shadowed does not match "
                       "Mitsuba's direct illumination (see sweep.csv)")
         sys.exit(EXIT_OVER_THRESHOLD)
-
-
-class _sigterm_as_interrupt:
-    """SIGTERM stops a sweep the way Ctrl-C does (finished points kept, cluster closed)."""
-
-    def __enter__(self) -> None:
-        import signal
-
-        def interrupt(signum, frame):  # noqa: ANN001 - signal's own signature
-            raise KeyboardInterrupt
-
-        self.previous = signal.signal(signal.SIGTERM, interrupt)
-
-    def __exit__(self, *exc: object) -> None:
-        import signal
-
-        signal.signal(signal.SIGTERM, self.previous)
 
 
 # ----------------------------------------------------------------------

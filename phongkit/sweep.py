@@ -79,11 +79,15 @@ Progress = Callable[[str, int, int], None]
 
 
 class SweepInterrupted(KeyboardInterrupt):
-    """Ctrl-C or SIGTERM stopped the sweep; the finished points and their rows are kept."""
+    """Ctrl-C or SIGTERM stopped the sweep; the finished points and their rows are kept.
+    ``signal`` is the interruption itself (a KeyboardInterrupt, or phongkit's
+    ``interrupts.Terminated`` for SIGTERM)."""
 
-    def __init__(self, rows: list[dict], total: int, out_dir: Path) -> None:
+    def __init__(self, rows: list[dict], total: int, out_dir: Path,
+                 signal: KeyboardInterrupt | None = None) -> None:
         super().__init__(f"sweep interrupted: {len(rows)} of {total} points finished")
         self.rows, self.total, self.out_dir = rows, total, out_dir
+        self.signal = signal
 
 
 # ======================================================================
@@ -617,8 +621,8 @@ def sweep(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
                     as (client, workers_per_host):
                 _run_points(client, todo, settings, out, cache_dir, command,
                             workers_per_host, results, meter)
-    except KeyboardInterrupt:  # the cluster is closed by now
-        interrupted = True
+    except KeyboardInterrupt as stop:  # the cluster is closed by now
+        interrupted = stop
     finally:
         if scheduler is None:  # the local workers are gone: nobody writes there any more
             shutil.rmtree(out / STAGING, ignore_errors=True)
@@ -628,7 +632,7 @@ def sweep(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
         results.write_csv()
         _write_index(out, points, names, results, command)
     if interrupted:
-        raise SweepInterrupted(results.rows(), len(points), out)
+        raise SweepInterrupted(results.rows(), len(points), out, signal=interrupted)
     return results.rows()
 
 

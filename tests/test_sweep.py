@@ -277,8 +277,8 @@ def test_only_unfinished_or_changed_points_render_again(sphere_sweep, tmp_path):
 @pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
 def test_interrupt_keeps_finished_points(tmp_path, how):
     """Ctrl-C in a terminal signals the whole foreground process group (the workers too);
-    SIGTERM (``kill PID``) only the sweep. Either way: exit 130, one line, the finished
-    points in sweep.csv, no partial file, no worker left running."""
+    SIGTERM (``kill PID``) only the sweep. Either way: exit 130 (143 for SIGTERM), one
+    line, the finished points in sweep.csv, no partial file, no worker left running."""
     out = tmp_path / "out"
     sweep = subprocess.Popen(
         [str(BIN / "phongkit"), "sweep", "cornell_box", "--param", "light_y=0.1:0.8:8",
@@ -300,8 +300,9 @@ def test_interrupt_keeps_finished_points(tmp_path, how):
         if sweep.poll() is None:
             sweep.kill()
             sweep.wait()
-    assert sweep.returncode == 130
-    assert err.strip().startswith("phongkit: error: interrupted; ")
+    assert sweep.returncode == (130 if how == "ctrl-c" else 143)
+    assert err.strip().startswith("phongkit: error: "
+                                  + ("interrupted; " if how == "ctrl-c" else "terminated; "))
     assert "\n" not in err.strip() and "Traceback" not in err
     rows = list(csv.DictReader((out / "sweep.csv").open()))
     assert 1 <= len(rows) < 8
