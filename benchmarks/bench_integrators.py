@@ -15,14 +15,14 @@ Exit status 1 if a target is missed.
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 import time
 
-import drjit as dr
 import mitsuba as mi
 import numpy as np
+import timing
+from timing import timed_render
 
 import phongkit as pk
 from phongkit.render import integrator_dict
@@ -37,24 +37,14 @@ TARGETS = [
 
 
 def time_render(scene: mi.Scene, integrator: mi.Integrator, spp: int, runs: int) -> float:
-    mi.render(scene, integrator=integrator, spp=spp, seed=0)  # compile and cache the kernel
-    dr.sync_thread()
-    times = []
-    for run in range(runs):
-        start = time.perf_counter()
-        image = mi.render(scene, integrator=integrator, spp=spp, seed=run + 1)
-        dr.eval(image)
-        dr.sync_thread()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    """Median seconds of ``runs`` renders, after one that compiles the kernel."""
+    timed_render(scene, integrator, spp, 0)
+    return statistics.median(timed_render(scene, integrator, spp, run + 1)
+                             for run in range(runs))
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("scene", nargs="?", default="cornell_box")
-    parser.add_argument("--res", type=int, default=256)
-    parser.add_argument("--spp", type=int, default=16)
-    parser.add_argument("--runs", type=int, default=5)
+    parser = timing.parser(__doc__)
     parser.add_argument("--rfilter", default="box", choices=["box", "gaussian"])
     args = parser.parse_args()
 

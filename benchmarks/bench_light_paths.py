@@ -16,27 +16,20 @@ Exit status 1 if a target is missed.
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 import time
 
 import drjit as dr
 import mitsuba as mi
+import timing
+from timing import timed_render
 
 import phongkit as pk
 from phongkit.render import integrator_dict
 
 TARGETS = {"light_paths (all channels)": 1.2, "light_paths (no channels)": 1.05}
 COMPARE_TARGET = 1.15
-
-
-def timed_render(scene: mi.Scene, integrator: mi.Integrator, spp: int, seed: int) -> float:
-    start = time.perf_counter()
-    image = mi.render(scene, integrator=integrator, spp=spp, seed=seed)
-    dr.eval(image)
-    dr.sync_thread()
-    return time.perf_counter() - start
 
 
 def throughput(scene: pk.Scene, spp: int, runs: int) -> dict[str, float]:
@@ -72,11 +65,7 @@ def compare_cost(scene: pk.Scene, spp: int) -> tuple[float, float, int]:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("scene", nargs="?", default="cornell_box")
-    parser.add_argument("--res", type=int, default=256)
-    parser.add_argument("--spp", type=int, default=16)
-    parser.add_argument("--runs", type=int, default=5)
+    parser = timing.parser(__doc__)
     parser.add_argument("--compare-spp", type=int, default=None,
                         help="local spp of the compare run (default: the scene's; its "
                              "reference: 16x)")
