@@ -65,7 +65,7 @@ class Page(HTMLParser):
             self.ids.append(a["id"])
         if tag == "tr" and ("data-metrics" in a or "data-failed" in a):
             self.rows.append(a)
-        if "data-metric" in a:
+        if "data-metric" in a and "data-live" not in a:  # the live panel has its own test
             entry = {**a, "text": "", "metrics_file": next(
                 (r["data-metrics"] for r in reversed(self.rows) if "data-metrics" in r), None)}
             self.metrics.append(entry)

@@ -33,6 +33,7 @@ from markupsafe import Markup, escape
 from .. import __version__
 from ..errors import PhongkitError
 from . import images as im
+from . import live
 
 if TYPE_CHECKING:  # the report only reads finished comparisons
     from ..compare import Comparison
@@ -280,6 +281,7 @@ def _scene_context(comparison: Comparison, staging: Path) -> dict:
         "ladder": ladder,
         "materials": getattr(comparison.scene, "materials", "original"),
         "metric_rows": _metric_rows(m), "version": __version__,
+        "live": live.panel(comparison, exposure),
     }
 
 
