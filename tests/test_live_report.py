@@ -349,9 +349,13 @@ def test_reset_restores_the_rendered_settings(live_page, two_lights):
 
 
 def test_screenshots_change_where_the_settings_say(live_page):
+    canvases = {"local": "canvas[data-image='local']", "global": "canvas[data-image='global']",
+                "bounce_1": "canvas[data-image='rung.bounce_1']",
+                "difference": "canvas[data-map='difference']",
+                "ambient": "canvas[data-term='ambient']"}
+
     def pictures() -> dict[str, np.ndarray]:
-        return {name: live_page.picture(f"#live canvas[data-image='{name}']")
-                for name in ("local", "global", "rung.bounce_1")}
+        return {name: live_page.picture(f"#live {selector}") for name, selector in canvases.items()}
 
     def changed(a: dict, b: dict) -> dict[str, bool]:
         return {name: bool(np.any(a[name] != b[name])) for name in a}
@@ -359,16 +363,39 @@ def test_screenshots_change_where_the_settings_say(live_page):
     start = pictures()
     live_page.set("ambient", 0.3)  # the local model only
     ambient = pictures()
-    assert changed(start, ambient) == {"local": True, "global": False, "rung.bounce_1": False}
+    assert changed(start, ambient) == {"local": True, "global": False, "bounce_1": False,
+                                       "difference": True, "ambient": True}
     live_page.set("light.key", 0.2)  # both
     dimmer = pictures()
-    assert changed(ambient, dimmer) == {"local": True, "global": True, "rung.bounce_1": True}
+    assert all(changed(ambient, dimmer).values())
     numbers = live_page.numbers()
     live_page.set("exposure", 1.5)  # what is shown, not what is measured
     brighter = pictures()
-    assert all(changed(dimmer, brighter).values())
+    assert changed(dimmer, brighter) == {"local": True, "global": True, "bounce_1": True,
+                                         "difference": False, "ambient": False}
     assert brighter["global"].mean() > dimmer["global"].mean()
     assert live_page.numbers() == numbers
+
+
+def test_the_colour_bars_follow_the_settings(live_page, two_lights):
+    """The error map's scale is the 99th percentile of mean |local - global| at the current
+    settings, the terms' the 99th percentile of |Y| over the row, as the static page's."""
+    from phongkit.report import images as im
+
+    live_page.set("light.fill", 2.5)
+    live_page.set("ambient", 0.2)
+    state = two_lights["model"].evaluate(live_page.settings(two_lights["model"].keys))
+    difference = np.abs(state.images["error"]).mean(axis=2)
+    terms = [im.luminance(state.images[t]) for t in ("ambient", "shadow", "interreflection",
+                                                     "error")]
+
+    def scale(name: str) -> tuple[float, float]:
+        bar = live_page.page.locator(f"#live [data-cbar='{name}']").first
+        return float(bar.get_attribute("data-vmin")), float(bar.get_attribute("data-vmax"))
+
+    assert scale("difference") == pytest.approx((0, im.magnitude_limit(difference)), rel=PAGE_RTOL)
+    limit = im.signed_limit(terms)
+    assert scale("terms") == pytest.approx((-limit, limit), rel=PAGE_RTOL)
 
 
 def test_without_javascript_the_page_shows_the_rendered_settings(browser, two_lights):
