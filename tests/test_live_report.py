@@ -8,6 +8,7 @@ without it) against that reference."""
 from __future__ import annotations
 
 import base64
+import dataclasses
 import gzip
 import io
 import json
@@ -143,6 +144,17 @@ def test_the_shadows_switch_is_the_shadowed_render_and_leaks_nothing(two_lights)
                                + t["model"], atol=1e-9)
 
 
+def test_a_comparison_without_per_light_layers_gets_the_static_page(two_lights, tmp_path):
+    comparison = two_lights["comparison"]
+    local = comparison.images["local"]
+    static_only = dataclasses.replace(comparison, images={
+        **comparison.images, "local": dataclasses.replace(local, aovs={
+            name: layer for name, layer in local.aovs.items() if not name.endswith(".key")})})
+    page = write_report([static_only], tmp_path / "report")
+    html = page.read_text(encoding="utf-8")
+    assert 'id="live"' not in html and 'id="viewer"' in html
+
+
 def embedded_layers(page: Path) -> dict[str, np.ndarray]:
     """Decode the page's embedded layers as its script does."""
     html = page.read_text(encoding="utf-8")
@@ -169,6 +181,7 @@ def test_the_page_embeds_every_layer_to_half_precision(two_lights):
         np.testing.assert_array_equal(embedded[name], values.astype(np.float16).ravel(), name)
 
 
+@pytest.mark.slow
 def test_the_page_at_256_with_two_lights_is_at_most_10_mb(two_lights_256):
     size = two_lights_256.stat().st_size
     print(f"live page, 256x256, 2 lights: {size / 1e6:.2f} MB")
@@ -267,6 +280,7 @@ def check_page_against_model(page: LivePage, model: LiveModel) -> LiveSettings:
     return settings
 
 
+@pytest.mark.browser
 def test_every_live_metric_is_one_element_with_a_distinct_name(live_page):
     names = live_page.page.eval_on_selector_all("[data-metric]", "els => els.map(e => "
                                                 "[e.dataset.metric, 'live' in e.dataset])")
@@ -281,6 +295,7 @@ def test_every_live_metric_is_one_element_with_a_distinct_name(live_page):
         assert live_page.page.locator(f"[data-param='{control}']").count() == 1
 
 
+@pytest.mark.browser
 def test_at_the_rendered_settings_the_page_shows_the_comparison(live_page, two_lights):
     m = two_lights["comparison"].metrics
     shown = live_page.numbers()
@@ -291,6 +306,7 @@ def test_at_the_rendered_settings_the_page_shows_the_comparison(live_page, two_l
     check_page_against_model(live_page, two_lights["model"])
 
 
+@pytest.mark.browser
 @pytest.mark.parametrize("changes", [
     {"ambient": 0.2},
     {"light.key": 2.5},
@@ -312,6 +328,7 @@ def test_moving_the_sliders_every_number_follows_python(live_page, two_lights, c
         assert settings.ambient == (changes["ambient"],) * 3
 
 
+@pytest.mark.browser
 def test_path_channels_follow_only_a_common_light_scale(live_page):
     live_page.set("light.key", 2.0)
     shown = live_page.numbers()
@@ -322,6 +339,7 @@ def test_path_channels_follow_only_a_common_light_scale(live_page):
     assert shown["ladder.whitted.relmse"][1] and shown["per_lobe.indirect.diffuse"][1]
 
 
+@pytest.mark.browser
 def test_fit_ambient_sets_python_best_ambient(live_page, two_lights):
     model = two_lights["model"]
     live_page.page.click("#live [data-action='fit-ambient']")
@@ -337,6 +355,7 @@ def test_fit_ambient_sets_python_best_ambient(live_page, two_lights):
     assert model.evaluate(settings).best_ambient == pytest.approx(best, rel=1e-9)
 
 
+@pytest.mark.browser
 def test_reset_restores_the_rendered_settings(live_page, two_lights):
     before = live_page.numbers()
     live_page.set("light.key", 4)
@@ -348,6 +367,7 @@ def test_reset_restores_the_rendered_settings(live_page, two_lights):
     assert live_page.control("ambient.G") == pytest.approx(0.05, rel=1e-6)
 
 
+@pytest.mark.browser
 def test_screenshots_change_where_the_settings_say(live_page):
     canvases = {"local": "canvas[data-image='local']", "global": "canvas[data-image='global']",
                 "bounce_1": "canvas[data-image='rung.bounce_1']",
@@ -377,6 +397,7 @@ def test_screenshots_change_where_the_settings_say(live_page):
     assert live_page.numbers() == numbers
 
 
+@pytest.mark.browser
 def test_the_colour_bars_follow_the_settings(live_page, two_lights):
     """The error map's scale is the 99th percentile of mean |local - global| at the current
     settings, the terms' the 99th percentile of |Y| over the row, as the static page's."""
@@ -398,6 +419,7 @@ def test_the_colour_bars_follow_the_settings(live_page, two_lights):
     assert scale("terms") == pytest.approx((-limit, limit), rel=PAGE_RTOL)
 
 
+@pytest.mark.browser
 def test_without_javascript_the_page_shows_the_rendered_settings(browser, two_lights):
     page = LivePage(browser, two_lights["page"], javascript=False)
     try:
@@ -414,6 +436,8 @@ def test_without_javascript_the_page_shows_the_rendered_settings(browser, two_li
         page.close()
 
 
+@pytest.mark.browser
+@pytest.mark.slow
 def test_an_update_at_256_takes_under_100_ms(browser, two_lights_256):
     page = LivePage(browser, two_lights_256)
     try:
