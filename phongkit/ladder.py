@@ -86,21 +86,16 @@ def rungs(*, local: np.ndarray, ambient: np.ndarray, ka: np.ndarray, shadowed: n
     return ladder
 
 
-def measure(ladder: list[Rung], global_: np.ndarray, *, with_flip: bool = True) -> list[Rung]:
+def measure(ladder: list[Rung], global_: np.ndarray) -> list[Rung]:
     """Each rung's relMSE, HDR-FLIP and MAE against the global render and the luminance
-    it still misses (the global rung is the global image: all exactly 0).
-
-    ``with_flip=False`` skips HDR-FLIP (the costly one; ``flip`` stays 0), for the live
-    report's reference numbers, which the page cannot compute either.
-    """
+    it still misses (the global rung is the global image: all exactly 0)."""
     fractions = Fractions(global_)
     for rung in ladder:
         if rung.id == "global":
             rung.missing_fraction = 0.0 if fractions.defined else None
             continue
         rung.relmse = metrics.relmse(rung.image, global_)
-        if with_flip:
-            rung.flip = metrics.flip(rung.image, global_)[0]
+        rung.flip = metrics.flip(rung.image, global_)[0]
         rung.mae = metrics.mae(rung.image, global_)
         lacking = fractions.of(np.asarray(global_, dtype=np.float64) - rung.image)
         rung.missing_fraction = lacking

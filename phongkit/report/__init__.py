@@ -122,7 +122,8 @@ def write_scene_page(comparison: Comparison, directory: str | os.PathLike, *,
     command = command or regenerate_command([comparison], out.parent)
     with _staging(out) as staging:
         context = _scene_context(comparison, staging)
-        context.update(command=command, cwd=os.getcwd(), index_href=index_href)
+        context.update(command=command, cwd=os.getcwd(), index_href=index_href,
+                       live=live.panel(comparison, context["exposure"]))
         _write_text(staging / "index.html", _render("scene.html", context, m))
     return out / "index.html"
 
@@ -281,7 +282,6 @@ def _scene_context(comparison: Comparison, staging: Path) -> dict:
         "ladder": ladder,
         "materials": getattr(comparison.scene, "materials", "original"),
         "metric_rows": _metric_rows(m), "version": __version__,
-        "live": live.panel(comparison, exposure),
     }
 
 

@@ -42,7 +42,7 @@ from markupsafe import Markup
 
 from .. import metrics as mx
 from ..decompose import LOBES, Fractions, best_ambient, decompose, fractions, path_fractions
-from ..ladder import fit_ambients, measure, rungs
+from ..ladder import fit_ambients, rungs
 from . import images as im
 
 if TYPE_CHECKING:  # the report only reads finished comparisons
@@ -229,18 +229,22 @@ class LiveModel:
                 uniform: float | None) -> list[dict]:
         ka = self.ka.astype(np.float64)
         ao = self.ao.astype(np.float64)
-        ladder = measure(rungs(
+        ladder = rungs(
             local=local, ambient=ambient, ka=ka, shadowed=shadowed,
             ambient_occlusion=shadowed + self.occlusion_weight * np.asarray(Ia), ao=ao,
-            global_=global_,
-            channels=self._channels(direct_light, uniform), bounces=self.bounces,
-            fits=fit_ambients(shadowed, ka, ao, global_)), global_, with_flip=False)
+            global_=global_, channels=self._channels(direct_light, uniform),
+            bounces=self.bounces, fits=fit_ambients(shadowed, ka, ao, global_))
+        total = Fractions(global_)
         rows = []
-        for rung in ladder:
-            follows = uniform is not None or not rung_needs_uniform_lights(rung.id)
-            rows.append({"id": rung.id, "label": rung.label, "follows": follows,
-                         **{key: getattr(rung, key) if follows else None
-                            for key in ("relmse", "mae", "missing_fraction")}})
+        for rung in ladder:  # the errors of phongkit.ladder.measure but HDR-FLIP (the
+            # page cannot afford it, so neither does its reference)
+            row = {"id": rung.id, "label": rung.label, "relmse": None, "mae": None,
+                   "missing_fraction": None,
+                   "follows": uniform is not None or not rung_needs_uniform_lights(rung.id)}
+            if row["follows"]:
+                row.update(relmse=mx.relmse(rung.image, global_), mae=mx.mae(rung.image, global_),
+                           missing_fraction=total.of(global_ - rung.image))
+            rows.append(row)
         return rows
 
     def _path_fractions(self, global_: np.ndarray, direct_light: np.ndarray,
