@@ -591,7 +591,6 @@
     draw(view, view.state, settings);
     showNumbers(view, view.state);
     showControlValues(view);
-    root.dataset.uniformLights = String(view.state.uniform !== null);
     const elapsed = performance.now() - start;
     root.dataset.updateMs = elapsed.toFixed(2);
     view.timing.textContent = `${elapsed.toFixed(0)} ms`;
