@@ -33,6 +33,7 @@ from .. import metrics as mx
 from ..errors import PhongkitError
 from ..files import atomic_write, check_output_tree, staged_folder
 from . import images as im
+from . import live
 
 if TYPE_CHECKING:  # the report only reads finished comparisons
     from ..compare import Comparison
@@ -170,7 +171,8 @@ def write_scene_page(comparison: Comparison, directory: str | os.PathLike, *,
     command = command or comparison_command([comparison], out.parent)
     with _staging(out) as staging:
         context = _scene_context(comparison, staging)
-        context.update(command=command, cwd=os.getcwd(), index_href=index_href)
+        context.update(command=command, cwd=os.getcwd(), index_href=index_href,
+                       live=live.panel(comparison, context["exposure"]))
         _write_text(staging / "index.html", _render("scene.html", context, m))
     return out / "index.html"
 
