@@ -441,7 +441,10 @@ def test_case08_ctrl_c_between_the_renders_of_a_comparison(tmp_path):
     if process.returncode == 0:
         pytest.skip("the comparison finished before the signal")
     assert process.returncode == 130, stderr
-    assert_one_line_error(stderr, "interrupted")
+    # the stages that finished while the signal was on its way still say so
+    messages = [line for line in stderr.splitlines() if not line.startswith("  ")]
+    assert_one_line_error("\n".join(messages), "interrupted")
+    assert "Traceback" not in stderr
     assert not out.exists() or list(out.iterdir()) == []
 
 
