@@ -51,8 +51,10 @@ MAX_GLOBAL_SPP = 65536
 #: The global reference's seeds start here, clear of the local renders' seed.
 GLOBAL_SEED_OFFSET = 1_000_003
 #: The reference is rendered in chunks of about this many samples (progress, and
-#: Dr.Jit's 2^32-lane limit); each chunk is one kernel launch with its own seed.
-CHUNK_SAMPLES = 1 << 24
+#: Dr.Jit's 2^32-lane limit); each chunk is one kernel launch with its own seed. Each
+#: launch costs ~0.4 s at 256x256 beyond its samples (measured): 2^26 samples (~18 s
+#: here) keep that under 3 %.
+CHUNK_SAMPLES = 1 << 26
 #: light_paths' settings for the reference: bounce channels and lights with their own.
 BOUNCES = 4
 LIGHT_GROUPS = 8
