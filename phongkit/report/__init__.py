@@ -7,7 +7,7 @@ comparison it writes ``out_dir/<scene>/``: the comparison's own files
 (or a failed one) it also writes ``out_dir/index.html`` linking the pages, with a bar plot
 of every scene's energy fractions and the scenes that failed with their errors.
 
-The pages are static and self-contained: CSS and the small viewer script are inline, the
+The pages are self-contained: CSS and the viewer and live-panel scripts are inline, the
 pictures lie beside the page, nothing is fetched from the network. Every number taken
 from ``metrics.json`` carries ``data-metric="<dotted key>"`` and ``data-value="<its JSON>"``
 so that tools (and the tests) can check the page against the file.
