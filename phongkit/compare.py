@@ -73,7 +73,7 @@ def _silent(stage: str, done: int, total: int) -> None:
 
 @dataclass
 class Comparison:
-    """The images, their variances, the terms, the ladder and the metrics of one scene.
+    """The images (with their variances), the terms, the ladder and the metrics of one scene.
 
     ``pair`` is local against global with its HDR-FLIP and CIEDE2000 maps, evaluated once
     for metrics.json and reused by the report.
@@ -81,7 +81,6 @@ class Comparison:
 
     scene: Scene
     images: dict[str, Image]
-    variances: dict[str, np.ndarray]
     terms: Terms
     metrics: dict
     ladder: list[Rung] = field(default_factory=list)
@@ -107,11 +106,7 @@ class Comparison:
         files.check_output_tree(out, output_files(BOUNCES))
         with files.staged_folder(out, label="save") as staging:
             for technique, image in self.images.items():
-                aovs = dict(image.aovs)
-                if technique in self.variances:
-                    aovs["variance"] = self.variances[technique]
-                write_exr(staging / f"{technique}.exr", image.rgb, aovs=aovs,
-                          attributes=image.metadata)
+                image.save(staging / f"{technique}.exr")  # its layers and variance too
                 self.files[technique] = f"{technique}.exr"
             provenance = {"scene": self.scene.name, "scene_hash": self.scene.content_hash}
             for name, term in self.terms.as_dict().items():
@@ -321,10 +316,8 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
     if cache is not None:
         report["cache"] = {"dir": str(cache.root), "hits": cache.hits, "misses": cache.misses}
-    variances = {name: image.variance for name, image in images.items()
-                 if image.variance is not None}
-    return Comparison(scene=scene, images=images, variances=variances, terms=terms,
-                      metrics=report, ladder=ladder, pair=pair)
+    return Comparison(scene=scene, images=images, terms=terms, metrics=report, ladder=ladder,
+                      pair=pair)
 
 
 def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
