@@ -25,8 +25,6 @@ TECHNIQUES = {
     "path": "Mitsuba's own path integrator, max_depth=-1 (to check light_paths against)",
 }
 LOCAL_TECHNIQUES = ("local", "local_shadowed", "local_ao")
-#: Rendered by light_paths, a Dr.Jit megakernel: JIT variants only.
-LIGHT_PATHS_TECHNIQUES = ("direct", "global")
 #: The film formats phongkit reads: its images are linear RGB.
 FILM_CHANNELS = {"rgb": ("R", "G", "B"), "rgba": ("R", "G", "B", "A")}
 
