@@ -7,8 +7,9 @@ same shape. Inputs are validated: a shape mismatch raises
 :class:`~phongkit.errors.PhongkitError`. Scalars come back as Python floats, maps as
 float32 arrays (HxWx3 per channel, or HxW per pixel).
 
-The heavier dependencies (colour-science, flip-evaluator, scipy) are imported inside the
-functions that need them, so ``import phongkit.metrics`` stays fast.
+Colour conversions and CIEDE2000 come from :mod:`phongkit.colorimetry` (colour-science's
+formulas, without its second-long import); flip-evaluator is imported inside the
+function that needs it, so ``import phongkit.metrics`` stays fast.
 """
 
 from __future__ import annotations
@@ -18,10 +19,10 @@ import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import ModuleType
 
 import numpy as np
 
+from phongkit import colorimetry
 from phongkit.errors import PhongkitError
 from phongkit.exr import check_same_shape
 
@@ -167,16 +168,6 @@ def to_json(tree: object, reasons: Mapping[str, str] | None = None) -> str:
     return json.dumps(undefined_to_null(tree, reasons), indent=2, allow_nan=False) + "\n"
 
 
-def colour_science() -> ModuleType:
-    """colour-science, imported on first use (~2 s) without its global side effect:
-    importing it switches numpy's print options to ``legacy="1.13"``; they are restored."""
-    options = np.get_printoptions()
-    import colour
-
-    np.set_printoptions(**options)
-    return colour
-
-
 # ------------------------------------------------------------------------ validation
 
 
@@ -275,14 +266,12 @@ def psnr_db(x: np.ndarray, r: np.ndarray) -> float:
     """Peak signal-to-noise ratio in dB of the displayed (sRGB-encoded) images.
 
     ``PSNR = 10 log10(1 / mean((s(x) - s(r))^2))`` with ``s(v) = sRGB_OETF(clip(v, 0, 1))``
-    (colour-science ``cctf_encoding(..., function="sRGB")``) and peak 1; the mean runs
-    over all pixels and channels. Identical displayed images give ``math.inf``.
+    (the sRGB transfer function, :func:`phongkit.colorimetry.srgb_encode`) and peak 1; the
+    mean runs over all pixels and channels. Identical displayed images give ``math.inf``.
     """
-    colour = colour_science()
     xa, ra = _pair(x, r)
-    with colour.domain_range_scale("reference"):
-        sx = colour.cctf_encoding(np.clip(xa, 0.0, 1.0), function="sRGB")
-        sr = colour.cctf_encoding(np.clip(ra, 0.0, 1.0), function="sRGB")
+    sx = colorimetry.srgb_encode(np.clip(xa, 0.0, 1.0))
+    sr = colorimetry.srgb_encode(np.clip(ra, 0.0, 1.0))
     mse = float(np.square(sx - sr).mean())
     return math.inf if mse == 0.0 else float(-10.0 * math.log10(mse))
 
@@ -333,7 +322,7 @@ def _exposure_range(exposure: object) -> tuple[float, float]:
 def delta_e2000(
     x: np.ndarray, r: np.ndarray, *, scale: float | None = None
 ) -> tuple[float, float, np.ndarray]:
-    """CIEDE2000 colour difference per pixel (colour-science), with its mean and 95th pct.
+    """CIEDE2000 colour difference per pixel, with its mean and 95th percentile.
 
     Both images are multiplied by the same ``scale`` and converted linear sRGB -> XYZ ->
     CIE L*a*b* (D65 white, CIE 1931 2 degree observer), then
@@ -344,21 +333,13 @@ def delta_e2000(
     if both are black. Returns ``(mean, p95, map)`` with the HxW map; identical images
     give 0.
     """
-    colour = colour_science()
     xa, ra = _pair(x, r)
     if scale is None:
         scale = _default_lab_scale(xa, ra)
     elif not (math.isfinite(scale) and scale > 0):
         raise PhongkitError(f"CIEDE2000 scale must be a positive number, got {scale}")
-    white = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
-    with colour.domain_range_scale("reference"):
-        lab_x, lab_r = (
-            colour.XYZ_to_Lab(
-                colour.RGB_to_XYZ(img * scale, "sRGB", apply_cctf_decoding=False), white
-            )
-            for img in (xa, ra)
-        )
-        de = np.asarray(colour.delta_E(lab_x, lab_r, method="CIE 2000"), dtype=np.float64)
+    de = colorimetry.delta_e2000(colorimetry.srgb_to_lab(xa * scale),
+                                 colorimetry.srgb_to_lab(ra * scale))
     return float(de.mean()), float(np.percentile(de, 95)), de.astype(np.float32)
 
 

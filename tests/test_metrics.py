@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -229,7 +231,10 @@ def test_every_metric_validates_inputs(fn):
         fn(np.ones((2, 2)), np.ones((2, 2)))
 
 
-def test_importing_colour_keeps_numpy_print_options(ref):
-    before = np.get_printoptions()
-    metrics.psnr_db(ref, ref)
-    assert np.get_printoptions() == before
+def test_metrics_do_not_import_colour_science(ref):
+    """colour-science takes a second to import: the metrics use phongkit.colorimetry."""
+    code = ("import sys, numpy as np; from phongkit import metrics; x = np.ones((4, 4, 3)); "
+            "metrics.summary(x * 0.5, x); print('colour' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "False"

@@ -1,10 +1,10 @@
 """Pictures for the report: linear radiance -> sRGB PNG, false-colour maps, colour bars, plots.
 
-Numpy, colour-science and matplotlib only: everything here works on finished images.
+Numpy and matplotlib only: everything here works on finished images.
 
 * Radiance images share ONE exposure per scene (:func:`exposure_for`): the scale that maps
   the global render's 99th-percentile luminance to :data:`EXPOSURE_TARGET`; then the sRGB
-  transfer function (IEC 61966-2-1, ``colour.cctf_encoding(..., function="sRGB")``) on
+  transfer function (IEC 61966-2-1, :func:`phongkit.colorimetry.srgb_encode`) on
   values clipped to [0, 1].
 * Signed terms are shown as luminance in a diverging map centred on zero with symmetric
   limits ``+-P99(|Y|)`` (:func:`signed_limit`); magnitudes in ``magma`` from 0.
@@ -23,8 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..colorimetry import srgb_encode
 from ..files import atomic_write
-from ..metrics import LUMINANCE_WEIGHTS, colour_science
+from ..metrics import LUMINANCE_WEIGHTS
 
 #: The global render's 97th-percentile luminance is shown at this display value (before sRGB).
 #: (The 99th lands on the Cornell box's ceiling hot spot and leaves the room dim.)
@@ -57,7 +58,7 @@ class Exposure:
         return (f"linear radiance x {self.scale:.4g} ({self.stops:+.2f} stops): the global "
                 f"render's {EXPOSURE_PERCENTILE:g}th-percentile luminance "
                 f"({self.reference_level:.4g}) is shown at {EXPOSURE_TARGET:g}; then the sRGB "
-                "transfer function (IEC 61966-2-1, colour-science) on values clipped to "
+                "transfer function (IEC 61966-2-1) on values clipped to "
                 "[0, 1]")
 
 
@@ -72,10 +73,8 @@ def exposure_for(global_rgb: np.ndarray) -> Exposure:
 
 def srgb8(rgb: np.ndarray, exposure: Exposure) -> np.ndarray:
     """Linear HxWx3 radiance -> uint8 sRGB for display."""
-    colour = colour_science()
     linear = np.clip(np.asarray(rgb, dtype=np.float64) * exposure.scale, 0.0, 1.0)
-    with colour.domain_range_scale("reference"):
-        encoded = colour.cctf_encoding(linear, function="sRGB")
+    encoded = srgb_encode(linear)
     return np.round(np.clip(encoded, 0.0, 1.0) * 255.0).astype(np.uint8)
 
 
