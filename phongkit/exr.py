@@ -209,8 +209,16 @@ def _decode_attribute(value: object) -> object:
 # ---------------------------------------------------------------------------- write
 
 
+def _use_every_core() -> None:
+    """OpenEXR (de)compresses line blocks on its own thread pool, which is empty unless
+    asked for: the 57-layer global.exr of a comparison writes in half the time on 2."""
+    if OpenEXR.global_thread_count() == 0:
+        OpenEXR.set_global_thread_count(os.cpu_count() or 1)
+
+
 def _write_exr_file(header: dict[str, object], channels: dict[str, np.ndarray], path: str) -> None:
     """Encode and write one single-part EXR (a seam the tests use to interrupt a write)."""
+    _use_every_core()
     OpenEXR.File(header, channels).write(path)
 
 
@@ -348,6 +356,7 @@ def read_exr(path: PathLike) -> ExrImage:
         raise ExrFileError(f"{src}: not an OpenEXR file (bad magic number)")
     try:
         with _native_output_silenced():  # OpenEXR prints its own lines on corrupt files
+            _use_every_core()
             exr = OpenEXR.File(str(src), separate_channels=True)
         if len(exr.parts) == 0:  # what OpenEXR makes of a truncated file
             raise ExrFileError(f"{src}: truncated or corrupt EXR (no readable image part)")
