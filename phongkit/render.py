@@ -143,7 +143,7 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     pixels = np.asarray(tensor, dtype=np.float32)
     elapsed = time.perf_counter() - start
 
-    names = film_channel_names(scene.mi_scene.sensors()[0].film(), integrator.aov_names())
+    names = film_channel_names(scene.mi_scene.sensors()[0].film(), returned_aovs(integrator))
     rgb, aovs = split_channels(pixels, names)
     m2 = aovs.get("m2.image", aovs.get("m2"))
     variance = None if m2 is None or spp < 2 else moment_variance(rgb, m2, spp)
@@ -158,6 +158,13 @@ def require_jit_variant(what: str) -> None:
         raise PhongkitError(f"{what} renders with light_paths, which needs a JIT variant "
                             f"({mi.variant()} is active): use --variant llvm_ad_rgb (or "
                             "cuda_ad_rgb); in scalar variants render -t path instead")
+
+
+def returned_aovs(integrator: mi.Integrator) -> list[str]:
+    """The AOV channels ``mi.render`` returns after the film's own: the film's AOVs, or
+    for light_paths every channel (it derives some from the others)."""
+    output_names = getattr(integrator, "output_names", None)
+    return output_names() if output_names else integrator.aov_names()
 
 
 def film_channel_names(film: mi.Film, aov_names: list[str]) -> list[str]:

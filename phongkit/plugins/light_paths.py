@@ -75,9 +75,18 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
     ===============================  ========================================================
 
     Each of the lobes, bounces and lights groups sums to the image minus ``emission``
-    (to float rounding). The AOV list is padded with zero channels so that the film's
-    channel count is a power of two: only then does Mitsuba's film accumulate the samples
-    of a pixel in order, which bitwise agreement with ``path`` needs.
+    (to float rounding). That is also how the integrator saves work: every channel costs
+    one scatter per sample into the film, so a channel that follows from others by an
+    identity true for every sample is not tallied but derived from the developed film
+    (float32, when ``emission`` and ``bounces`` are written): the last bounce channel is
+    the image minus emission and the other bounces; the last lobe kind the scene's BSDFs
+    have, and the last light group, are the rest of their total (``bounce.1`` for direct,
+    image - emission - ``bounce.1`` for indirect); lobe kinds no BSDF has are 0; and in a
+    scene without delta lobes ``whitted`` is ``bounce.1``. :meth:`render` returns the
+    film's channels followed by all of :meth:`channel_names`; the film itself holds the
+    tallied ones (:meth:`aov_names`), padded with zero channels so that its channel
+    count is a power of two: only then does Mitsuba's film accumulate the samples of a
+    pixel in order, which bitwise agreement with ``path`` needs.
 
     .. tabs::
 
@@ -111,6 +120,9 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         self.keys: list[str] = []
         self.has_other = False
         self.film_channels = 4  # R, G, B and the film's weight
+        # Bound too: the channels derived from others (name -> recipe, see derivations()).
+        self.derived: dict[str, Recipe] = {}
+        self.rendering = False
 
     # ------------------------------------------------------------------
     #  Channels
@@ -121,8 +133,17 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         """Bind the scene's emitters (the light channels), then render as usual."""
         film = (sensor if isinstance(sensor, mi.Sensor) else scene.sensors()[sensor]).film()
         self.bind(scene, film)
-        with film_scatter_as_without_aovs(film, len(self.aov_names())):
-            return super().render(scene, sensor, seed, spp, develop, evaluate)
+        # Mitsuba's render calls this method once more from inside: the outer call, which
+        # gets the film's channels back from the inner one, adds the derived channels.
+        outer, self.rendering = not self.rendering, True
+        try:
+            with film_scatter_as_without_aovs(film, len(self.aov_names())):
+                image = super().render(scene, sensor, seed, spp, develop, evaluate)
+        finally:
+            self.rendering = self.rendering and not outer
+        if not (develop and outer):
+            return image
+        return self.with_every_channel(image, film.base_channels_count())
 
     def bind(self, scene: mi.Scene, film: mi.Film) -> None:
         emitters = list(scene.emitters())
@@ -131,6 +152,9 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         self.has_other = len(emitters) > self.light_groups
         # The film's own channels: R, G, B (, A) and the weight.
         self.film_channels = film.base_channels_count() + 1
+        kinds, has_delta = lobe_census(scene)
+        self.derived = derivations(self.groups, self.bounces, self.light_group_keys(),
+                                   kinds, has_delta)
 
     def channel_names(self) -> list[str]:
         """The RGB channels written, without padding: 'emission', 'bounce.1', ..."""
@@ -142,16 +166,65 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         if "bounces" in self.groups:
             names += [f"bounce.{k}" for k in range(1, self.bounces + 1)]
         if "lights" in self.groups:
-            keys = self.keys + (["other"] if self.has_other else [])
-            names += [f"light.{key}.{kind}" for key in keys for kind in ("direct", "indirect")]
+            names += [f"light.{key}.{kind}" for key in self.light_group_keys()
+                      for kind in ("direct", "indirect")]
         if "whitted" in self.groups:
             names.append("whitted")
         if "moments" in self.groups:
             names += ["m2.image", "m2.direct", "m2.indirect"]
         return names
 
+    def light_group_keys(self) -> list[str]:
+        return self.keys + (["other"] if self.has_other else [])
+
+    def tallied_names(self) -> list[str]:
+        """The channels accumulated per sample (in the film): all but the derived ones."""
+        return [name for name in self.channel_names() if name not in self.derived]
+
+    def tallied(self, *prefixes: str) -> list[str]:
+        """The tallied channels whose names start with one of ``prefixes``."""
+        return [name for name in self.tallied_names() if name.startswith(prefixes)]
+
     def aov_names(self) -> list[str]:
-        return padded_aov_names(self.channel_names(), self.film_channels)
+        """The film's AOV channels: the tallied ones, padded."""
+        return padded_aov_names(self.tallied_names(), self.film_channels)
+
+    def output_names(self) -> list[str]:
+        """The AOV channels :meth:`render` returns after the film's: every channel."""
+        return [f"{name}.{c}" for name in self.channel_names() for c in "RGB"]
+
+    def with_every_channel(self, developed: mi.TensorXf, base: int) -> mi.TensorXf:
+        """The developed film (``base`` channels, then :meth:`aov_names`) -> its ``base``
+        channels, then every channel of :meth:`channel_names`: the tallied ones as the
+        film holds them, the derived ones from their recipes (in float32, in order; a
+        rest of several terms is clamped at 0)."""
+        height, width, n_in = developed.shape
+        if not self.derived and n_in == base + 3 * len(self.channel_names()):
+            return developed  # nothing derived, no padding
+        if n_in != base + len(self.aov_names()):
+            raise RuntimeError(f"light_paths: the film returned {n_in} channels, expected "
+                               f"{base} + {len(self.aov_names())}")
+        pixel = dr.arange(mi.UInt32, height * width)
+
+        def column(index: int) -> mi.Float:
+            return dr.gather(mi.Float, developed.array, pixel * n_in + index)
+
+        first = {IMAGE: 0, **{name: base + 3 * i for i, name in enumerate(self.tallied_names())}}
+        columns = [column(i) for i in range(base)]
+        for name in self.channel_names():
+            recipe = self.derived.get(name, [(1, name)])
+            for c in range(3):
+                value = mi.Float(0)
+                for n, (sign, source) in enumerate(recipe):
+                    term = column(first[source] + c)
+                    value = term if n == 0 else (value + term if sign > 0 else value - term)
+                # A rest is radiance: rounding may take a zero rest an ulp below 0.
+                columns.append(dr.maximum(value, 0) if len(recipe) > 1 else value)
+        n_out = len(columns)
+        result = dr.empty(mi.Float, height * width * n_out)
+        for i, value in enumerate(columns):
+            dr.scatter(result, value, pixel * n_out + i)
+        return mi.TensorXf(result, (height, width, n_out))
 
     # ------------------------------------------------------------------
     #  The path tracer (path.cpp, operation for operation)
@@ -226,7 +299,8 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         mis_em = dr.select(ds.delta, 1, mis_weight(ds.pdf, bsdf_pdf))
         L_em = bsdf_val * em_weight * mis_em
         s.result[active_em] = dr.fma(s.throughput, L_em, s.result)
-        if "lobes" in self.groups:
+        tallies_lobes = bool(s.tally.lobes)
+        if tallies_lobes:
             nee_lobe_w = dr.select(first, lobe_ratios(bsdf, si, wo, bsdf_val, first & active_em),
                                    s.tally.lobe_w)
         else:
@@ -236,7 +310,7 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
 
         # ---------------- BSDF sampling ----------------
         s.ray = si.spawn_ray(si.to_world(bsdf_sample.wo))
-        if "lobes" in self.groups:
+        if tallies_lobes:
             s.tally.lobe_w = dr.select(first, sampled_lobe_weights(bsdf, si, bsdf_sample, first),
                                        s.tally.lobe_w)
 
@@ -293,12 +367,12 @@ class PathState:
 class Tally:
     """The channel accumulators of one sample, and what classifies its contributions.
 
-    ``bins[j]``: emission (j = 0) and bounce j (the last bin: j >= N); ``lobes[i]``:
-    direct then indirect, diffuse / glossy / transmission; ``lights[g]``: direct and
-    indirect of light group g (the last one ``other``, if any). ``lobe_w`` are the
-    diffuse and transmission weights of the first vertex's sampled direction (glossy is
-    the rest); ``chain`` says whether every vertex so far sampled a delta lobe,
-    ``chain_before`` the same without the latest vertex.
+    ``bins[j]``: emission (j = 0) and bounce j (the last bin: j >= N); ``lobes`` and
+    ``lights``: the tallied channels of those groups (``integrator.tallied("direct.",
+    "indirect.")``, ``integrator.tallied("light.")``). ``lobe_w`` are the diffuse and
+    transmission weights of the first vertex's sampled direction (glossy is the rest);
+    ``chain`` says whether every vertex so far sampled a delta lobe, ``chain_before``
+    the same without the latest vertex.
     """
 
     DRJIT_STRUCT = {"bins": list, "lobes": list, "lights": list, "whitted": mi.Color3f,
@@ -310,10 +384,9 @@ class Tally:
         groups = integrator.groups
         # The bins also give the moments' direct / indirect split.
         n_bins = integrator.bounces + 1 if groups & {"bounces", "moments", "emission"} else 0
-        n_lights = len(integrator.keys) + integrator.has_other if "lights" in groups else 0
         t.bins = [mi.Color3f(0) for _ in range(n_bins)]
-        t.lobes = [mi.Color3f(0) for _ in range(6 if "lobes" in groups else 0)]
-        t.lights = [mi.Color3f(0) for _ in range(2 * n_lights)]
+        t.lobes = [mi.Color3f(0) for _ in integrator.tallied("direct.", "indirect.")]
+        t.lights = [mi.Color3f(0) for _ in integrator.tallied("light.")]
         t.whitted = mi.Color3f(0)
         t.lobe_w = (mi.Color3f(0), mi.Color3f(0))
         t.chain = mi.Bool(True)
@@ -337,48 +410,114 @@ class Tally:
         for j in range(len(self.bins)):
             self.bins[j] = added(self.bins[j], mask & ((k >= j) if j == last else (k == j)))
         scattered = mask & (k >= 1)
-        direct, indirect = scattered & (k == 1), mask & (k >= 2)
-        if "whitted" in integrator.groups:
+        by_kind = {"direct": scattered & (k == 1), "indirect": mask & (k >= 2)}
+        if "whitted" in integrator.tallied_names():
             self.whitted = added(self.whitted, scattered & whitted)
         if self.lobes:
             w_diffuse, w_transmission = lobe_w
-            weights = (w_diffuse, 1 - w_diffuse - w_transmission, w_transmission)
-            for offset, where in ((0, direct), (3, indirect)):
-                for i, weight in enumerate(weights):
-                    self.lobes[offset + i] = added(self.lobes[offset + i], where, weight)
+            weights = dict(zip(LOBES, (w_diffuse, 1 - w_diffuse - w_transmission,
+                                       w_transmission)))
+            for i, name in enumerate(integrator.tallied("direct.", "indirect.")):
+                kind, lobe = name.split(".")
+                self.lobes[i] = added(self.lobes[i], by_kind[kind], weights[lobe])
         if self.lights:
-            unmatched = mi.Bool(True)
-            groups = [emitter == mi.EmitterPtr(light) for light in integrator.lights]
-            for ours in groups:
-                unmatched &= ~ours
-            if integrator.has_other:
-                groups.append(unmatched)
-            for g, ours in enumerate(groups):
-                self.lights[2 * g] = added(self.lights[2 * g], direct & ours)
-                self.lights[2 * g + 1] = added(self.lights[2 * g + 1], indirect & ours)
+            keys = integrator.light_group_keys()
+            for i, name in enumerate(integrator.tallied("light.")):
+                key, kind = name[len("light."):].rsplit(".", 1)
+                ours = _in_group(emitter, keys.index(key), integrator.lights)
+                self.lights[i] = added(self.lights[i], by_kind[kind] & ours)
 
     def aovs(self, integrator: LightPathsIntegrator, image: mi.Color3f,
              valid: mi.Bool) -> list[mi.Float]:
-        """The channels of ``integrator.channel_names()``, padded, as a flat list."""
-        groups = integrator.groups
-        channels: list[mi.Color3f] = []
-        if "emission" in groups:
-            channels.append(self.bins[0])
-        if "lobes" in groups:
-            channels += self.lobes
-        if "bounces" in groups:
-            channels += self.bins[1:]
-        if "lights" in groups:
-            channels += self.lights
-        if "whitted" in groups:
-            channels.append(self.whitted)
-        if "moments" in groups:
+        """The tallied channels (``integrator.aov_names()``, padded) as a flat list."""
+        values: dict[str, mi.Color3f] = {}
+        if self.bins:
+            values["emission"] = self.bins[0]
+            values.update({f"bounce.{k}": self.bins[k] for k in range(1, len(self.bins))})
             direct = self.bins[0] + self.bins[1]
             indirect = sum(self.bins[2:], mi.Color3f(0))
-            channels += [image * image, direct * direct, indirect * indirect]
-        values = [v for c in channels for v in dr.select(valid, c, 0)]
-        n_padding = len(integrator.aov_names()) - len(values)
-        return values + [mi.Float(0)] * n_padding
+            values.update({"m2.image": image * image, "m2.direct": direct * direct,
+                           "m2.indirect": indirect * indirect})
+        values.update(zip(integrator.tallied("direct.", "indirect."), self.lobes))
+        values.update(zip(integrator.tallied("light."), self.lights))
+        values["whitted"] = self.whitted
+        flat = [v for name in integrator.tallied_names() for v in dr.select(valid, values[name], 0)]
+        return flat + [mi.Float(0)] * (len(integrator.aov_names()) - len(flat))
+
+
+def _in_group(emitter: mi.EmitterPtr, group: int, lights: list[mi.Emitter]) -> mi.Bool:
+    """Whether ``emitter`` is light group ``group``: lights[group], or past them 'other'."""
+    if group < len(lights):
+        return emitter == mi.EmitterPtr(lights[group])
+    unmatched = mi.Bool(True)
+    for light in lights:
+        unmatched &= emitter != mi.EmitterPtr(light)
+    return unmatched
+
+
+# ----------------------------------------------------------------------
+#  Channels that follow from others
+# ----------------------------------------------------------------------
+
+#: A recipe: channel = the sum of sign * source, in order; source IMAGE is the image, and
+#: an empty recipe is 0. The first sign is always +1.
+Recipe = list[tuple[int, str]]
+IMAGE = "image"
+#: The BSDF flag bits that put light into each lobe channel (lobe_ratios and
+#: sampled_lobe_weights): a delta reflection is glossy, a null or delta transmission is
+#: transmitted.
+LOBE_BITS = {
+    "diffuse": int(mi.BSDFFlags.DiffuseReflection),
+    "glossy": int(mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.DeltaReflection),
+    "transmission": int(mi.BSDFFlags.DiffuseTransmission | mi.BSDFFlags.GlossyTransmission
+                        | mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null),
+}
+
+
+def lobe_census(scene: mi.Scene) -> tuple[set[str], bool]:
+    """The lobe kinds (of LOBES) some BSDF of the scene has, and whether one has a delta
+    (or null) lobe. Every kind, and delta, where shapes are instanced (their BSDFs are
+    not the scene's shapes')."""
+    flags = 0
+    for shape in scene.shapes():
+        if shape.class_name() == "Instance":
+            return set(LOBES), True
+        flags |= int(shape.bsdf().flags())
+    kinds = {lobe for lobe, bits in LOBE_BITS.items() if flags & bits}
+    return kinds, bool(flags & int(mi.BSDFFlags.Delta))
+
+
+def derivations(groups: set[str], bounces: int, light_group_keys: list[str],
+                kinds: set[str], has_delta: bool) -> dict[str, Recipe]:
+    """The channels that follow, for every sample, from the image and other channels.
+
+    Needs the emission and bounce channels (N >= 2), which give the totals: direct light
+    is ``bounce.1``, indirect light image - emission - ``bounce.1``. Then ``bounce.N`` is
+    the indirect light minus ``bounce.2`` ... ``bounce.N-1``; of the lobe kinds the
+    scene's BSDFs have, and of the light groups, the last is its total minus the others;
+    a lobe kind no BSDF has is 0; without delta lobes ``whitted`` is ``bounce.1`` (no
+    vertex before the last can be delta)."""
+    if not {"emission", "bounces"} <= groups or bounces < 2:
+        return {}
+    direct: Recipe = [(1, "bounce.1")]
+    indirect: Recipe = [(1, IMAGE), (-1, "emission"), (-1, "bounce.1")]
+
+    def rest(total: Recipe, parts: list[str]) -> dict[str, Recipe]:
+        *tallied, last = parts
+        return {last: total + [(-1, part) for part in tallied]}
+
+    recipes = rest(indirect, [f"bounce.{k}" for k in range(2, bounces + 1)])
+    for kind, total in (("direct", direct), ("indirect", indirect)):
+        if "lobes" in groups:
+            recipes.update({f"{kind}.{lobe}": [] for lobe in LOBES if lobe not in kinds})
+            present = [f"{kind}.{lobe}" for lobe in LOBES if lobe in kinds]
+            if present:
+                recipes.update(rest(total, present))
+        if "lights" in groups and light_group_keys:
+            recipes.update(rest(total, [f"light.{key}.{kind}" for key in light_group_keys]))
+    if "whitted" in groups and not has_delta:
+        recipes["whitted"] = direct
+    return recipes
 
 
 # ----------------------------------------------------------------------
