@@ -62,9 +62,10 @@ def main() -> int:
                                  options={"aovs": "terms, moments"})
             direct = direct_of(render_reference(scene, spp=args.global_spp,
                                                 seed=seed + GLOBAL_SEED_OFFSET))
-            clean += bool(_validate_local(scene, "physical", shadowed, direct, seed)["passed"])
+            # The scene's area light: a z-test (no bitwise path render to compare with).
+            clean += bool(_validate_local(scene, "physical", shadowed, direct, None)["passed"])
             biased += not _validate_local(scene, "physical", brighter(shadowed, 1.05), direct,
-                                          seed)["passed"]
+                                          None)["passed"]
             print(f"\r  {seed + 1}/{args.seeds} seeds", end="", file=sys.stderr)
         print(file=sys.stderr)
     n = args.seeds
