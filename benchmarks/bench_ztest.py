@@ -62,10 +62,9 @@ def main() -> int:
                                  options={"aovs": "terms, moments"})
             direct = direct_of(render_reference(scene, spp=args.global_spp,
                                                 seed=seed + GLOBAL_SEED_OFFSET))
-            # The scene's area light: a z-test (no bitwise path render to compare with).
-            clean += bool(_validate_local(scene, "physical", shadowed, direct, None)["passed"])
+            clean += bool(_validate_local(scene, "physical", shadowed, direct, seed)["passed"])
             biased += not _validate_local(scene, "physical", brighter(shadowed, 1.05), direct,
-                                          None)["passed"]
+                                          seed)["passed"]
             print(f"\r  {seed + 1}/{args.seeds} seeds", end="", file=sys.stderr)
         print(file=sys.stderr)
     n = args.seeds

@@ -40,14 +40,7 @@ from .errors import PhongkitError
 from .exr import write_exr
 from .ladder import Rung, fit_ambients, measure, rung_ids, rungs
 from .plugins import light_keys
-from .render import (
-    Image,
-    PendingRender,
-    combine,
-    moment_variance,
-    require_jit_variant,
-    start_render,
-)
+from .render import Image, combine, moment_variance, render, require_jit_variant
 from .scenes import Scene
 
 #: progress(stage, done, total): called as work advances; the CLI draws it.
@@ -164,18 +157,6 @@ def render_reference(scene: Scene, *, spp: int | None = None, noise: float | Non
     Rendered in chunks (one kernel launch each, seeds ``seed``, ``seed + 1``, ...) whose
     means and second moments are combined.
     """
-    return start_reference(scene, spp=spp, noise=noise, seed=seed, max_spp=max_spp,
-                           cache=cache, progress=progress)()
-
-
-def start_reference(scene: Scene, *, spp: int | None = None, noise: float | None = None,
-                    seed: int = GLOBAL_SEED_OFFSET, max_spp: int = MAX_GLOBAL_SPP,
-                    cache: ReferenceCache | None = None,
-                    progress: Progress = _silent) -> Callable[[], Image]:
-    """:func:`render_reference`, launched: with a fixed ``spp`` the first chunk's kernel
-    runs when this returns, and the function it returns waits for the chunks (launching
-    each next one first) and combines them. A cached or noise-driven reference is
-    finished before this returns."""
     options = {"bounces": BOUNCES, "light_groups": LIGHT_GROUPS}
     key = None
     if cache is not None:
@@ -186,45 +167,27 @@ def start_reference(scene: Scene, *, spp: int | None = None, noise: float | None
         hit = cache.load(key, resolution=scene.resolution)
         if hit is not None:
             progress("global (cached)", 1, 1)
-            image = _image_from_cache(hit, scene, seed)
-            return lambda: image
+            return _image_from_cache(hit, scene, seed)
 
     pixels = scene.resolution[0] * scene.resolution[1]
+    chunks: list[Image] = []
 
-    def chunk(i: int, chunk_spp: int) -> PendingRender:
-        return start_render(scene, "global", spp=chunk_spp, seed=seed + i, options=options)
+    def render_chunk(chunk_spp: int) -> Image:
+        chunks.append(render(scene, "global", spp=chunk_spp, seed=seed + len(chunks),
+                             options=options))
+        return combine(chunks) if len(chunks) > 1 else chunks[0]
 
-    def stored(image: Image) -> Image:
-        if cache is not None and key is not None:
-            cache.store(key, image.rgb, image.aovs, image.metadata)
-        return image
-
-    if noise is not None:
-        chunks: list[Image] = []
-
-        def render_chunk(chunk_spp: int) -> Image:
-            chunks.append(chunk(len(chunks), chunk_spp).result())
-            return combine(chunks) if len(chunks) > 1 else chunks[0]
-
-        image = stored(_render_to_noise(render_chunk, noise, max_spp, pixels, progress))
-        return lambda: image
-
-    # The next chunk is launched before waiting for one: at most two films at a time.
-    sizes = _chunks(spp, pixels)
-    progress("global", 0, len(sizes))
-    launched = chunk(0, sizes[0])
-
-    def finish() -> Image:
-        nonlocal launched
-        images = []
-        for i in range(len(sizes)):
-            running, launched = launched, (chunk(i + 1, sizes[i + 1])
-                                           if i + 1 < len(sizes) else None)
-            images.append(running.result())
-            progress("global", i + 1, len(sizes))
-        return stored(combine(images) if len(images) > 1 else images[0])
-
-    return finish
+    if noise is None:
+        sizes = _chunks(spp, pixels)
+        for i, size in enumerate(sizes):
+            progress("global", i, len(sizes))
+            image = render_chunk(size)
+        progress("global", len(sizes), len(sizes))
+    else:
+        image = _render_to_noise(render_chunk, noise, max_spp, pixels, progress)
+    if cache is not None and key is not None:
+        cache.store(key, image.rgb, image.aovs, image.metadata)
+    return image
 
 
 def _render_to_noise(render_chunk: Callable[[int], Image], noise: float, max_spp: int,
@@ -306,46 +269,36 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
         timings[stage] = time.perf_counter() - start
         return value
 
-    # ---------------- launch every render ----------------
-    # Dr.Jit runs each kernel on its own threads once launched: the reference renders
-    # while Python traces the other renders, which then wait their turn behind it.
-    start = time.perf_counter()
+    # ---------------- local and local_shadowed, with the same seed ----------------
+    local = timed("local", lambda: render(scene, "local", spp=spp, seed=seed,
+                                          options={"aovs": "terms, ka, lights"}))
+    progress("local", 1, 1)
+    shadowed = timed("local_shadowed", lambda: render(
+        scene, "local_shadowed", spp=spp, seed=seed,
+        options={"aovs": "terms, lights, moments"}))
+    progress("local_shadowed", 1, 1)
+    occluded = timed("local_ao", lambda: render(
+        scene, "local_ao", spp=spp, seed=seed,
+        options={"ao_samples": max(1, -(-AO_RAYS_PER_PIXEL // spp))}))
+    progress("local_ao", 1, 1)
+
+    # ---------------- the path-traced reference, once ----------------
     if global_spp is None and noise is None:
         global_spp = min(DEFAULT_GLOBAL_SPP_FACTOR * spp, max_global_spp)
-    finish_global = start_reference(
+    global_ = timed("global", lambda: render_reference(
         scene, spp=global_spp, noise=noise, seed=seed + GLOBAL_SEED_OFFSET,
-        max_spp=max_global_spp, cache=cache, progress=progress)
-    # local and local_shadowed with the same seed: the shadow term is exact.
-    launched = {
-        "local": start_render(scene, "local", spp=spp, seed=seed,
-                              options={"aovs": "terms, ka, lights"}),
-        "local_shadowed": start_render(scene, "local_shadowed", spp=spp, seed=seed,
-                                       options={"aovs": "terms, lights, moments"}),
-        "local_ao": start_render(scene, "local_ao", spp=spp, seed=seed, options={
-            "ao_samples": max(1, -(-AO_RAYS_PER_PIXEL // spp))}),
-    }
-    form = scene.local_config.get("form", "physical")
-    checks = _launch_checks(scene, form, spp, seed)
-    timings["launch"] = time.perf_counter() - start
-
-    # ---------------- the path-traced reference and the local renders ----------------
-    global_ = timed("global", finish_global)
+        max_spp=max_global_spp, cache=cache, progress=progress))
     direct = direct_of(global_)
-    local, shadowed, occluded = (timed(name, pending.result)
-                                 for name, pending in launched.items())
-    for name in launched:
-        progress(name, 1, 1)
     images = {"local": local, "local_shadowed": shadowed, "local_ao": occluded,
               "direct": direct, "global": global_}
 
     # ---------------- the two validations ----------------
-    checked = timed("validation", lambda: {name: pending.result()
-                                           for name, pending in checks.items()})
+    form = scene.local_config.get("form", "physical")
     validation = {
-        "local_shadowed_vs_direct": _validate_local(scene, form, shadowed, direct,
-                                                    checked.get("path_direct")),
-        "light_paths_vs_path": _validate_light_paths(scene, checked["light_paths"],
-                                                     checked["path"]),
+        "local_shadowed_vs_direct": timed("validation", lambda: _validate_local(
+            scene, form, shadowed, direct, seed)),
+        "light_paths_vs_path": timed("validation_light_paths", lambda: _validate_light_paths(
+            scene, seed)),
     }
     for name, check in validation.items():
         if check["passed"] is False:
@@ -455,38 +408,22 @@ def _bitwise(ours: np.ndarray, theirs: np.ndarray, method: str) -> dict:
             "identical_fraction": float((ours == theirs).mean())}
 
 
-def _launch_checks(scene: Scene, form: str, spp: int, seed: int) -> dict[str, PendingRender]:
-    """The renders the validations compare with: Mitsuba's path at max_depth=2 with the
-    local renders' seed and spp (one delta light, physical form: ``path_direct``), and
-    light_paths with all its channels against path at CHECK_SPP (``light_paths``, ``path``)."""
-    check_seed = seed + GLOBAL_SEED_OFFSET
-    checks = {}
-    if form == "physical" and scene.has_single_delta_light:
-        checks["path_direct"] = start_render(scene, "path", spp=spp, seed=seed,
-                                             options={"max_depth": 2})
-    checks["light_paths"] = start_render(scene, "global", spp=CHECK_SPP, seed=check_seed,
-                                         options={"bounces": BOUNCES,
-                                                  "light_groups": LIGHT_GROUPS})
-    checks["path"] = start_render(scene, "path", spp=CHECK_SPP, seed=check_seed)
-    return checks
-
-
 def _validate_local(scene: Scene, form: str, shadowed: Image, direct: Image,
-                    path_direct: Image | None) -> dict:
-    """local_shadowed vs direct: bitwise against ``path_direct`` (Mitsuba's own path at
-    max_depth=2, same seed and spp) for one delta light, else a per-pixel z-test against
-    the reference's direct."""
+                    seed: int) -> dict:
+    """local_shadowed vs direct: bitwise (against Mitsuba's own path at max_depth=2, same
+    seed) for one delta light, else a per-pixel z-test against the reference's direct."""
     relmse = metrics.relmse(shadowed.rgb, direct.rgb)
     if form != "physical":
         return {"applicable": False, "passed": None, "relmse": relmse, "method": "none",
                 "note": f"validation applies to the physical form only; the {form} form "
                         "differs from the physical BRDF by design (see the model term)"}
-    if path_direct is not None:
+    if scene.has_single_delta_light:
         # Deterministic per camera ray: the same seed gives the same pixels as `path`.
-        check = _bitwise(shadowed.rgb, path_direct.rgb, "bitwise against Mitsuba path at "
+        theirs = render(scene, "path", spp=shadowed.spp, seed=seed, options={"max_depth": 2})
+        check = _bitwise(shadowed.rgb, theirs.rgb, "bitwise against Mitsuba path at "
                          "max_depth=2 (one delta light, same seed and spp)")
         return {**check, "relmse": relmse,
-                "relmse_same_seed": metrics.relmse(shadowed.rgb, path_direct.rgb)}
+                "relmse_same_seed": metrics.relmse(shadowed.rgb, theirs.rgb)}
     if shadowed.variance is None or direct.variance is None:
         return {"applicable": False, "passed": None, "relmse": relmse, "method": "none",
                 "note": "a z-test needs variances: render at least 2 spp"}
@@ -499,11 +436,15 @@ def _validate_local(scene: Scene, form: str, shadowed: Image, direct: Image,
             "p_min": z.p_min, "significance": z.significance}
 
 
-def _validate_light_paths(scene: Scene, ours: Image, theirs: Image) -> dict:
+def _validate_light_paths(scene: Scene, seed: int) -> dict:
     """light_paths (all channels on) vs Mitsuba's path, same seed, CHECK_SPP spp."""
+    check_seed = seed + GLOBAL_SEED_OFFSET
+    ours = render(scene, "global", spp=CHECK_SPP, seed=check_seed,
+                  options={"bounces": BOUNCES, "light_groups": LIGHT_GROUPS})
+    theirs = render(scene, "path", spp=CHECK_SPP, seed=check_seed)
     method = (f"bitwise: light_paths (all channels) vs Mitsuba path, max_depth=-1, "
               f"{CHECK_SPP} spp at {scene.resolution[0]}x{scene.resolution[1]}, seed "
-              f"{ours.seed}")
+              f"{check_seed}")
     return {**_bitwise(ours.rgb, theirs.rgb, method), "spp": CHECK_SPP}
 
 

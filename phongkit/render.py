@@ -121,42 +121,6 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     that write second moments (light_paths, local_phong with the ``moments`` AOVs) come
     back with their ``variance``.
     """
-    return start_render(scene, technique, spp=spp, seed=seed, light=light,
-                        options=options).result()
-
-
-@dataclass
-class PendingRender:
-    """A render whose kernel has been launched: Dr.Jit runs it on its own threads while
-    Python goes on (tracing the next render, say); :meth:`result` waits for it."""
-
-    tensor: mi.TensorXf
-    names: list[str]
-    technique: str
-    spp: int
-    seed: int
-    scene: Scene
-    started: float
-
-    def result(self) -> Image:
-        """The finished image (waits for the kernel and every one launched before it)."""
-        pixels = np.asarray(self.tensor, dtype=np.float32)
-        elapsed = time.perf_counter() - self.started
-        rgb, aovs = split_channels(pixels, self.names)
-        m2 = aovs.get("m2.image", aovs.get("m2"))
-        variance = (None if m2 is None or self.spp < 2
-                    else moment_variance(rgb, m2, self.spp))
-        return Image(rgb=rgb, technique=self.technique, spp=self.spp, seed=self.seed,
-                     variant=mi.variant(), scene_name=self.scene.name,
-                     scene_hash=self.scene.content_hash, aovs=aovs, time_s=elapsed,
-                     variance=variance)
-
-
-def start_render(scene: Scene, technique: str = "local", *, spp: int | None = None,
-                 seed: int = 0, light: int | None = None,
-                 options: Mapping[str, object] | None = None) -> PendingRender:
-    """:func:`render` up to the kernel launch: trace it, launch it and return without
-    waiting; ``.result()`` gives the :class:`Image`."""
     backend.ensure_ready()
     validate.check_scene(scene, "render")
     if scene.variant != mi.variant():
@@ -173,12 +137,19 @@ def start_render(scene: Scene, technique: str = "local", *, spp: int | None = No
     validate.check_render_budget(scene.resolution, spp,
                                  channels=3 + len(integrator.aov_names()),
                                  what=f"rendering {technique}")
-    started = time.perf_counter()
+    start = time.perf_counter()
     tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed)
     backend.after_render()
+    pixels = np.asarray(tensor, dtype=np.float32)
+    elapsed = time.perf_counter() - start
+
     names = film_channel_names(scene.mi_scene.sensors()[0].film(), returned_aovs(integrator))
-    return PendingRender(tensor=tensor, names=names, technique=technique, spp=spp, seed=seed,
-                         scene=scene, started=started)
+    rgb, aovs = split_channels(pixels, names)
+    m2 = aovs.get("m2.image", aovs.get("m2"))
+    variance = None if m2 is None or spp < 2 else moment_variance(rgb, m2, spp)
+    return Image(rgb=rgb, technique=technique, spp=spp, seed=seed, variant=mi.variant(),
+                 scene_name=scene.name, scene_hash=scene.content_hash, aovs=aovs,
+                 time_s=elapsed, variance=variance)
 
 
 def require_jit_variant(what: str) -> None:

@@ -146,13 +146,13 @@ def _renders_counted(monkeypatch) -> list[str]:
 
     compare_module = importlib.import_module("phongkit.compare")
     rendered: list[str] = []
-    original = compare_module.start_render
+    original = compare_module.render
 
     def counting(scene, technique, **kwargs):
         rendered.append(f"{technique}@{kwargs.get('spp')}")
         return original(scene, technique, **kwargs)
 
-    monkeypatch.setattr(compare_module, "start_render", counting)
+    monkeypatch.setattr(compare_module, "render", counting)
     return rendered
 
 
@@ -280,11 +280,11 @@ def test_moment_validation_passes_clean_renders_and_catches_a_bias(make_scene):
         shadowed = pk.render(scene, "local_shadowed", spp=64, seed=seed,
                              options={"aovs": "terms, moments"})
         direct = direct_of(render_reference(scene, spp=1024, seed=seed + GLOBAL_SEED_OFFSET))
-        assert _validate_local(scene, "physical", shadowed, direct, None)["passed"] is True
+        assert _validate_local(scene, "physical", shadowed, direct, seed)["passed"] is True
         brighter = Image(rgb=shadowed.rgb * 1.1, technique="local_shadowed", spp=64,
                          seed=seed, variant=shadowed.variant,
                          variance=shadowed.variance * 1.1**2)
-        assert _validate_local(scene, "physical", brighter, direct, None)["passed"] is False
+        assert _validate_local(scene, "physical", brighter, direct, seed)["passed"] is False
 
 
 def test_spp_is_honoured_exactly_and_channels_are_saved(make_scene, tmp_path):
