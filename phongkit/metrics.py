@@ -406,7 +406,7 @@ def z_test(
     exact image. With ``n`` pixel-channels::
 
         z = |a - b| / sqrt(max(var_a + var_b, min_var))
-        p = 2 (1 - Phi(z))                         (scipy.stats.norm)
+        p = 2 (1 - Phi(z))                         (scipy.special.ndtr)
         significance = 1 - (1 - alpha)^(1/n)       (Sidak correction)
         passed = mean(p > significance) >= pass_fraction
 
@@ -419,9 +419,10 @@ def z_test(
     statistic follows Student's t, not a normal law, and its tails at Sidak-corrected
     levels are much heavier (P(|t_3| > 5) = 1.5 %); give the degrees of freedom
     (passes - 1; for two estimated sides the smaller of the two, a conservative Welch
-    bound) and the p-values come from ``scipy.stats.t``.
+    bound) and the p-values come from Student's t (``scipy.special.stdtr``).
     """
-    from scipy.stats import norm, t  # deferred: ~1 s import
+    # scipy.special, not scipy.stats: the same functions, without 0.6 s of import.
+    from scipy.special import ndtr, stdtr
 
     aa, ba = _as_finite(a, "first estimate"), _as_finite(b, "second estimate")
     check_same_shape(aa, ba, names=("first estimate", "second estimate"))
@@ -436,7 +437,7 @@ def z_test(
     z = np.abs(aa - ba) / np.sqrt(np.maximum(var, min_var))
     if dof is not None and not dof > 0:
         raise PhongkitError(f"z-test degrees of freedom must be > 0, got {dof}")
-    p = 2.0 * (norm.sf(z) if dof is None else t.sf(z, dof))
+    p = 2.0 * (ndtr(-z) if dof is None else stdtr(dof, -z))
     n = int(aa.size)
     significance = float(-np.expm1(np.log1p(-alpha) / n))  # 1 - (1 - alpha)^(1/n), exactly
     fraction = float((p > significance).mean())
