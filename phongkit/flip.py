@@ -1,0 +1,468 @@
+"""HDR-FLIP (Andersson et al. 2020, 2021) in numpy, with the reference's half done once.
+
+HDR-FLIP compares a test image with a reference the way a viewer flipping between them
+would see it: both are exposed at a range of exposures, tone-mapped to LDR, and at each
+exposure LDR-FLIP runs a colour pipeline (spatial contrast sensitivity filters in YyCxCz,
+Hunt-adjusted CIELab, HyAB distance, redistributed to [0, 1]) and a feature pipeline
+(edges and points of the luminance); the per-pixel error is the maximum over exposures.
+Everything but the last step is computed for each image on its own, so
+:class:`FlipReference` does the reference's half once, for every exposure, and
+:meth:`FlipReference.evaluate` only the test's.
+
+The result reproduces flip-evaluator's HDR mode (``flip_evaluator.evaluate(ref, test,
+"HDR", parameters={"startExposure": start, "stopExposure": stop})``, version 1.7, CPU):
+the ACES tone mapper, its default pixels per degree (:data:`DEFAULT_PPD`), its number of
+exposures and their spacing, its filters and their normalisation, clamp-to-edge
+boundaries, and its float32 arithmetic (constants, tone mapping and exposures are
+bitwise its own; filters and colour transforms differ by float32 rounding, measured
+below 1e-5 per pixel). How (all in float32, all per exposure):
+
+1. exposures: ``n = max(2, ceil(stop - start))``, ``e_i = start + i (stop - start) /
+   (n - 1)``; the image times ``2^e_i``, ACES-fitted tone curve, clamped to [0, 1];
+2. linear RGB -> XYZ (D65) -> YyCxCz; the spatial filters: Gaussians in the frequency
+   domain (a, b per channel), a sum of two for Cz, sampled at ``1/ppd`` degree over
+   ``ceil(3 sqrt(0.04 / (2 pi^2)) ppd)`` pixels each side; Y and Cx normalised to sum 1,
+   Cz's pair so its 2-D sum is 1; applied separably, x then y, clamp to edge;
+3. back to linear RGB, clamped to [0, 1], -> CIELab, Hunt adjustment (a, b times
+   0.01 L), HyAB distance ``|dL| + sqrt(da^2 + db^2)``, to the power 0.7, redistributed:
+   [0, 0.4 cmax] -> [0, 0.95] and the rest -> (0.95, 1], cmax the distance of green
+   to blue;
+4. features on the luminance ``(Y + 16) / 116``: first and second derivatives of a
+   Gaussian of std ``0.5 * 0.082 * ppd`` pixels (over ``ceil(3 std)`` pixels each side;
+   positive and negative weights each normalised to 1), edge and point magnitudes
+   ``sqrt(dx^2 + dy^2)``; feature difference ``(max(|d edge|, |d point|) / sqrt 2)^0.5``;
+5. LDR-FLIP ``colour^(1 - feature)``; HDR-FLIP the per-pixel maximum over exposures;
+   the mean is float32, summed in row order, as flip-evaluator's.
+
+The filters run as matrix products (BLAS): a 1-D correlation with clamped ends is a
+banded Toeplitz matrix, applied tile by tile to the edge-padded image.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.lib.stride_tricks import as_strided
+
+from phongkit.errors import ImageMismatchError, PhongkitError
+
+__all__ = ["DEFAULT_PPD", "FlipReference", "exposures", "hdr_flip"]
+
+_F32 = np.float32
+
+
+def _f(value: float) -> np.float32:
+    return _F32(value)
+
+
+def _powf(x: float, y: float) -> np.float32:
+    """``powf(x, y)`` as C computes it (correctly rounded, via float64)."""
+    return _F32(float(x) ** float(y))
+
+
+# ------------------------------------------------------------------ FLIP's constants
+# Each one is computed the way flip-evaluator's C++ (FLIP.h) computes it, in float32.
+
+_PI = _f(3.14159265358979)
+_PI_SQ = _PI * _PI
+
+#: flip-evaluator's default pixels per degree: a 0.7 m wide, 3840 pixel monitor seen from
+#: 0.7 m, ``0.7 * (3840 / 0.7) * (pi / 180)`` in float32 = 67.0206451...
+DEFAULT_PPD = float(_f(0.7) * (_f(3840.0) / _f(0.7)) * (_PI / _f(180.0)))
+
+# the colour metric: exponent qc, cut-off pc, target pt; feature width w and exponent qf
+_GQC, _GPC, _GPT, _GW, _GQF = _f(0.7), _f(0.4), _f(0.95), _f(0.082), _f(0.5)
+
+# contrast sensitivity Gaussians in the frequency domain (a1 exp(-b1..) + a2 exp(-b2..)),
+# for Y, Cx, Cz; only Cz has a second one
+_A1, _B1 = (_f(1.0), _f(1.0), _f(34.1)), (_f(0.0047), _f(0.0053), _f(0.04))
+_A2, _B2 = (_f(0.0), _f(0.0), _f(13.5)), (_f(1e-5), _f(1e-5), _f(0.025))
+
+# ACES filmic fit (Narkowicz), with 0.6 of pre-exposure cancelled into the coefficients:
+# (c^2 t0 + c t1 + t2) / (c^2 t3 + c t4 + t5), t2 = 0
+_ACES = (_f(0.6) * _f(0.6) * _f(2.51), _f(0.6) * _f(0.03), _f(0.6) * _f(0.6) * _f(2.43),
+         _f(0.6) * _f(0.59), _f(0.14))
+
+_RGB_TO_XYZ = np.array(
+    [[_f(10135552.0) / _f(24577794.0), _f(8788810.0) / _f(24577794.0),
+      _f(4435075.0) / _f(24577794.0)],
+     [_f(2613072.0) / _f(12288897.0), _f(8788810.0) / _f(12288897.0),
+      _f(887015.0) / _f(12288897.0)],
+     [_f(1425312.0) / _f(73733382.0), _f(8788810.0) / _f(73733382.0),
+      _f(70074185.0) / _f(73733382.0)]], dtype=np.float64)
+_XYZ_TO_RGB = np.array([[3.241003275, -1.537398934, -0.498615861],
+                        [-0.969224334, 1.875930071, 0.041554224],
+                        [0.055639423, -0.204011202, 1.057148933]],
+                       dtype=_F32).astype(np.float64)
+_WHITE = np.array([0.950428545, 1.0, 1.088900371], dtype=_F32).astype(np.float64)  # D65
+_INV_WHITE = np.array([1.052156925, 1.0, 0.918357670], dtype=_F32).astype(np.float64)
+
+# CIELab's f(t): t^(1/3) above delta^3, the tangent there below
+_DELTA = _f(6.0) / _f(29.0)
+_DELTA_CUBE = _DELTA * (_DELTA * _DELTA)
+_LAB_SLOPE = _f(1.0) / (_f(3.0) * (_DELTA * _DELTA))
+_LAB_OFFSET = _f(4.0) / _f(29.0)
+
+# the affine colour transforms, folded (float64, then float32): linear RGB -> YyCxCz,
+# YyCxCz -> linear RGB, linear RGB -> (f's argument) X/Xn, Y/Yn, Z/Zn, f -> L, a, b
+_TO_YCC = np.array([116.0 * _RGB_TO_XYZ[1],
+                    500.0 * (_INV_WHITE[0] * _RGB_TO_XYZ[0] - _RGB_TO_XYZ[1]),
+                    200.0 * (_RGB_TO_XYZ[1] - _INV_WHITE[2] * _RGB_TO_XYZ[2])])
+_YCC_TO_XYZ = np.array([[_WHITE[0] / 116.0, _WHITE[0] / 500.0, 0.0],
+                        [1.0 / 116.0, 0.0, 0.0],
+                        [_WHITE[2] / 116.0, 0.0, -_WHITE[2] / 200.0]])
+_YCC_TO_RGB = _XYZ_TO_RGB @ _YCC_TO_XYZ
+_YCC_TO_RGB_OFFSET = _XYZ_TO_RGB @ (np.array([_WHITE[0], 1.0, _WHITE[2]]) * 16.0 / 116.0)
+_RGB_TO_XYZN = _INV_WHITE[:, None] * _RGB_TO_XYZ
+_F_TO_LAB = np.array([[0.0, 116.0, 0.0], [500.0, -500.0, 0.0], [0.0, 200.0, -200.0]])
+_TO_YCC, _YCC_TO_RGB, _RGB_TO_XYZN, _F_TO_LAB = (
+    m.astype(_F32) for m in (_TO_YCC, _YCC_TO_RGB, _RGB_TO_XYZN, _F_TO_LAB))
+_YCC_TO_RGB_OFFSET = _YCC_TO_RGB_OFFSET.astype(_F32)[:, None]
+
+
+def _lab_hunt_scalar(rgb: Sequence[float]) -> tuple[np.float32, np.float32, np.float32]:
+    """Hunt-adjusted CIELab of one linear RGB colour, operation for operation as FLIP."""
+    m = _RGB_TO_XYZ.astype(_F32)
+    xyz = [(m[i, 0] * _f(rgb[0]) + m[i, 1] * _f(rgb[1])) + m[i, 2] * _f(rgb[2])
+           for i in range(3)]
+    t = [xyz[i] * _f(_INV_WHITE[i]) for i in range(3)]
+    f = [_powf(v, _f(1.0) / _f(3.0)) if v > _DELTA_CUBE else _LAB_SLOPE * v + _LAB_OFFSET
+         for v in t]
+    L = _f(116.0) * f[1] - _f(16.0)
+    a, b = _f(500.0) * (f[0] - f[1]), _f(200.0) * (f[1] - f[2])
+    return L, _f(0.01) * L * a, _f(0.01) * L * b
+
+
+def _max_distance() -> np.float32:
+    """cmax: the HyAB distance of green to blue (Hunt-adjusted), to the power qc."""
+    g, b = _lab_hunt_scalar((0.0, 1.0, 0.0)), _lab_hunt_scalar((0.0, 0.0, 1.0))
+    hyab = abs(g[0] - b[0]) + _f(math.sqrt((g[1] - b[1]) ** 2 + (g[2] - b[2]) ** 2))
+    return _powf(hyab, _GQC)
+
+
+_CMAX = _max_distance()
+_PCCMAX = _GPC * _CMAX
+# the redistribution as min of its two lines (continuous, concave: the lower one applies)
+_LOW_SLOPE = _GPT / _PCCMAX
+_HIGH_SLOPE = (_f(1.0) - _GPT) / (_CMAX - _PCCMAX)
+_HIGH_OFFSET = _GPT - _PCCMAX * _HIGH_SLOPE
+_FEATURE_NORM = _f(1.0) / _f(math.sqrt(2.0))
+
+
+# ------------------------------------------------------------------------ filters
+
+
+def _gaussian_ab(x2: np.float32, a: np.float32, b: np.float32, sqrt: bool) -> np.float32:
+    """FLIP's frequency-domain Gaussian ``a sqrt(pi / b) exp(-pi^2 x^2 / b)`` (``sqrt``: the
+    square root of its amplitude, one factor of a separated 2-D Gaussian)."""
+    amplitude = a * _f(math.sqrt(_PI / b))
+    if sqrt:
+        amplitude = _f(math.sqrt(amplitude))
+    return amplitude * _F32(math.exp(float((-_PI_SQ * x2) / b)))
+
+
+def _spatial_kernels(ppd: np.float32) -> np.ndarray:
+    """FLIP's spatial filters (4, 2r+1): Y, Cx, and Cz's two separated Gaussians."""
+    max_b = max(*_B1, *_B2)
+    r = int(math.ceil(_f(3.0) * _f(math.sqrt(max_b / (_f(2.0) * _PI_SQ))) * ppd))
+    dx = _f(1.0) / ppd
+    kernels = np.zeros((4, 2 * r + 1), _F32)
+    for i in range(2 * r + 1):
+        x = _f(i - r) * dx
+        x2 = x * x
+        kernels[:, i] = (_gaussian_ab(x2, _A1[0], _B1[0], False),
+                         _gaussian_ab(x2, _A1[1], _B1[1], False),
+                         _gaussian_ab(x2, _A1[2], _B1[2], True),
+                         _gaussian_ab(x2, _A2[2], _B2[2], True))
+    sums = [_f(0.0)] * 4
+    for i in range(2 * r + 1):  # float32, in order, as FLIP
+        sums = [s + v for s, v in zip(sums, kernels[:, i])]
+    kernels[0] *= _f(1.0) / sums[0]
+    kernels[1] *= _f(1.0) / sums[1]
+    kernels[2:] *= _f(1.0) / _f(math.sqrt(sums[2] * sums[2] + sums[3] * sums[3]))
+    return kernels
+
+
+def _feature_kernels(ppd: np.float32) -> np.ndarray:
+    """FLIP's feature filters (3, 2r+1): a Gaussian (sum 1) and its first and second
+    derivatives (positive and negative weights each summing to 1 and -1)."""
+    std = _f(0.5) * _GW * ppd
+    r = int(math.ceil(_f(3.0) * std))
+    kernels = np.zeros((3, 2 * r + 1), _F32)
+    g_sum, d_pos, d_neg, dd_pos, dd_neg = (_f(0.0),) * 5
+    for i in range(2 * r + 1):
+        x = _f(i - r)
+        g = _F32(math.exp(float(-(x * x) / (_f(2.0) * std * std))))
+        dg = -x * g
+        ddg = ((x * x) / (std * std) - _f(1.0)) * g
+        g_sum += g
+        d_pos, d_neg = (d_pos + dg, d_neg) if dg > 0 else (d_pos, d_neg - dg)
+        dd_pos, dd_neg = (dd_pos + ddg, dd_neg) if ddg > 0 else (dd_pos, dd_neg - ddg)
+        kernels[:, i] = (g, dg, ddg)
+    kernels[0] /= g_sum
+    kernels[1] /= np.where(kernels[1] > 0, d_pos, d_neg)
+    kernels[2] /= np.where(kernels[2] > 0, dd_pos, dd_neg)
+    return kernels
+
+
+#: output tiles of the banded matrix products along x and along y (measured at
+#: 256x256, 2 cores)
+_COL_TILE, _ROW_TILE = 64, 16
+
+
+def _tile(n: int, most: int) -> tuple[int, int]:
+    """(tile, tiles) covering ``n`` outputs with tiles of at most ``most``, as evenly as
+    possible (exactly, tiles x tile = n, whenever ``most`` divides n or n <= most)."""
+    tiles = -(-n // most)
+    return -(-n // tiles), tiles
+
+
+def _band(kernels: np.ndarray, tile: int) -> np.ndarray:
+    """(tile + 2r, k tile): ``window @ band`` is, for each of ``kernels`` (k, 2r+1), the
+    ``tile`` outputs ``out[j] = sum_i w[i] window[j + i]`` of a window of tile + 2r."""
+    k, n = kernels.shape
+    band = np.zeros((tile + n - 1, k, tile), _F32)
+    cols = np.arange(tile)
+    for i in range(n):
+        band[cols + i, :, cols] = kernels[:, i]
+    return band.reshape(tile + n - 1, k * tile)
+
+
+class _Filters:
+    """FLIP's 1-D filters at one ppd, zero-padded to one radius, with their band
+    matrices (cached by tile). Kernels by name: ``Y``, ``Cx``, ``Cz1``, ``Cz2`` (spatial)
+    and ``g``, ``dg``, ``ddg`` (features); ``*/116`` is a feature kernel divided by 116:
+    applied to YyCxCz's Y it gives the kernel's response to the luminance
+    ``(Y + 16) / 116`` FLIP detects features on (the derivatives ignore the offset, and
+    the Gaussian's output only feeds derivatives)."""
+
+    def __init__(self, ppd: np.float32) -> None:
+        spatial, feature = _spatial_kernels(ppd), _feature_kernels(ppd)
+        self.radius = max(spatial.shape[1], feature.shape[1]) // 2
+        names = ("Y", "Cx", "Cz1", "Cz2", "g", "dg", "ddg")
+        self.kernels = {name: np.pad(w, self.radius - len(w) // 2)
+                        for name, w in zip(names, [*spatial, *feature])}
+        for name in ("g", "dg", "ddg"):
+            self.kernels[name + "/116"] = self.kernels[name] / _f(116.0)
+        self._bands: dict[tuple[tuple[str, ...], int, bool], np.ndarray] = {}
+
+    def band(self, names: tuple[str, ...], tile: int, rows: bool = False) -> np.ndarray:
+        """:func:`_band` of the named kernels; ``rows``: one kernel's, transposed, for
+        ``band @ window`` along y."""
+        key = (names, tile, rows)
+        if key not in self._bands:
+            band = _band(np.stack([self.kernels[n] for n in names]), tile)
+            self._bands[key] = np.ascontiguousarray(band.T) if rows else band
+        return self._bands[key]
+
+    def cols(self, a: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+        """``a`` (rows, W) correlated along W with each named kernel, ends clamped:
+        (k, rows, tiles, tile), a view (tiles x tile >= W: the extra columns are
+        the filtered edge; see :func:`_tile`)."""
+        r, k = self.radius, len(names)
+        rows, width = a.shape
+        tile, tiles = _tile(width, _COL_TILE)
+        padded = np.empty((rows, tiles * tile + 2 * r), _F32)
+        padded[:, r:r + width] = a
+        padded[:, :r] = a[:, :1]
+        padded[:, r + width:] = a[:, -1:]
+        s = padded.strides
+        windows = as_strided(padded, (tiles, rows, tile + 2 * r), (tile * s[1], s[0], s[1]),
+                             writeable=False)
+        out = (windows @ self.band(names, tile)).reshape(tiles, rows, k, tile)
+        return out.transpose(2, 1, 0, 3)
+
+    def rows(self, inputs: Sequence[np.ndarray], names: Sequence[str],
+             height: int) -> np.ndarray:
+        """Each of ``inputs`` (H, ...) correlated along H with its named kernel, ends
+        clamped: (k, H, N), N the product of the other axes."""
+        r, k = self.radius, len(names)
+        width = int(np.prod(inputs[0].shape[1:]))
+        tile, tiles = _tile(height, _ROW_TILE)
+        padded = np.empty((k, tiles * tile + 2 * r, width), _F32)
+        for dst, src in zip(padded, inputs):
+            dst[r:r + height].reshape(src.shape)[...] = src
+            dst[:r] = dst[r]
+            dst[r + height:] = dst[r + height - 1]
+        out = np.empty((k, tiles * tile, width), _F32)
+        for j, name in enumerate(names):
+            band = self.band((name,), tile, rows=True)
+            for i in range(tiles):  # 2-D products: numpy's stacked matmul of these
+                np.matmul(band, padded[j, i * tile:i * tile + tile + 2 * r],  # views
+                          out=out[j, i * tile:(i + 1) * tile])  # does not use BLAS
+        return out[:, :height]
+
+
+# ------------------------------------------------------------------ the pipeline
+
+
+def exposures(start: float, stop: float) -> np.ndarray:
+    """The exposures (stops, float32) flip-evaluator evaluates for ``(start, stop)``:
+    ``n = max(2, ceil(stop - start))`` of them, evenly spaced, ends included."""
+    start32, stop32 = _f(start), _f(stop)
+    if not (math.isfinite(start32) and math.isfinite(stop32) and start32 <= stop32):
+        raise PhongkitError(
+            f"FLIP exposure range must be finite with start <= stop, got ({start}, {stop})")
+    n = int(max(_f(2.0), _f(math.ceil(stop32 - start32))))
+    step = (stop32 - start32) / _f(n - 1)
+    return np.array([start32 + _f(i) * step for i in range(n)], dtype=_F32)
+
+
+@dataclass
+class _Side:
+    """What LDR-FLIP needs of one image at each exposure: Hunt-adjusted Lab of the
+    filtered image (3, H, E, W) and the edge and point magnitudes (H, E, W)."""
+
+    lab: np.ndarray
+    edge: np.ndarray
+    point: np.ndarray
+
+
+def _side(image: np.ndarray, scales: np.ndarray, filters: _Filters) -> _Side:
+    """:class:`_Side` of ``image`` (3, H, W), non-negative float32, at each exposure
+    scale (E,). Arrays are (H, E, W): the y filters see E W columns, the x filters H E
+    rows."""
+    _, h, w = image.shape
+    e = len(scales)
+    # exposure and tone mapping, in FLIP's order of operations (bitwise its values)
+    c = image[:, :, None, :] * scales[None, None, :, None]
+    c2 = c * c
+    t0, t1, t3, t4, t5 = _ACES
+    ldr = np.multiply(c2, t0)
+    ldr += np.multiply(c, t1)
+    den = np.multiply(c2, t3, out=c2)
+    den += np.multiply(c, t4, out=c)
+    den += t5
+    ldr /= den
+    np.clip(ldr, 0.0, 1.0, out=ldr)
+    ycc = _TO_YCC @ ldr.reshape(3, -1)
+    ycc[0] -= _f(16.0)
+    # the filters, x then y: Y, Cx, Cz (with each of its two Gaussians), and the
+    # luminance with a Gaussian and its two derivatives
+    y_x = filters.cols(ycc[0].reshape(h * e, w), ("Y", "g/116", "dg/116", "ddg/116"))
+    cx_x = filters.cols(ycc[1].reshape(h * e, w), ("Cx",))
+    cz_x = filters.cols(ycc[2].reshape(h * e, w), ("Cz1", "Cz2"))
+    inputs = [y_x[0], cx_x[0], cz_x[0], cz_x[1], y_x[2], y_x[3], y_x[1], y_x[1]]
+    out = filters.rows([a.reshape(h, e, *a.shape[1:]) for a in inputs],
+                       ("Y", "Cx", "Cz1", "Cz2", "g", "g", "dg", "ddg"), h)
+    if out.shape[2] != e * w:  # the x tiles overran the width
+        out = np.ascontiguousarray(out.reshape(8, h, e, -1)[..., :w])
+    # filtered YyCxCz -> linear RGB, clamped -> Hunt-adjusted CIELab
+    ycc = out[:3].reshape(3, -1)
+    ycc[2] += out[3].reshape(-1)
+    rgb = _YCC_TO_RGB @ ycc
+    rgb += _YCC_TO_RGB_OFFSET
+    np.clip(rgb, 0.0, 1.0, out=rgb)
+    t = _RGB_TO_XYZN @ rgb
+    f = np.cbrt(t)
+    low = t <= _DELTA_CUBE
+    if low.any():
+        np.copyto(f, t * _LAB_SLOPE + _LAB_OFFSET, where=low)
+    lab = (_F_TO_LAB @ f).reshape(3, h, e, w)
+    lab[0] -= _f(16.0)
+    hunt = lab[0] * _f(0.01)
+    lab[1] *= hunt
+    lab[2] *= hunt
+    dx, ddx, dy, ddy = (a.reshape(h, e, w) for a in out[4:])
+    edge = np.sqrt(dx * dx + dy * dy)
+    point = np.sqrt(ddx * ddx + ddy * ddy)
+    return _Side(lab, edge, point)
+
+
+def _error(ref: _Side, test: _Side) -> np.ndarray:
+    """LDR-FLIP per exposure (H, E, W) of ``test`` against ``ref``."""
+    d = ref.lab - test.lab
+    np.abs(d[0], out=d[0])
+    d[1] *= d[1]
+    d[2] *= d[2]
+    d[1] += d[2]
+    colour = np.sqrt(d[1])
+    colour += d[0]
+    np.power(colour, _GQC, out=colour)
+    low = colour * _LOW_SLOPE
+    colour *= _HIGH_SLOPE
+    colour += _HIGH_OFFSET
+    np.minimum(colour, low, out=colour)
+    edge = np.abs(ref.edge - test.edge)
+    point = np.abs(ref.point - test.point)
+    np.maximum(edge, point, out=edge)
+    edge *= _FEATURE_NORM
+    np.sqrt(edge, out=edge)
+    np.subtract(_f(1.0), edge, out=edge)
+    return np.power(colour, edge, out=colour)
+
+
+def _as_rgb(image: object, what: str) -> np.ndarray:
+    """``image`` as non-negative float32 (3, H, W); PhongkitError if not a finite HxWx3."""
+    arr = np.asarray(image)
+    if arr.dtype.kind not in "biuf" or arr.ndim != 3 or arr.shape[2] != 3 or arr.size == 0:
+        raise PhongkitError(f"{what} must be a non-empty HxWx3 RGB image of real numbers, "
+                            f"got shape {arr.shape} and dtype {arr.dtype}")
+    if not np.isfinite(arr).all():
+        raise PhongkitError(f"{what} has NaN or infinite values; HDR-FLIP needs finite pixels")
+    return np.ascontiguousarray(np.maximum(arr, 0).astype(_F32).transpose(2, 0, 1))
+
+
+class FlipReference:
+    """A reference image preprocessed for HDR-FLIP at every exposure, to score many test
+    images against cheaply.
+
+    ``reference`` is an HxWx3 linear-RGB image (negative values are clipped to 0),
+    ``exposure = (start, stop)`` the pinned exposure range in stops and ``ppd`` the
+    pixels per degree (default flip-evaluator's, :data:`DEFAULT_PPD`). Construction tone
+    maps, filters and feature-detects the reference at each exposure; :meth:`evaluate`
+    does the same for a test image and combines the two.
+    """
+
+    #: exposures evaluated together (bounds the working set: E x H x W floats per array)
+    chunk_pixels = 1 << 16
+
+    def __init__(self, reference: np.ndarray, exposure: tuple[float, float],
+                 ppd: float = DEFAULT_PPD) -> None:
+        start, stop = exposure
+        self.exposure = (float(start), float(stop))
+        self.exposures = exposures(start, stop)
+        self.ppd = float(ppd)
+        ppd32 = _f(ppd)
+        if not (math.isfinite(ppd32) and ppd32 > 0):
+            raise PhongkitError(f"FLIP pixels per degree must be positive, got {ppd}")
+        self._filters = _Filters(ppd32)
+        self._image = _as_rgb(reference, "reference")
+        self.shape = (*self._image.shape[1:], 3)
+        h, w = self.shape[:2]
+        self._scales = np.array([_powf(2.0, e) for e in self.exposures], dtype=_F32)
+        per = max(1, self.chunk_pixels // (h * w))
+        self._chunks = [self._scales[i:i + per] for i in range(0, len(self._scales), per)]
+        self._sides = [_side(self._image, scales, self._filters) for scales in self._chunks]
+
+    def evaluate(self, test: np.ndarray) -> tuple[float, np.ndarray]:
+        """``(mean, HxW float32 map)`` of HDR-FLIP of ``test`` (HxWx3) against the
+        reference, as ``flip_evaluator.evaluate(reference, test, "HDR", ...)``."""
+        image = _as_rgb(test, "test image")
+        if image.shape != self._image.shape:
+            raise ImageMismatchError(
+                f"image size mismatch: test image is {image.shape[1]}x{image.shape[2]} but "
+                f"reference is {self.shape[0]}x{self.shape[1]}; compare images of the same "
+                "resolution")
+        h, w = self.shape[:2]
+        if np.array_equal(image, self._image):
+            return 0.0, np.zeros((h, w), _F32)
+        error = np.zeros((h, w), _F32)
+        for scales, ref in zip(self._chunks, self._sides):
+            per_exposure = _error(ref, _side(image, scales, self._filters))
+            np.maximum(error, per_exposure.max(axis=1), out=error)
+        mean = np.cumsum(error.ravel(), dtype=_F32)[-1] / _f(h * w)
+        return float(mean), error
+
+    def evaluate_many(self, tests: Iterable[np.ndarray]) -> list[tuple[float, np.ndarray]]:
+        """:meth:`evaluate` of each of ``tests``."""
+        return [self.evaluate(test) for test in tests]
+
+
+def hdr_flip(reference: np.ndarray, test: np.ndarray, exposure: tuple[float, float],
+             ppd: float = DEFAULT_PPD) -> tuple[float, np.ndarray]:
+    """HDR-FLIP ``(mean, HxW map)`` of one test image against ``reference``."""
+    return FlipReference(reference, exposure, ppd).evaluate(test)
