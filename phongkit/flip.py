@@ -208,36 +208,69 @@ def _feature_kernels(ppd: np.float32) -> np.ndarray:
     return kernels
 
 
-#: output tiles of the banded matrix products along x and along y (measured at
-#: 256x256, 2 cores)
-_COL_TILE, _ROW_TILE = 64, 16
+# The filters and colour transforms are matrix products (BLAS), each kept small: OpenBLAS
+# runs a product of more than ~6e5 multiply-adds on all cores, which gains little here
+# and, with any other process busy, makes every product wait for a descheduled thread
+# (measured: 8 evaluations at 256x256 took 2.4 s instead of 0.4 s with one core busy).
+
+#: output rows per band-matrix product (so each is <= 16 x 36 x _MAX_COLUMNS)
+_TILE = 16
+#: columns per matrix product
+_MAX_COLUMNS = 512
 
 
-def _tile(n: int, most: int) -> tuple[int, int]:
-    """(tile, tiles) covering ``n`` outputs with tiles of at most ``most``, as evenly as
-    possible (exactly, tiles x tile = n, whenever ``most`` divides n or n <= most)."""
-    tiles = -(-n // most)
+def _tile(n: int) -> tuple[int, int]:
+    """(tile, tiles) covering ``n`` outputs with tiles of at most :data:`_TILE`, as evenly
+    as possible (tiles x tile = n when _TILE divides n or n <= _TILE)."""
+    tiles = -(-n // _TILE)
     return -(-n // tiles), tiles
 
 
-def _band(kernels: np.ndarray, tile: int) -> np.ndarray:
-    """(tile + 2r, k tile): ``window @ band`` is, for each of ``kernels`` (k, 2r+1), the
-    ``tile`` outputs ``out[j] = sum_i w[i] window[j + i]`` of a window of tile + 2r."""
-    k, n = kernels.shape
-    band = np.zeros((tile + n - 1, k, tile), _F32)
-    cols = np.arange(tile)
-    for i in range(n):
-        band[cols + i, :, cols] = kernels[:, i]
-    return band.reshape(tile + n - 1, k * tile)
+def _band(kernel: np.ndarray, tile: int) -> np.ndarray:
+    """(tile, tile + 2r): ``band @ window`` is ``out[j] = sum_i w[i] window[j + i]`` for a
+    window of tile + 2r rows, ``kernel`` (2r+1,) = w."""
+    band = np.zeros((tile, tile + len(kernel) - 1), _F32)
+    rows = np.arange(tile)
+    for i, w in enumerate(kernel):
+        band[rows, rows + i] = w
+    return band
+
+
+def _colour(matrix: np.ndarray, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``matrix`` (3, 3) times ``x`` (3, n) into ``out``, in small products."""
+    step = 1 << 14
+    for i in range(0, x.shape[1], step):
+        np.matmul(matrix, x[:, i:i + step], out=out[:, i:i + step])
+    return out
+
+
+class _Scratch:
+    """Arrays by name, reused from one call to the next. numpy takes a fresh array of
+    128 KiB or more from the OS, and touching it costs a page fault per 4 KiB (measured:
+    a quarter of an evaluation at 256x256)."""
+
+    def __init__(self) -> None:
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def __call__(self, name: str, shape: tuple[int, ...], dtype: type = _F32) -> np.ndarray:
+        array = self._arrays.get(name)
+        if array is None or array.shape != shape or array.dtype != dtype:
+            array = self._arrays[name] = np.empty(shape, dtype)
+        return array
+
+
+def _fresh(name: str, shape: tuple[int, ...], dtype: type = _F32) -> np.ndarray:
+    """A new array (what :class:`_Scratch` hands out, for results that are kept)."""
+    return np.empty(shape, dtype)
 
 
 class _Filters:
-    """FLIP's 1-D filters at one ppd, zero-padded to one radius, with their band
-    matrices (cached by tile). Kernels by name: ``Y``, ``Cx``, ``Cz1``, ``Cz2`` (spatial)
-    and ``g``, ``dg``, ``ddg`` (features); ``*/116`` is a feature kernel divided by 116:
+    """FLIP's 1-D filters at one ppd, zero-padded to one radius, and their band matrices
+    (cached by tile). Kernels by name: ``Y``, ``Cx``, ``Cz1``, ``Cz2`` (spatial) and
+    ``g``, ``dg``, ``ddg`` (features); ``*/116`` is a feature kernel divided by 116:
     applied to YyCxCz's Y it gives the kernel's response to the luminance
-    ``(Y + 16) / 116`` FLIP detects features on (the derivatives ignore the offset, and
-    the Gaussian's output only feeds derivatives)."""
+    ``(Y + 16) / 116`` that FLIP detects features on (the derivatives do not see the
+    offset, and the Gaussian's output only feeds derivatives)."""
 
     def __init__(self, ppd: np.float32) -> None:
         spatial, feature = _spatial_kernels(ppd), _feature_kernels(ppd)
@@ -247,53 +280,38 @@ class _Filters:
                         for name, w in zip(names, [*spatial, *feature])}
         for name in ("g", "dg", "ddg"):
             self.kernels[name + "/116"] = self.kernels[name] / _f(116.0)
-        self._bands: dict[tuple[tuple[str, ...], int, bool], np.ndarray] = {}
+        self._bands: dict[tuple[str, int], np.ndarray] = {}
 
-    def band(self, names: tuple[str, ...], tile: int, rows: bool = False) -> np.ndarray:
-        """:func:`_band` of the named kernels; ``rows``: one kernel's, transposed, for
-        ``band @ window`` along y."""
-        key = (names, tile, rows)
-        if key not in self._bands:
-            band = _band(np.stack([self.kernels[n] for n in names]), tile)
-            self._bands[key] = np.ascontiguousarray(band.T) if rows else band
-        return self._bands[key]
+    def band(self, name: str, tile: int) -> np.ndarray:
+        """:func:`_band` of the named kernel."""
+        if (name, tile) not in self._bands:
+            self._bands[name, tile] = _band(self.kernels[name], tile)
+        return self._bands[name, tile]
 
-    def cols(self, a: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
-        """``a`` (rows, W) correlated along W with each named kernel, ends clamped:
-        (k, rows, tiles, tile), a view (tiles x tile >= W: the extra columns are
-        the filtered edge; see :func:`_tile`)."""
-        r, k = self.radius, len(names)
-        rows, width = a.shape
-        tile, tiles = _tile(width, _COL_TILE)
-        padded = np.empty((rows, tiles * tile + 2 * r), _F32)
-        padded[:, r:r + width] = a
-        padded[:, :r] = a[:, :1]
-        padded[:, r + width:] = a[:, -1:]
+    def apply(self, groups: Sequence[tuple[np.ndarray, Sequence[str]]], n: int,
+              out: np.ndarray, scratch: _Scratch) -> np.ndarray:
+        """Correlate along their first axis (length ``n``, ends clamped) each input of
+        ``groups`` with each of its named kernels, into ``out`` (k, tiles x tile, N) in
+        order (N the product of the inputs' other axes); returns ``out[:, :n]``."""
+        r = self.radius
+        tile, tiles = _tile(n)
+        width = out.shape[2]
+        padded = scratch("padded", (tiles * tile + 2 * r, width))
         s = padded.strides
-        windows = as_strided(padded, (tiles, rows, tile + 2 * r), (tile * s[1], s[0], s[1]),
+        windows = as_strided(padded, (tiles, tile + 2 * r, width), (tile * s[0], *s),
                              writeable=False)
-        out = (windows @ self.band(names, tile)).reshape(tiles, rows, k, tile)
-        return out.transpose(2, 1, 0, 3)
-
-    def rows(self, inputs: Sequence[np.ndarray], names: Sequence[str],
-             height: int) -> np.ndarray:
-        """Each of ``inputs`` (H, ...) correlated along H with its named kernel, ends
-        clamped: (k, H, N), N the product of the other axes."""
-        r, k = self.radius, len(names)
-        width = int(np.prod(inputs[0].shape[1:]))
-        tile, tiles = _tile(height, _ROW_TILE)
-        padded = np.empty((k, tiles * tile + 2 * r, width), _F32)
-        for dst, src in zip(padded, inputs):
-            dst[r:r + height].reshape(src.shape)[...] = src
-            dst[:r] = dst[r]
-            dst[r + height:] = dst[r + height - 1]
-        out = np.empty((k, tiles * tile, width), _F32)
-        for j, name in enumerate(names):
-            band = self.band((name,), tile, rows=True)
-            for i in range(tiles):  # 2-D products: numpy's stacked matmul of these
-                np.matmul(band, padded[j, i * tile:i * tile + tile + 2 * r],  # views
-                          out=out[j, i * tile:(i + 1) * tile])  # does not use BLAS
-        return out[:, :height]
+        j = 0
+        for src, names in groups:
+            padded[r:r + n].reshape(src.shape)[...] = src
+            padded[:r] = padded[r]
+            padded[r + n:] = padded[r + n - 1]
+            for name in names:
+                band, dst = self.band(name, tile), out[j].reshape(tiles, tile, width)
+                for c in range(0, width, _MAX_COLUMNS):
+                    cols = slice(c, c + _MAX_COLUMNS)
+                    np.matmul(band, windows[:, :, cols], out=dst[:, :, cols])
+                j += 1
+        return out[:, :n]
 
 
 # ------------------------------------------------------------------ the pipeline
@@ -314,96 +332,115 @@ def exposures(start: float, stop: float) -> np.ndarray:
 @dataclass
 class _Side:
     """What LDR-FLIP needs of one image at each exposure: Hunt-adjusted Lab of the
-    filtered image (3, H, E, W) and the edge and point magnitudes (H, E, W)."""
+    filtered image (3, H E W) and the edge and point magnitudes (H E W,), images
+    (H, E, W): the exposures interleaved along each row."""
 
     lab: np.ndarray
     edge: np.ndarray
     point: np.ndarray
 
 
-def _side(image: np.ndarray, scales: np.ndarray, filters: _Filters) -> _Side:
-    """:class:`_Side` of ``image`` (3, H, W), non-negative float32, at each exposure
-    scale (E,). Arrays are (H, E, W): the y filters see E W columns, the x filters H E
-    rows."""
-    _, h, w = image.shape
+def _side(image_t: np.ndarray, scales: np.ndarray, filters: _Filters, scratch: _Scratch,
+          keep: bool = False) -> _Side:
+    """:class:`_Side` of an image given transposed, ``image_t`` (3, W, H) non-negative
+    float32, at each exposure scale (E,), in arrays of ``scratch`` (``keep``: in new
+    arrays). The image is tone-mapped and filtered along x as (W, E, H), then filtered
+    along y as (H, E, W): both filters run along the first axis."""
+    _, w, h = image_t.shape
     e = len(scales)
+    n = h * e * w
+    result = _fresh if keep else scratch
     # exposure and tone mapping, in FLIP's order of operations (bitwise its values)
-    c = image[:, :, None, :] * scales[None, None, :, None]
-    c2 = c * c
+    shape = (3, w, e, h)
+    c = np.multiply(image_t[:, :, None, :], scales[None, None, :, None],
+                    out=scratch("c", shape))
+    c2 = np.multiply(c, c, out=scratch("c2", shape))
     t0, t1, t3, t4, t5 = _ACES
-    ldr = np.multiply(c2, t0)
-    ldr += np.multiply(c, t1)
+    ldr = np.multiply(c2, t0, out=scratch("ldr", shape))
+    ldr += np.multiply(c, t1, out=scratch("ldr1", shape))
     den = np.multiply(c2, t3, out=c2)
     den += np.multiply(c, t4, out=c)
     den += t5
     ldr /= den
-    np.clip(ldr, 0.0, 1.0, out=ldr)
-    ycc = _TO_YCC @ ldr.reshape(3, -1)
+    np.minimum(ldr, _f(1.0), out=ldr)  # and >= 0, as c is
+    ycc = _colour(_TO_YCC, ldr.reshape(3, n), scratch("ycc", (3, n)))
     ycc[0] -= _f(16.0)
-    # the filters, x then y: Y, Cx, Cz (with each of its two Gaussians), and the
-    # luminance with a Gaussian and its two derivatives
-    y_x = filters.cols(ycc[0].reshape(h * e, w), ("Y", "g/116", "dg/116", "ddg/116"))
-    cx_x = filters.cols(ycc[1].reshape(h * e, w), ("Cx",))
-    cz_x = filters.cols(ycc[2].reshape(h * e, w), ("Cz1", "Cz2"))
-    inputs = [y_x[0], cx_x[0], cz_x[0], cz_x[1], y_x[2], y_x[3], y_x[1], y_x[1]]
-    out = filters.rows([a.reshape(h, e, *a.shape[1:]) for a in inputs],
-                       ("Y", "Cx", "Cz1", "Cz2", "g", "g", "dg", "ddg"), h)
-    if out.shape[2] != e * w:  # the x tiles overran the width
-        out = np.ascontiguousarray(out.reshape(8, h, e, -1)[..., :w])
+    # x: Y (also for the luminance's Gaussian and its two derivatives), Cx, Cz (with
+    # each of its two Gaussians); then y
+    ycc = ycc.reshape(3, w, e * h)
+    tile, tiles = _tile(w)
+    x = filters.apply([(ycc[0], ("Y", "g/116", "dg/116", "ddg/116")), (ycc[1], ("Cx",)),
+                       (ycc[2], ("Cz1", "Cz2"))], w,
+                      scratch("x", (7, tiles * tile, e * h)), scratch)
+    y_y, y_g, y_dg, y_ddg, cx, cz1, cz2 = (a.reshape(w, e, h).transpose(2, 1, 0) for a in x)
+    tile, tiles = _tile(h)
+    out = filters.apply([(y_y, ("Y",)), (cx, ("Cx",)), (cz1, ("Cz1",)), (cz2, ("Cz2",)),
+                         (y_dg, ("g",)), (y_ddg, ("g",)), (y_g, ("dg", "ddg"))], h,
+                        scratch("y", (8, tiles * tile, e * w)), scratch)
+    out = out.reshape(8, n)  # (a copy where the tiles overran the height)
     # filtered YyCxCz -> linear RGB, clamped -> Hunt-adjusted CIELab
-    ycc = out[:3].reshape(3, -1)
-    ycc[2] += out[3].reshape(-1)
-    rgb = _YCC_TO_RGB @ ycc
+    ycc = out[:3]
+    ycc[2] += out[3]
+    rgb = _colour(_YCC_TO_RGB, ycc, scratch("rgb", (3, n)))
     rgb += _YCC_TO_RGB_OFFSET
-    np.clip(rgb, 0.0, 1.0, out=rgb)
-    t = _RGB_TO_XYZN @ rgb
-    f = np.cbrt(t)
-    low = t <= _DELTA_CUBE
+    np.clip(rgb, _f(0.0), _f(1.0), out=rgb)
+    t = _colour(_RGB_TO_XYZN, rgb, scratch("xyz", (3, n)))
+    f = np.cbrt(t, out=rgb)
+    low = np.less_equal(t, _DELTA_CUBE, out=scratch("low", (3, n), np.bool_))
     if low.any():
-        np.copyto(f, t * _LAB_SLOPE + _LAB_OFFSET, where=low)
-    lab = (_F_TO_LAB @ f).reshape(3, h, e, w)
+        t *= _LAB_SLOPE
+        t += _LAB_OFFSET
+        np.copyto(f, t, where=low)
+    lab = _colour(_F_TO_LAB, f, result("lab", (3, n)))
     lab[0] -= _f(16.0)
-    hunt = lab[0] * _f(0.01)
+    hunt = np.multiply(lab[0], _f(0.01), out=t[0])
     lab[1] *= hunt
     lab[2] *= hunt
-    dx, ddx, dy, ddy = (a.reshape(h, e, w) for a in out[4:])
-    edge = np.sqrt(dx * dx + dy * dy)
-    point = np.sqrt(ddx * ddx + ddy * ddy)
-    return _Side(lab, edge, point)
+    # edges and points: gradient and second-derivative magnitudes
+    dx, ddx, dy, ddy = out[4:]
+    edge = np.multiply(dx, dx, out=result("edge", (n,)))
+    edge += np.multiply(dy, dy, out=t[1])
+    point = np.multiply(ddx, ddx, out=result("point", (n,)))
+    point += np.multiply(ddy, ddy, out=t[2])
+    return _Side(lab, np.sqrt(edge, out=edge), np.sqrt(point, out=point))
 
 
-def _error(ref: _Side, test: _Side) -> np.ndarray:
-    """LDR-FLIP per exposure (H, E, W) of ``test`` against ``ref``."""
-    d = ref.lab - test.lab
-    np.abs(d[0], out=d[0])
-    d[1] *= d[1]
-    d[2] *= d[2]
-    d[1] += d[2]
-    colour = np.sqrt(d[1])
-    colour += d[0]
+def _error(ref: _Side, test: _Side, scratch: _Scratch) -> np.ndarray:
+    """LDR-FLIP (H E W,) of ``test`` against ``ref`` at each of their exposures."""
+    d = np.subtract(ref.lab, test.lab, out=scratch("d", ref.lab.shape))
+    dl, da, db = d
+    np.abs(dl, out=dl)
+    da *= da
+    db *= db
+    da += db
+    colour = np.sqrt(da, out=da)  # HyAB
+    colour += dl
     np.power(colour, _GQC, out=colour)
-    low = colour * _LOW_SLOPE
+    low = np.multiply(colour, _LOW_SLOPE, out=dl)
     colour *= _HIGH_SLOPE
     colour += _HIGH_OFFSET
     np.minimum(colour, low, out=colour)
-    edge = np.abs(ref.edge - test.edge)
-    point = np.abs(ref.point - test.point)
-    np.maximum(edge, point, out=edge)
-    edge *= _FEATURE_NORM
-    np.sqrt(edge, out=edge)
-    np.subtract(_f(1.0), edge, out=edge)
-    return np.power(colour, edge, out=colour)
+    edge = np.subtract(ref.edge, test.edge, out=scratch("edge diff", ref.edge.shape))
+    np.abs(edge, out=edge)
+    point = np.subtract(ref.point, test.point, out=db)
+    np.abs(point, out=point)
+    feature = np.maximum(edge, point, out=edge)
+    feature *= _FEATURE_NORM
+    np.sqrt(feature, out=feature)
+    np.subtract(_f(1.0), feature, out=feature)
+    return np.power(colour, feature, out=colour)
 
 
 def _as_rgb(image: object, what: str) -> np.ndarray:
-    """``image`` as non-negative float32 (3, H, W); PhongkitError if not a finite HxWx3."""
+    """``image`` as non-negative float32, transposed: (3, W, H); PhongkitError if not a
+    finite HxWx3."""
     arr = np.asarray(image)
     if arr.dtype.kind not in "biuf" or arr.ndim != 3 or arr.shape[2] != 3 or arr.size == 0:
         raise PhongkitError(f"{what} must be a non-empty HxWx3 RGB image of real numbers, "
                             f"got shape {arr.shape} and dtype {arr.dtype}")
     if not np.isfinite(arr).all():
         raise PhongkitError(f"{what} has NaN or infinite values; HDR-FLIP needs finite pixels")
-    return np.ascontiguousarray(np.maximum(arr, 0).astype(_F32).transpose(2, 0, 1))
+    return np.ascontiguousarray(np.maximum(arr, 0).astype(_F32).transpose(2, 1, 0))
 
 
 class FlipReference:
@@ -431,12 +468,14 @@ class FlipReference:
             raise PhongkitError(f"FLIP pixels per degree must be positive, got {ppd}")
         self._filters = _Filters(ppd32)
         self._image = _as_rgb(reference, "reference")
-        self.shape = (*self._image.shape[1:], 3)
+        self.shape = (self._image.shape[2], self._image.shape[1], 3)
         h, w = self.shape[:2]
         self._scales = np.array([_powf(2.0, e) for e in self.exposures], dtype=_F32)
         per = max(1, self.chunk_pixels // (h * w))
         self._chunks = [self._scales[i:i + per] for i in range(0, len(self._scales), per)]
-        self._sides = [_side(self._image, scales, self._filters) for scales in self._chunks]
+        self._scratch = _Scratch()
+        self._sides = [_side(self._image, scales, self._filters, self._scratch, keep=True)
+                       for scales in self._chunks]
 
     def evaluate(self, test: np.ndarray) -> tuple[float, np.ndarray]:
         """``(mean, HxW float32 map)`` of HDR-FLIP of ``test`` (HxWx3) against the
@@ -444,7 +483,7 @@ class FlipReference:
         image = _as_rgb(test, "test image")
         if image.shape != self._image.shape:
             raise ImageMismatchError(
-                f"image size mismatch: test image is {image.shape[1]}x{image.shape[2]} but "
+                f"image size mismatch: test image is {image.shape[2]}x{image.shape[1]} but "
                 f"reference is {self.shape[0]}x{self.shape[1]}; compare images of the same "
                 "resolution")
         h, w = self.shape[:2]
@@ -452,7 +491,8 @@ class FlipReference:
             return 0.0, np.zeros((h, w), _F32)
         error = np.zeros((h, w), _F32)
         for scales, ref in zip(self._chunks, self._sides):
-            per_exposure = _error(ref, _side(image, scales, self._filters))
+            test_side = _side(image, scales, self._filters, self._scratch)
+            per_exposure = _error(ref, test_side, self._scratch).reshape(h, len(scales), w)
             np.maximum(error, per_exposure.max(axis=1), out=error)
         mean = np.cumsum(error.ravel(), dtype=_F32)[-1] / _f(h * w)
         return float(mean), error
