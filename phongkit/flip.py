@@ -213,9 +213,9 @@ def _feature_kernels(ppd: np.float32) -> np.ndarray:
 # and, with any other process busy, makes every product wait for a descheduled thread
 # (measured: 8 evaluations at 256x256 took 2.4 s instead of 0.4 s with one core busy).
 
-#: output rows per band-matrix product (so each is <= 16 x 36 x _MAX_COLUMNS)
+#: outputs per band-matrix product along the filtered axis
 _TILE = 16
-#: columns per matrix product
+#: most outputs per product across it (so each is <= 16 x 36 x 512 multiply-adds)
 _MAX_COLUMNS = 512
 
 
@@ -280,23 +280,47 @@ class _Filters:
                         for name, w in zip(names, [*spatial, *feature])}
         for name in ("g", "dg", "ddg"):
             self.kernels[name + "/116"] = self.kernels[name] / _f(116.0)
-        self._bands: dict[tuple[str, int], np.ndarray] = {}
+        self._bands: dict[tuple[str, int, bool], np.ndarray] = {}
 
-    def band(self, name: str, tile: int) -> np.ndarray:
-        """:func:`_band` of the named kernel."""
-        if (name, tile) not in self._bands:
-            self._bands[name, tile] = _band(self.kernels[name], tile)
-        return self._bands[name, tile]
+    def band(self, name: str, tile: int, along_x: bool = False) -> np.ndarray:
+        """:func:`_band` of the named kernel (``along_x``: transposed, for
+        ``window @ band``)."""
+        key = (name, tile, along_x)
+        if key not in self._bands:
+            band = _band(self.kernels[name], tile)
+            self._bands[key] = np.ascontiguousarray(band.T) if along_x else band
+        return self._bands[key]
 
-    def apply(self, groups: Sequence[tuple[np.ndarray, Sequence[str]]], n: int,
-              out: np.ndarray, scratch: _Scratch) -> np.ndarray:
+    def along_x(self, src: np.ndarray, names: Sequence[str], out: np.ndarray,
+                scratch: _Scratch) -> np.ndarray:
+        """Correlate ``src`` (rows, W) along W (ends clamped) with each named kernel,
+        into ``out`` (k, rows, tiles x tile); returns ``out[..., :W]``."""
+        r = self.radius
+        rows, width = src.shape
+        tile, tiles = _tile(width)
+        padded = scratch("padded x", (rows, tiles * tile + 2 * r))
+        padded[:, r:r + width] = src
+        padded[:, :r] = src[:, :1]
+        padded[:, r + width:] = src[:, -1:]
+        s = padded.strides
+        windows = as_strided(padded, (tiles, rows, tile + 2 * r), (tile * s[1], *s),
+                             writeable=False)
+        for name, dst in zip(names, out):
+            band = self.band(name, tile, along_x=True)
+            dst = as_strided(dst, (tiles, rows, tile), (tile * dst.strides[1], *dst.strides))
+            for i in range(0, rows, _MAX_COLUMNS):
+                np.matmul(windows[:, i:i + _MAX_COLUMNS], band, out=dst[:, i:i + _MAX_COLUMNS])
+        return out[..., :width]
+
+    def along_y(self, groups: Sequence[tuple[np.ndarray, Sequence[str]]], n: int,
+                out: np.ndarray, scratch: _Scratch) -> np.ndarray:
         """Correlate along their first axis (length ``n``, ends clamped) each input of
         ``groups`` with each of its named kernels, into ``out`` (k, tiles x tile, N) in
         order (N the product of the inputs' other axes); returns ``out[:, :n]``."""
         r = self.radius
         tile, tiles = _tile(n)
         width = out.shape[2]
-        padded = scratch("padded", (tiles * tile + 2 * r, width))
+        padded = scratch("padded y", (tiles * tile + 2 * r, width))
         s = padded.strides
         windows = as_strided(padded, (tiles, tile + 2 * r, width), (tile * s[0], *s),
                              writeable=False)
@@ -340,19 +364,17 @@ class _Side:
     point: np.ndarray
 
 
-def _side(image_t: np.ndarray, scales: np.ndarray, filters: _Filters, scratch: _Scratch,
+def _side(image: np.ndarray, scales: np.ndarray, filters: _Filters, scratch: _Scratch,
           keep: bool = False) -> _Side:
-    """:class:`_Side` of an image given transposed, ``image_t`` (3, W, H) non-negative
-    float32, at each exposure scale (E,), in arrays of ``scratch`` (``keep``: in new
-    arrays). The image is tone-mapped and filtered along x as (W, E, H), then filtered
-    along y as (H, E, W): both filters run along the first axis."""
-    _, w, h = image_t.shape
+    """:class:`_Side` of ``image`` (3, H, W), non-negative float32, at each exposure
+    scale (E,), in arrays of ``scratch`` (``keep``: in new arrays)."""
+    _, h, w = image.shape
     e = len(scales)
     n = h * e * w
     result = _fresh if keep else scratch
     # exposure and tone mapping, in FLIP's order of operations (bitwise its values)
-    shape = (3, w, e, h)
-    c = np.multiply(image_t[:, :, None, :], scales[None, None, :, None],
+    shape = (3, h, e, w)
+    c = np.multiply(image[:, :, None, :], scales[None, None, :, None],
                     out=scratch("c", shape))
     c2 = np.multiply(c, c, out=scratch("c2", shape))
     t0, t1, t3, t4, t5 = _ACES
@@ -367,16 +389,17 @@ def _side(image_t: np.ndarray, scales: np.ndarray, filters: _Filters, scratch: _
     ycc[0] -= _f(16.0)
     # x: Y (also for the luminance's Gaussian and its two derivatives), Cx, Cz (with
     # each of its two Gaussians); then y
-    ycc = ycc.reshape(3, w, e * h)
+    ycc = ycc.reshape(3, h * e, w)
     tile, tiles = _tile(w)
-    x = filters.apply([(ycc[0], ("Y", "g/116", "dg/116", "ddg/116")), (ycc[1], ("Cx",)),
-                       (ycc[2], ("Cz1", "Cz2"))], w,
-                      scratch("x", (7, tiles * tile, e * h)), scratch)
-    y_y, y_g, y_dg, y_ddg, cx, cz1, cz2 = (a.reshape(w, e, h).transpose(2, 1, 0) for a in x)
+    x = scratch("x", (7, h * e, tiles * tile))
+    filters.along_x(ycc[0], ("Y", "g/116", "dg/116", "ddg/116"), x[:4], scratch)
+    filters.along_x(ycc[1], ("Cx",), x[4:5], scratch)
+    filters.along_x(ycc[2], ("Cz1", "Cz2"), x[5:], scratch)
+    y_y, y_g, y_dg, y_ddg, cx, cz1, cz2 = (a.reshape(h, e, -1)[..., :w] for a in x)
     tile, tiles = _tile(h)
-    out = filters.apply([(y_y, ("Y",)), (cx, ("Cx",)), (cz1, ("Cz1",)), (cz2, ("Cz2",)),
-                         (y_dg, ("g",)), (y_ddg, ("g",)), (y_g, ("dg", "ddg"))], h,
-                        scratch("y", (8, tiles * tile, e * w)), scratch)
+    out = filters.along_y([(y_y, ("Y",)), (cx, ("Cx",)), (cz1, ("Cz1",)), (cz2, ("Cz2",)),
+                           (y_dg, ("g",)), (y_ddg, ("g",)), (y_g, ("dg", "ddg"))], h,
+                          scratch("y", (8, tiles * tile, e * w)), scratch)
     out = out.reshape(8, n)  # (a copy where the tiles overran the height)
     # filtered YyCxCz -> linear RGB, clamped -> Hunt-adjusted CIELab
     ycc = out[:3]
@@ -432,15 +455,14 @@ def _error(ref: _Side, test: _Side, scratch: _Scratch) -> np.ndarray:
 
 
 def _as_rgb(image: object, what: str) -> np.ndarray:
-    """``image`` as non-negative float32, transposed: (3, W, H); PhongkitError if not a
-    finite HxWx3."""
+    """``image`` as non-negative float32 (3, H, W); PhongkitError if not a finite HxWx3."""
     arr = np.asarray(image)
     if arr.dtype.kind not in "biuf" or arr.ndim != 3 or arr.shape[2] != 3 or arr.size == 0:
         raise PhongkitError(f"{what} must be a non-empty HxWx3 RGB image of real numbers, "
                             f"got shape {arr.shape} and dtype {arr.dtype}")
     if not np.isfinite(arr).all():
         raise PhongkitError(f"{what} has NaN or infinite values; HDR-FLIP needs finite pixels")
-    return np.ascontiguousarray(np.maximum(arr, 0).astype(_F32).transpose(2, 1, 0))
+    return np.ascontiguousarray(np.maximum(arr, 0).astype(_F32).transpose(2, 0, 1))
 
 
 class FlipReference:
@@ -468,7 +490,7 @@ class FlipReference:
             raise PhongkitError(f"FLIP pixels per degree must be positive, got {ppd}")
         self._filters = _Filters(ppd32)
         self._image = _as_rgb(reference, "reference")
-        self.shape = (self._image.shape[2], self._image.shape[1], 3)
+        self.shape = (*self._image.shape[1:], 3)
         h, w = self.shape[:2]
         self._scales = np.array([_powf(2.0, e) for e in self.exposures], dtype=_F32)
         per = max(1, self.chunk_pixels // (h * w))
@@ -483,7 +505,7 @@ class FlipReference:
         image = _as_rgb(test, "test image")
         if image.shape != self._image.shape:
             raise ImageMismatchError(
-                f"image size mismatch: test image is {image.shape[2]}x{image.shape[1]} but "
+                f"image size mismatch: test image is {image.shape[1]}x{image.shape[2]} but "
                 f"reference is {self.shape[0]}x{self.shape[1]}; compare images of the same "
                 "resolution")
         h, w = self.shape[:2]
