@@ -312,7 +312,7 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     pair = metrics.ImagePair(local.rgb, global_.rgb)
     report = _metrics(scene, form, images, terms, validation, noise, pair)
     timings["metrics"] = time.perf_counter() - start
-    ladder = timed("ladder", lambda: _ladder(images, report))
+    ladder = timed("ladder", lambda: _ladder(images, report, pair))
     report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
     if cache is not None:
         report["cache"] = {"dir": str(cache.root), "hits": cache.hits, "misses": cache.misses}
@@ -365,8 +365,9 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
     }
 
 
-def _ladder(images: dict[str, Image], report: dict) -> list[Rung]:
-    """The ladder of DESIGN.md 3.6, measured; its rows and fits go into ``report``."""
+def _ladder(images: dict[str, Image], report: dict, pair: metrics.ImagePair) -> list[Rung]:
+    """The ladder of DESIGN.md 3.6, measured; its rows and fits go into ``report``. Its
+    HDR-FLIP scores share ``pair``'s preprocessed global image."""
     local, shadowed, occluded, global_ = (images[t] for t in
                                           ("local", "local_shadowed", "local_ao", "global"))
     ao = occluded.aovs["ao"]
@@ -375,7 +376,8 @@ def _ladder(images: dict[str, Image], report: dict) -> list[Rung]:
                            shadowed=shadowed.rgb, ambient_occlusion=occluded.rgb, ao=ao,
                            global_=global_.rgb, channels=global_.aovs, bounces=BOUNCES,
                            fits=fits), global_.rgb,
-                    known_flip={"local": report["local_vs_global"]["flip"]})
+                    known_flip={"local": report["local_vs_global"]["flip"]},
+                    flip_reference=pair.flip_reference)
     report["ladder"] = [rung.as_dict() for rung in ladder]
     report["ladder_fits"] = {
         name: {"Ia": fit.Ia, "rmse_before": fit.rmse_before, "rmse_after": fit.rmse_after,

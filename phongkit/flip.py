@@ -499,6 +499,11 @@ class FlipReference:
         self._sides = [_side(self._image, scales, self._filters, self._scratch, keep=True)
                        for scales in self._chunks]
 
+    def holds(self, image: np.ndarray) -> bool:
+        """Whether ``image`` (HxWx3) is this reference (compared as HDR-FLIP sees it:
+        float32, negative values clipped)."""
+        return np.array_equal(_as_rgb(image, "image"), self._image)
+
     def evaluate(self, test: np.ndarray) -> tuple[float, np.ndarray]:
         """``(mean, HxW float32 map)`` of HDR-FLIP of ``test`` (HxWx3) against the
         reference, as ``flip_evaluator.evaluate(reference, test, "HDR", ...)``."""

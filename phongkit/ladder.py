@@ -24,6 +24,7 @@ import numpy as np
 
 from . import metrics
 from .decompose import AmbientFit, Fractions, best_ambient
+from .flip import FlipReference
 
 
 def rung_ids(bounces: int) -> list[str]:
@@ -93,11 +94,15 @@ def rungs(*, local: np.ndarray, ambient: np.ndarray, ka: np.ndarray, shadowed: n
 
 
 def measure(ladder: list[Rung], global_: np.ndarray,
-            known_flip: dict[str, float] | None = None) -> list[Rung]:
+            known_flip: dict[str, float] | None = None,
+            flip_reference: FlipReference | None = None) -> list[Rung]:
     """Each rung's relMSE, HDR-FLIP and MAE against the global render and the luminance
     it still misses (the global rung is the global image: all exactly 0).
 
-    HDR-FLIP is the costly one (~0.4 s at 256x256 on 2 cores): ``known_flip`` gives the
+    HDR-FLIP is the costly one: every rung is scored against one preprocessed global
+    image, ``flip_reference`` (a :class:`~phongkit.flip.FlipReference` of ``global_`` at
+    the default exposures, e.g. the comparison's :attr:`~phongkit.metrics.ImagePair.
+    flip_reference`; made here when not given and needed). ``known_flip`` gives the
     values already computed by rung id, and a rung whose image equals the one before it
     (Whitted ray tracing of a scene without delta surfaces is its direct light) takes
     that rung's value."""
@@ -112,7 +117,11 @@ def measure(ladder: list[Rung], global_: np.ndarray,
         if rung.id not in flips and previous is not None and np.array_equal(rung.image,
                                                                            previous.image):
             flips[rung.id] = previous.flip
-        rung.flip = flips[rung.id] if rung.id in flips else metrics.flip(rung.image, global_)[0]
+        if rung.id not in flips:
+            if flip_reference is None:
+                flip_reference = FlipReference(global_, metrics.DEFAULT_FLIP_EXPOSURE)
+            flips[rung.id] = metrics.flip(rung.image, global_, reference=flip_reference)[0]
+        rung.flip = flips[rung.id]
         previous = rung
         rung.mae = metrics.mae(rung.image, global_)
         lacking = fractions.of(np.asarray(global_, dtype=np.float64) - rung.image)

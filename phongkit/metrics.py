@@ -7,8 +7,9 @@ same shape. Inputs are validated: a shape mismatch raises
 :class:`~phongkit.errors.PhongkitError`. Scalars come back as Python floats, maps as
 float32 arrays (HxWx3 per channel, or HxW per pixel).
 
-The heavier dependencies (colour-science, flip-evaluator, scipy) are imported inside the
-functions that need them, so ``import phongkit.metrics`` stays fast.
+The heavier dependencies (colour-science, scipy) are imported inside the functions that
+need them, so ``import phongkit.metrics`` stays fast. HDR-FLIP is :mod:`phongkit.flip`
+(numpy only), checked against flip-evaluator in the tests.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 
 from phongkit.errors import PhongkitError
 from phongkit.exr import check_same_shape
+from phongkit.flip import FlipReference
 
 __all__ = [
     "DEFAULT_FLIP_EXPOSURE",
@@ -288,35 +290,37 @@ def psnr_db(x: np.ndarray, r: np.ndarray) -> float:
 
 
 def flip(
-    x: np.ndarray, r: np.ndarray, *, exposure: tuple[float, float] | None = None
+    x: np.ndarray, r: np.ndarray, *, exposure: tuple[float, float] | None = None,
+    reference: FlipReference | None = None,
 ) -> tuple[float, np.ndarray]:
     """HDR-FLIP (Andersson et al. 2021) of ``x`` against the reference ``r``.
 
-    ``flip_evaluator.evaluate(r, x, "HDR")`` with the ACES tone mapper, FLIP's default
-    67 pixels per degree, and exposures pinned to ``exposure = (start, stop)`` stops
-    (default :data:`DEFAULT_FLIP_EXPOSURE` = (-3, 4)) so that scores compare across
-    images. HDR-FLIP is defined for non-negative radiance: negative values are clipped
-    to 0. Returns ``(mean, map)`` with the per-pixel error map HxW in [0, 1]; identical
-    images give 0.
-    """
-    import flip_evaluator  # deferred with the other heavy imports
+    What ``flip_evaluator.evaluate(r, x, "HDR")`` computes (:mod:`phongkit.flip`
+    reproduces it, to ~1e-5 per pixel): the ACES tone mapper, FLIP's default 67 pixels
+    per degree, and exposures pinned to ``exposure = (start, stop)`` stops (default
+    :data:`DEFAULT_FLIP_EXPOSURE` = (-3, 4)) so that scores compare across images.
+    HDR-FLIP is defined for non-negative radiance: negative values are clipped to 0.
+    Returns ``(mean, map)`` with the per-pixel error map HxW in [0, 1]; identical images
+    give 0.
 
+    ``reference``: ``r`` already preprocessed (a :class:`~phongkit.flip.FlipReference`
+    of ``r`` at the same exposures, e.g. :attr:`ImagePair.flip_reference`), to score
+    several images against one reference without preprocessing it each time.
+    """
     xa, ra = _pair(x, r)
     start, stop = _exposure_range(DEFAULT_FLIP_EXPOSURE if exposure is None else exposure)
-    ref32 = np.ascontiguousarray(np.maximum(ra, 0.0), dtype=np.float32)
-    test32 = np.ascontiguousarray(np.maximum(xa, 0.0), dtype=np.float32)
-    parameters = {"startExposure": start, "stopExposure": stop}
-    try:
-        error_map, mean, _ = flip_evaluator.evaluate(
-            ref32, test32, "HDR", applyMagma=False, parameters=parameters
-        )
-    except SystemExit as exc:  # flip-evaluator's way of rejecting arguments
-        raise PhongkitError(f"flip-evaluator rejected its arguments (exit {exc.code})") from None
-    return float(mean), np.asarray(error_map, dtype=np.float32).reshape(xa.shape[:2])
+    if reference is None:
+        reference = FlipReference(ra, (start, stop))
+    elif reference.exposure != (start, stop) or not reference.holds(ra):
+        raise PhongkitError(
+            f"the FLIP reference given was made at exposures {reference.exposure} of "
+            f"another image; flip needs one of this reference at ({start}, {stop})")
+    return reference.evaluate(xa)
 
 
 def _exposure_range(exposure: object) -> tuple[float, float]:
-    """Validate ``(start, stop)``: flip-evaluator kills the process on a reversed range."""
+    """Validate ``(start, stop)``: finite, start <= stop (flip-evaluator, given a reversed
+    range, kills the process)."""
     try:
         start, stop = (float(v) for v in exposure)  # type: ignore[union-attr]
     except (TypeError, ValueError):
@@ -503,15 +507,21 @@ def mean_relative_standard_error(
 class ImagePair:
     """An image ``x`` and its reference ``r`` (validated once), with HDR-FLIP and CIEDE2000
     computed at most once each: the error maps a page shows and the numbers it states
-    come from the same evaluation."""
+    come from the same evaluation. :attr:`flip_reference` is ``r`` preprocessed for
+    HDR-FLIP, for scoring other images against the same reference (the ladder)."""
 
     def __init__(self, x: np.ndarray, r: np.ndarray) -> None:
         self.x, self.r = _pair(x, r)
 
     @functools.cached_property
+    def flip_reference(self) -> FlipReference:
+        """``r`` preprocessed for :func:`flip` at :data:`DEFAULT_FLIP_EXPOSURE`."""
+        return FlipReference(self.r, DEFAULT_FLIP_EXPOSURE)
+
+    @functools.cached_property
     def flip(self) -> tuple[float, np.ndarray]:
         """``(mean, HxW map)`` of :func:`flip`."""
-        return flip(self.x, self.r)
+        return flip(self.x, self.r, reference=self.flip_reference)
 
     @functools.cached_property
     def delta_e2000(self) -> tuple[float, float, np.ndarray]:

@@ -1,0 +1,245 @@
+"""phongkit.flip against its oracle, flip-evaluator: HDR-FLIP maps and means on varied
+images, exposure ranges and sizes, and the shared preprocessed reference."""
+
+from __future__ import annotations
+
+import flip_evaluator
+import numpy as np
+import pytest
+from scipy.ndimage import gaussian_filter
+
+from phongkit import flip, ladder, metrics
+from phongkit.errors import ImageMismatchError, PhongkitError
+from phongkit.flip import FlipReference
+
+#: agreement with flip-evaluator 1.7 (measured over these cases: mean <= 6e-6, map
+#: <= 3e-5; both compute in float32 and differ in summation order, which the feature
+#: term's square root amplifies where the images barely differ)
+MEAN_TOL, MAP_TOL = 1e-5, 1e-4
+
+EXPOSURE = metrics.DEFAULT_FLIP_EXPOSURE
+
+
+def oracle(reference: np.ndarray, test: np.ndarray, exposure: tuple[float, float],
+           **parameters: float) -> tuple[float, np.ndarray, dict]:
+    """flip-evaluator's (mean, HxW map, parameters) in HDR mode, inputs clipped to >= 0."""
+    ref32, test32 = (np.ascontiguousarray(np.maximum(a, 0.0), dtype=np.float32)
+                     for a in (reference, test))
+    error_map, mean, used = flip_evaluator.evaluate(
+        ref32, test32, "HDR", applyMagma=False,
+        parameters={"startExposure": exposure[0], "stopExposure": exposure[1], **parameters})
+    return float(mean), error_map[..., 0], used
+
+
+def assert_matches_oracle(reference, test, exposure=EXPOSURE, **kwargs) -> tuple[float, float]:
+    mean, error_map = FlipReference(reference, exposure, **kwargs).evaluate(test)
+    want_mean, want_map, _ = oracle(reference, test, exposure, **kwargs)
+    assert error_map.dtype == np.float32 and error_map.shape == reference.shape[:2]
+    mean_diff, map_diff = abs(mean - want_mean), float(np.abs(error_map - want_map).max())
+    assert mean_diff <= MEAN_TOL and map_diff <= MAP_TOL, (mean_diff, map_diff)
+    return mean_diff, map_diff
+
+
+def hdr_noise(shape: tuple[int, int], seed: int, peak: float = 50.0) -> np.ndarray:
+    """Noisy HDR radiance in [0, peak], most of it dark (a cube of uniform noise)."""
+    return peak * np.random.default_rng(seed).random((*shape, 3)) ** 3
+
+
+def rendered_looking(shape: tuple[int, int] = (48, 64)) -> np.ndarray:
+    """A smooth, shaded, noisy image with a bright emitter and a black background."""
+    h, w = shape
+    y, x = np.mgrid[0:h, 0:w] / np.array([h, w])[:, None, None]
+    shade = 0.1 + 0.8 * np.clip(1.0 - np.hypot(x - 0.4, y - 0.6), 0, 1) ** 2
+    img = shade[..., None] * np.array([0.8, 0.5, 0.3])
+    img[(x > 0.3) & (x < 0.6) & (y < 0.15)] = 14.0  # the light, seen directly
+    img[:, : w // 8] = 0.0  # background
+    noise = np.random.default_rng(3).normal(1.0, 0.15, img.shape)
+    return np.maximum(img * noise, 0.0)
+
+
+def _black_regions() -> tuple[np.ndarray, np.ndarray]:
+    ref = hdr_noise((32, 32), 4)
+    ref[8:20, 4:28] = 0.0
+    test = ref * 1.2
+    test[:6] = 0.0
+    return ref, test
+
+
+def _bright_pixel(in_reference: bool) -> tuple[np.ndarray, np.ndarray]:
+    ref = hdr_noise((32, 32), 5, peak=1.0)
+    test = ref.copy()
+    (ref if in_reference else test)[16, 16] = 1e4
+    return ref, test
+
+
+GRADIENT = np.broadcast_to(np.linspace(0, 3, 48)[None, :, None] * np.array([1, 0.8, 0.5]),
+                           (40, 48, 3))
+SCENE = rendered_looking()
+
+CASES = {
+    "noisy hdr": lambda: (hdr_noise((48, 64), 1), hdr_noise((48, 64), 2)),
+    "noisy hdr, scaled": lambda: (hdr_noise((48, 64), 1), 1.3 * hdr_noise((48, 64), 1)),
+    "smooth gradient": lambda: (GRADIENT, GRADIENT[:, ::-1] * 1.1),
+    "constant": lambda: (np.full((20, 30, 3), 0.4), np.full((20, 30, 3), 0.5)),
+    "constant vs black": lambda: (np.full((20, 30, 3), 0.4), np.zeros((20, 30, 3))),
+    "black regions": _black_regions,
+    "bright test pixel": lambda: _bright_pixel(in_reference=False),
+    "bright reference pixel": lambda: _bright_pixel(in_reference=True),
+    "negatives clipped": lambda: (hdr_noise((24, 24), 6) - 5, hdr_noise((24, 24), 7) - 3),
+    "non-square 37x53": lambda: (hdr_noise((37, 53), 8), hdr_noise((37, 53), 8) * 0.7),
+    "8x8": lambda: (hdr_noise((8, 8), 9), hdr_noise((8, 8), 10)),
+    "3x5 (below the filter radius)": lambda: (hdr_noise((3, 5), 11), hdr_noise((3, 5), 12)),
+    "1x1": lambda: (hdr_noise((1, 1), 13), hdr_noise((1, 1), 14)),
+    "1x40": lambda: (hdr_noise((1, 40), 15), hdr_noise((1, 40), 16)),
+    # more rows (H x exposures) and columns (W x exposures) than one matrix product takes
+    "80x30": lambda: (hdr_noise((80, 30), 17), hdr_noise((80, 30), 17) * 1.1),
+    "10x600": lambda: (hdr_noise((10, 600), 18), hdr_noise((10, 600), 19)),
+    "rendered, blurred copy": lambda: (SCENE, gaussian_filter(SCENE, (1.5, 1.5, 0))),
+    "rendered, scaled copy": lambda: (SCENE, SCENE * 0.8),
+}
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_matches_flip_evaluator(case):
+    reference, test = CASES[case]()
+    assert_matches_oracle(reference, test)
+
+
+@pytest.mark.parametrize("exposure", [(1.0, 1.0), (-2.5, -2.5), (-2.3, 3.1), (0.1, 1.2),
+                                      (0.0, 1.0), (-10.0, 10.0), (2.0, 2.5)])
+def test_matches_flip_evaluator_at_other_exposures(exposure):
+    reference = hdr_noise((40, 40), 20)
+    assert_matches_oracle(reference, reference * 1.3, exposure)
+    assert_matches_oracle(SCENE, gaussian_filter(SCENE, (1, 1, 0)), exposure)
+
+
+@pytest.mark.parametrize("ppd", [30.0, 67.0, 100.0])
+def test_matches_flip_evaluator_at_other_pixels_per_degree(ppd):
+    assert_matches_oracle(SCENE, gaussian_filter(SCENE, (1, 1, 0)), ppd=ppd)
+
+
+@pytest.mark.parametrize("exposure", [(-3.0, 4.0), (1.0, 1.0), (-2.3, 3.1), (0.1, 1.2),
+                                      (-0.5, 0.5), (-10.0, 10.0)])
+def test_exposures_and_ppd_are_flip_evaluators(exposure):
+    _, _, used = oracle(np.ones((4, 4, 3)), np.ones((4, 4, 3)), exposure)
+    stops = flip.exposures(*exposure)
+    assert len(stops) == used["numExposures"] and stops[0] == used["startExposure"]
+    # the last is start + (n - 1) step in float32, as FLIP's loop has it: not always stop
+    assert stops[-1] == pytest.approx(used["stopExposure"], abs=1e-6)
+    assert flip.DEFAULT_PPD == used["ppd"]
+
+
+# ------------------------------------------------------------- identities and sharing
+
+
+@pytest.mark.parametrize("image", [hdr_noise((30, 20), 21), np.zeros((5, 5, 3)), SCENE])
+def test_identical_images_score_exactly_zero(image):
+    mean, error_map = FlipReference(image, EXPOSURE).evaluate(image.copy())
+    assert mean == 0.0 and not error_map.any()
+    # identical as FLIP sees them: float32, negative values clipped to 0
+    shifted = image.astype(np.float32).astype(np.float64)
+    shifted[0, 0] = -1.0
+    negative = shifted.copy()
+    negative[0, 0] = -7.0
+    assert FlipReference(shifted, EXPOSURE).evaluate(negative)[0] == 0.0
+
+
+def test_one_reference_scores_each_test_as_flip_evaluator():
+    """Two different tests against one FlipReference: each gets its own value (what the
+    reference shares is its half only), in either order and repeated."""
+    reference = SCENE
+    tests = [gaussian_filter(SCENE, (1.5, 1.5, 0)), SCENE * 0.8, hdr_noise(SCENE.shape[:2], 22)]
+    shared = FlipReference(reference, EXPOSURE)
+    first = [shared.evaluate(t) for t in tests]
+    again = [shared.evaluate(t) for t in reversed(tests)][::-1]
+    for test, (mean, error_map), (mean2, map2) in zip(tests, first, again):
+        want_mean, want_map, _ = oracle(reference, test, EXPOSURE)
+        assert abs(mean - want_mean) <= MEAN_TOL
+        assert np.abs(error_map - want_map).max() <= MAP_TOL
+        assert mean2 == mean and np.array_equal(map2, error_map)
+    assert len({round(m, 6) for m, _ in first}) == 3
+
+
+def test_batched_and_single_evaluations_agree():
+    shared = FlipReference(SCENE, EXPOSURE)
+    tests = [SCENE * s for s in (0.5, 0.9, 1.1)]
+    for (m1, map1), (m2, map2) in zip(shared.evaluate_many(tests),
+                                      [shared.evaluate(t) for t in tests]):
+        assert m1 == m2 and np.array_equal(map1, map2)
+    assert flip.hdr_flip(SCENE, tests[0], EXPOSURE)[0] == shared.evaluate(tests[0])[0]
+
+
+@pytest.mark.parametrize("per_chunk", [1, 3])
+def test_exposures_in_chunks_agree_with_all_at_once(monkeypatch, per_chunk):
+    """Large images are processed a few exposures at a time (256x256: one); the matrix
+    products then have other shapes, which changes only rounding."""
+    reference, test = hdr_noise((24, 40), 23), hdr_noise((24, 40), 24)
+    whole = FlipReference(reference, EXPOSURE).evaluate(test)
+    monkeypatch.setattr(FlipReference, "chunk_pixels", per_chunk * 24 * 40)
+    chunked = FlipReference(reference, EXPOSURE)
+    assert len(chunked._chunks) == -(-7 // per_chunk)
+    mean, error_map = chunked.evaluate(test)
+    assert mean == pytest.approx(whole[0], abs=1e-6)
+    assert np.abs(error_map - whole[1]).max() <= 1e-5
+
+
+def test_bad_inputs_are_phongkit_errors():
+    ref = FlipReference(np.ones((4, 6, 3)), EXPOSURE)
+    with pytest.raises(ImageMismatchError, match="size mismatch"):
+        ref.evaluate(np.ones((6, 4, 3)))
+    for bad in (np.ones((4, 6)), np.ones((4, 6, 4)), np.full((4, 6, 3), np.nan)):
+        with pytest.raises(PhongkitError):
+            ref.evaluate(bad)
+    with pytest.raises(PhongkitError, match="exposure"):
+        FlipReference(np.ones((4, 6, 3)), (2.0, 1.0))
+    with pytest.raises(PhongkitError, match="pixels per degree"):
+        FlipReference(np.ones((4, 6, 3)), EXPOSURE, ppd=0.0)
+
+
+# ------------------------------------------------------------- metrics and the ladder
+
+
+def test_image_pair_scores_against_its_cached_reference():
+    test = SCENE * 0.8
+    pair = metrics.ImagePair(test, SCENE)
+    assert pair.flip_reference is pair.flip_reference
+    assert pair.flip_reference.holds(SCENE)
+    mean, error_map = pair.flip
+    assert (mean, error_map.tolist()) == (metrics.flip(test, SCENE)[0],
+                                          metrics.flip(test, SCENE)[1].tolist())
+    assert mean == pytest.approx(oracle(SCENE, test, EXPOSURE)[0], abs=MEAN_TOL)
+
+
+def test_flip_refuses_a_reference_of_another_image_or_exposure():
+    reference = FlipReference(SCENE, EXPOSURE)
+    assert metrics.flip(SCENE * 0.5, SCENE, reference=reference)[0] > 0
+    with pytest.raises(PhongkitError, match="FLIP reference"):
+        metrics.flip(SCENE, SCENE * 0.5, reference=reference)
+    with pytest.raises(PhongkitError, match="FLIP reference"):
+        metrics.flip(SCENE * 0.5, SCENE, exposure=(0.0, 1.0), reference=reference)
+
+
+def test_ladder_scores_every_rung_against_one_reference(monkeypatch):
+    global_ = SCENE
+    images = [SCENE * 0.5, SCENE * 0.5, gaussian_filter(SCENE, (1, 1, 0)), global_]
+    made = []
+    real_init = FlipReference.__init__
+
+    def counted(self, *args, **kwargs):
+        made.append(1)
+        real_init(self, *args, **kwargs)
+
+    monkeypatch.setattr(FlipReference, "__init__", counted)
+
+    def rungs() -> list[ladder.Rung]:
+        return [ladder.Rung(i, i, img) for i, img in zip(("a", "b", "c", "global"), images)]
+
+    alone = ladder.measure(rungs(), global_)
+    assert len(made) == 1  # made once for all rungs, and only because none was given
+    shared = ladder.measure(rungs(), global_, flip_reference=FlipReference(global_, EXPOSURE),
+                            known_flip={"c": 0.25})
+    assert len(made) == 2
+    for a, b in zip(alone, shared):
+        assert b.flip == (0.25 if b.id == "c" else a.flip)
+    assert alone[0].flip == alone[1].flip > 0 and alone[-1].flip == 0.0
+    assert alone[0].flip == pytest.approx(oracle(global_, images[0], EXPOSURE)[0], abs=MEAN_TOL)
