@@ -13,9 +13,12 @@ The result reproduces flip-evaluator's HDR mode (``flip_evaluator.evaluate(ref, 
 "HDR", parameters={"startExposure": start, "stopExposure": stop})``, version 1.7, CPU):
 the ACES tone mapper, its default pixels per degree (:data:`DEFAULT_PPD`), its number of
 exposures and their spacing, its filters and their normalisation, clamp-to-edge
-boundaries, and its float32 arithmetic (constants, tone mapping and exposures are
-bitwise its own; filters and colour transforms differ by float32 rounding, measured
-below 1e-5 per pixel). How (all in float32, all per exposure):
+boundaries, its float32 arithmetic (constants, exposures and tone mapping are bitwise its
+own) and its mean (a float32 sum in row order). Filters and colour transforms round
+differently: measured, maps agree to 3e-5 and means to 6e-6 (tests/test_flip.py), the
+size of flip-evaluator's own float32 error against a float64 evaluation (the feature
+term's square root amplifies rounding where two images barely differ). How (float32,
+per exposure):
 
 1. exposures: ``n = max(2, ceil(stop - start))``, ``e_i = start + i (stop - start) /
    (n - 1)``; the image times ``2^e_i``, ACES-fitted tone curve, clamped to [0, 1];
@@ -35,11 +38,14 @@ below 1e-5 per pixel). How (all in float32, all per exposure):
    the mean is float32, summed in row order, as flip-evaluator's.
 
 The filters run as matrix products (BLAS): a 1-D correlation with clamped ends is a
-banded Toeplitz matrix, applied tile by tile to the edge-padded image.
+banded Toeplitz matrix, applied tile by tile to the edge-padded image, along x and then
+along y; the reference's arrays are computed once and kept, a test's reuse scratch
+arrays (so one :class:`FlipReference` evaluates one test at a time: not thread-safe).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -73,8 +79,9 @@ _PI_SQ = _PI * _PI
 #: 0.7 m, ``0.7 * (3840 / 0.7) * (pi / 180)`` in float32 = 67.0206451...
 DEFAULT_PPD = float(_f(0.7) * (_f(3840.0) / _f(0.7)) * (_PI / _f(180.0)))
 
-# the colour metric: exponent qc, cut-off pc, target pt; feature width w and exponent qf
-_GQC, _GPC, _GPT, _GW, _GQF = _f(0.7), _f(0.4), _f(0.95), _f(0.082), _f(0.5)
+# the colour metric: exponent qc, cut-off pc, target pt; the feature width w (its
+# exponent qf = 0.5 is a square root)
+_GQC, _GPC, _GPT, _GW = _f(0.7), _f(0.4), _f(0.95), _f(0.082)
 
 # contrast sensitivity Gaussians in the frequency domain (a1 exp(-b1..) + a2 exp(-b2..)),
 # for Y, Cx, Cz; only Cz has a second one
@@ -209,9 +216,10 @@ def _feature_kernels(ppd: np.float32) -> np.ndarray:
 
 
 # The filters and colour transforms are matrix products (BLAS), each kept small: OpenBLAS
-# runs a product of more than ~6e5 multiply-adds on all cores, which gains little here
-# and, with any other process busy, makes every product wait for a descheduled thread
-# (measured: 8 evaluations at 256x256 took 2.4 s instead of 0.4 s with one core busy).
+# (0.3.31) runs products from a few 1e5 multiply-adds on all cores, which gains little
+# here and, with any other process busy, makes every product wait for a descheduled
+# thread (measured: 8 evaluations at 256x256 took 2.4 s instead of 0.4 s with one of the
+# two cores busy). Products of at most 16 x 36 x 512 stayed on one thread.
 
 #: outputs per band-matrix product along the filtered axis
 _TILE = 16
@@ -338,12 +346,20 @@ class _Filters:
         return out[:, :n]
 
 
+@functools.lru_cache(maxsize=8)
+def _filters_at(ppd: float) -> _Filters:
+    """:class:`_Filters` at ``ppd`` (a float32 value), shared by the references."""
+    return _Filters(_f(ppd))
+
+
 # ------------------------------------------------------------------ the pipeline
 
 
 def exposures(start: float, stop: float) -> np.ndarray:
     """The exposures (stops, float32) flip-evaluator evaluates for ``(start, stop)``:
-    ``n = max(2, ceil(stop - start))`` of them, evenly spaced, ends included."""
+    ``n = max(2, ceil(stop - start))`` of them, ``start + i (stop - start) / (n - 1)`` in
+    float32 (the last one can miss ``stop`` by a rounding); ``start == stop`` gives two
+    equal ones."""
     start32, stop32 = _f(start), _f(stop)
     if not (math.isfinite(start32) and math.isfinite(stop32) and start32 <= stop32):
         raise PhongkitError(
@@ -355,9 +371,9 @@ def exposures(start: float, stop: float) -> np.ndarray:
 
 @dataclass
 class _Side:
-    """What LDR-FLIP needs of one image at each exposure: Hunt-adjusted Lab of the
-    filtered image (3, H E W) and the edge and point magnitudes (H E W,), images
-    (H, E, W): the exposures interleaved along each row."""
+    """What LDR-FLIP needs of one image at each of E exposures: Hunt-adjusted CIELab of
+    the filtered image (3, N) and the edge and point magnitudes (N,), N = H E W (images
+    (H, E, W): the exposures side by side along each row)."""
 
     lab: np.ndarray
     edge: np.ndarray
@@ -488,7 +504,7 @@ class FlipReference:
         ppd32 = _f(ppd)
         if not (math.isfinite(ppd32) and ppd32 > 0):
             raise PhongkitError(f"FLIP pixels per degree must be positive, got {ppd}")
-        self._filters = _Filters(ppd32)
+        self._filters = _filters_at(float(ppd32))
         self._image = _as_rgb(reference, "reference")
         self.shape = (*self._image.shape[1:], 3)
         h, w = self.shape[:2]
@@ -525,7 +541,8 @@ class FlipReference:
         return float(mean), error
 
     def evaluate_many(self, tests: Iterable[np.ndarray]) -> list[tuple[float, np.ndarray]]:
-        """:meth:`evaluate` of each of ``tests``."""
+        """:meth:`evaluate` of each of ``tests``, one after the other (stacking tests is
+        no faster: one exposure of one 256x256 image already fills the caches)."""
         return [self.evaluate(test) for test in tests]
 
 
