@@ -39,14 +39,17 @@ per exposure):
 
 The filters run as matrix products (BLAS): a 1-D correlation with clamped ends is a
 banded Toeplitz matrix, applied tile by tile to the edge-padded image, along x and then
-along y; the reference's arrays are computed once and kept, a test's reuse scratch
-arrays (so one :class:`FlipReference` evaluates one test at a time: not thread-safe).
+along y. The reference's arrays are computed once and kept (5 floats per pixel and
+exposure: 9 MB at 256x256 with 7 exposures); a test's reuse the reference's scratch
+arrays, so one :class:`FlipReference` evaluates one test at a time (a lock serialises
+threads).
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import threading
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -511,9 +514,17 @@ class FlipReference:
         self._scales = np.array([_powf(2.0, e) for e in self.exposures], dtype=_F32)
         per = max(1, self.chunk_pixels // (h * w))
         self._chunks = [self._scales[i:i + per] for i in range(0, len(self._scales), per)]
-        self._scratch = _Scratch()
+        self._scratch, self._lock = _Scratch(), threading.Lock()
         self._sides = [_side(self._image, scales, self._filters, self._scratch, keep=True)
                        for scales in self._chunks]
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        del state["_scratch"], state["_lock"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state, _scratch=_Scratch(), _lock=threading.Lock())
 
     def holds(self, image: np.ndarray) -> bool:
         """Whether ``image`` (HxWx3) is this reference (compared as HDR-FLIP sees it:
@@ -533,10 +544,11 @@ class FlipReference:
         if np.array_equal(image, self._image):
             return 0.0, np.zeros((h, w), _F32)
         error = np.zeros((h, w), _F32)
-        for scales, ref in zip(self._chunks, self._sides):
-            test_side = _side(image, scales, self._filters, self._scratch)
-            per_exposure = _error(ref, test_side, self._scratch).reshape(h, len(scales), w)
-            np.maximum(error, per_exposure.max(axis=1), out=error)
+        with self._lock:
+            for scales, ref in zip(self._chunks, self._sides):
+                test_side = _side(image, scales, self._filters, self._scratch)
+                per_exposure = _error(ref, test_side, self._scratch).reshape(h, len(scales), w)
+                np.maximum(error, per_exposure.max(axis=1), out=error)
         mean = np.cumsum(error.ravel(), dtype=_F32)[-1] / _f(h * w)
         return float(mean), error
 

@@ -296,12 +296,12 @@ def flip(
     """HDR-FLIP (Andersson et al. 2021) of ``x`` against the reference ``r``.
 
     What ``flip_evaluator.evaluate(r, x, "HDR")`` computes (:mod:`phongkit.flip`
-    reproduces it, to ~1e-5 per pixel): the ACES tone mapper, FLIP's default 67 pixels
-    per degree, and exposures pinned to ``exposure = (start, stop)`` stops (default
-    :data:`DEFAULT_FLIP_EXPOSURE` = (-3, 4)) so that scores compare across images.
-    HDR-FLIP is defined for non-negative radiance: negative values are clipped to 0.
-    Returns ``(mean, map)`` with the per-pixel error map HxW in [0, 1]; identical images
-    give 0.
+    reproduces it: measured, to 3e-5 per pixel and 6e-6 in the mean): the ACES tone
+    mapper, FLIP's default 67 pixels per degree, and exposures pinned to ``exposure =
+    (start, stop)`` stops (default :data:`DEFAULT_FLIP_EXPOSURE` = (-3, 4)) so that
+    scores compare across images. HDR-FLIP is defined for non-negative radiance:
+    negative values are clipped to 0. Returns ``(mean, map)`` with the per-pixel error
+    map HxW in [0, 1]; identical images give 0.
 
     ``reference``: ``r`` already preprocessed (a :class:`~phongkit.flip.FlipReference`
     of ``r`` at the same exposures, e.g. :attr:`ImagePair.flip_reference`), to score
@@ -311,10 +311,12 @@ def flip(
     start, stop = _exposure_range(DEFAULT_FLIP_EXPOSURE if exposure is None else exposure)
     if reference is None:
         reference = FlipReference(ra, (start, stop))
-    elif reference.exposure != (start, stop) or not reference.holds(ra):
-        raise PhongkitError(
-            f"the FLIP reference given was made at exposures {reference.exposure} of "
-            f"another image; flip needs one of this reference at ({start}, {stop})")
+    elif reference.exposure != (start, stop):
+        raise PhongkitError(f"the FLIP reference given was made at exposures "
+                            f"{reference.exposure}, not at ({start}, {stop})")
+    elif not reference.holds(ra):
+        raise PhongkitError("the FLIP reference given was made of another image than the "
+                            "reference r; preprocess r itself (FlipReference(r, exposure))")
     return reference.evaluate(xa)
 
 

@@ -3,6 +3,9 @@ images, exposure ranges and sizes, and the shared preprocessed reference."""
 
 from __future__ import annotations
 
+import pickle
+from concurrent.futures import ThreadPoolExecutor
+
 import flip_evaluator
 import numpy as np
 import pytest
@@ -167,6 +170,18 @@ def test_batched_and_single_evaluations_agree():
                                       [shared.evaluate(t) for t in tests]):
         assert m1 == m2 and np.array_equal(map1, map2)
     assert flip.hdr_flip(SCENE, tests[0], EXPOSURE)[0] == shared.evaluate(tests[0])[0]
+
+
+def test_a_reference_pickles_and_serves_threads():
+    shared = FlipReference(SCENE, EXPOSURE)
+    tests = [SCENE * s for s in (0.5, 0.7, 0.9, 1.1)]
+    want = [shared.evaluate(t) for t in tests]
+    copy = pickle.loads(pickle.dumps(shared))
+    assert all(copy.evaluate(t)[0] == m for t, (m, _) in zip(tests, want))
+    with ThreadPoolExecutor(2) as pool:  # evaluations take turns on the scratch arrays
+        got = list(pool.map(shared.evaluate, tests * 3))
+    for (m, error_map), (m2, map2) in zip(want * 3, got):
+        assert m == m2 and np.array_equal(error_map, map2)
 
 
 @pytest.mark.parametrize("per_chunk", [1, 3])
