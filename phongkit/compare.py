@@ -55,6 +55,9 @@ GLOBAL_SEED_OFFSET = 1_000_003
 #: launch costs ~0.4 s at 256x256 beyond its samples (measured): 2^26 samples (~18 s
 #: here) keep that under 3 %.
 CHUNK_SAMPLES = 1 << 26
+#: Part of every cache key: raised whenever the reference's numbers change for the same
+#: inputs (2: light_paths derives the channels that follow from others).
+REFERENCE_RECIPE = 2
 #: light_paths' settings for the reference: bounce channels and lights with their own.
 BOUNCES = 4
 LIGHT_GROUPS = 8
@@ -163,7 +166,8 @@ def render_reference(scene: Scene, *, spp: int | None = None, noise: float | Non
         key = cache.key(scene=scene.content_hash, technique="global", spp=spp, noise=noise,
                         max_spp=max_spp if noise else None, seed=seed,
                         resolution=scene.resolution, variant=scene.variant,
-                        rfilter=scene.rfilter, chunk=CHUNK_SAMPLES, **options)
+                        rfilter=scene.rfilter, chunk=CHUNK_SAMPLES,
+                        recipe=REFERENCE_RECIPE, **options)
         hit = cache.load(key, resolution=scene.resolution)
         if hit is not None:
             progress("global (cached)", 1, 1)

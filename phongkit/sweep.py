@@ -602,7 +602,9 @@ def sweep(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
                         materials=materials)
     out = Path(out_dir).resolve()
     points, names = _plan(scenes, params, settings, workers, scheduler, out)
-    cache_dir = None if cache is None else str(Path(getattr(cache, "root", cache)).resolve())
+    # (Not getattr(cache, "root"): a Path has a .root too, "/".)
+    cache_root = cache.root if isinstance(cache, ReferenceCache) else cache
+    cache_dir = None if cache_root is None else str(Path(cache_root).resolve())
     command = command or _sweep_command(points, names, settings, out)
 
     # ---------------- what a previous run already finished ----------------

@@ -186,6 +186,15 @@ def _indirect_fraction_standard_error(point: Path) -> float:
     return direct / total * math.sqrt(ratio_variance)
 
 
+def test_a_cache_folder_given_as_a_path_holds_the_references(sphere_sweep):
+    """(A Path has a .root, "/": the sweep once wrote its references there.)"""
+    out, rows, _ = sphere_sweep
+    assert len(list((out.parent / "cache").glob("*.exr"))) == len(rows)
+    for row in rows:
+        metrics = json.loads((out / row["point"] / "metrics.json").read_text())
+        assert metrics["cache"]["dir"] == str((out.parent / "cache").resolve())
+
+
 def test_indirect_fraction_equals_rho(sphere_sweep):
     """Each point: |indirect_fraction - rho| < 4 standard errors of its estimate (about
     1e-5 to 5e-4 here; at rho = 0.2 the global image is nearly noise-free)."""

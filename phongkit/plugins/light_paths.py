@@ -204,6 +204,9 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         if n_in != base + len(self.aov_names()):
             raise RuntimeError(f"light_paths: the film returned {n_in} channels, expected "
                                f"{base} + {len(self.aov_names())}")
+        # From the stored film: fused into the film's develop kernel, LLVM could contract
+        # the division by the weight and a difference into an fma (other bits).
+        dr.eval(developed)
         pixel = dr.arange(mi.UInt32, height * width)
 
         def column(index: int) -> mi.Float:
