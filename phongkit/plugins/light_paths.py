@@ -197,7 +197,7 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         """The developed film (``base`` channels, then :meth:`aov_names`) -> its ``base``
         channels, then every channel of :meth:`channel_names`: the tallied ones as the
         film holds them, the derived ones from their recipes (in float32, in order; a
-        rest of several terms is clamped at 0)."""
+        rest of several terms is clamped at 0). One kernel."""
         height, width, n_in = developed.shape
         if not self.derived and n_in == base + 3 * len(self.channel_names()):
             return developed  # nothing derived, no padding
@@ -207,27 +207,29 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         # From the stored film: fused into the film's develop kernel, LLVM could contract
         # the division by the weight and a difference into an fma (other bits).
         dr.eval(developed)
-        pixel = dr.arange(mi.UInt32, height * width)
 
-        def column(index: int) -> mi.Float:
-            return dr.gather(mi.Float, developed.array, pixel * n_in + index)
-
+        # Every output channel j is sum_k sign[k][j] * input[source[k][j]] (k < terms[j]):
+        # as tables, so that one gather kernel writes them all.
         first = {IMAGE: 0, **{name: base + 3 * i for i, name in enumerate(self.tallied_names())}}
-        columns = [column(i) for i in range(base)]
+        recipes = [[(1, i)] for i in range(base)]
         for name in self.channel_names():
             recipe = self.derived.get(name, [(1, name)])
-            for c in range(3):
-                value = mi.Float(0)
-                for n, (sign, source) in enumerate(recipe):
-                    term = column(first[source] + c)
-                    value = term if n == 0 else (value + term if sign > 0 else value - term)
-                # A rest is radiance: rounding may take a zero rest an ulp below 0.
-                columns.append(dr.maximum(value, 0) if len(recipe) > 1 else value)
-        n_out = len(columns)
-        result = dr.empty(mi.Float, height * width * n_out)
-        for i, value in enumerate(columns):
-            dr.scatter(result, value, pixel * n_out + i)
-        return mi.TensorXf(result, (height, width, n_out))
+            recipes += [[(sign, first[source] + c) for sign, source in recipe] for c in range(3)]
+        n_out, n_terms = len(recipes), max(len(recipe) for recipe in recipes)
+        padded = [recipe + [(0, 0)] * (n_terms - len(recipe)) for recipe in recipes]
+
+        index = dr.arange(mi.UInt32, height * width * n_out)
+        pixel, j = index // n_out, index % n_out
+        terms = dr.gather(mi.UInt32, mi.UInt32([len(r) for r in recipes]), j)
+        value = mi.Float(0)
+        for k in range(n_terms):
+            sign = dr.gather(mi.Float, mi.Float([r[k][0] for r in padded]), j)
+            source = dr.gather(mi.UInt32, mi.UInt32([r[k][1] for r in padded]), j)
+            term = dr.gather(mi.Float, developed.array, pixel * n_in + source, k < terms)
+            value = dr.select(k < terms, term if k == 0 else dr.fma(sign, term, value), value)
+        # A rest is radiance: rounding may take a zero rest an ulp below 0.
+        value = dr.select(terms > 1, dr.maximum(value, 0), value)
+        return mi.TensorXf(value, (height, width, n_out))
 
     # ------------------------------------------------------------------
     #  The path tracer (path.cpp, operation for operation)
