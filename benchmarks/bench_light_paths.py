@@ -1,7 +1,8 @@
 """What the light-path channels and the one-pass comparison cost, in one process.
 
     python benchmarks/bench_light_paths.py [SCENE] [--res 256] [--spp 16] [--runs 5]
-                                           [--compare-spp 16] [--skip-compare]
+                                           [--compare-spp 16] [--pairs 3]
+                                           [--skip-compare]
 
 1. Throughput of ``light_paths`` with all its channels, with none, and of Mitsuba's own
    ``path``: the same scene, film (box filter) and spp, kernels compiled first, runs
@@ -9,7 +10,7 @@
    median of ``--runs``. Targets: all channels <= 1.2x path's time, none <= 1.05x.
 2. ``pk.compare`` wall time without a cache (local, local_shadowed, the light_paths
    reference, both validations and every metric) against one bare ``path`` render of the
-   reference's spp. Target <= 1.15x.
+   reference's spp, in ``--pairs`` interleaved pairs (median ratio). Target <= 1.15x.
 
 Exit status 1 if a target is missed.
 """
@@ -49,19 +50,27 @@ def throughput(scene: pk.Scene, spp: int, runs: int) -> dict[str, float]:
     return {name: statistics.median(values) for name, values in times.items()}
 
 
-def compare_cost(scene: pk.Scene, spp: int) -> tuple[float, float, int]:
-    """(compare's wall time, one path render of its global spp, that spp)."""
+def compare_cost(scene: pk.Scene, spp: int, pairs: int) -> tuple[float, float, float, int]:
+    """(median ratio, compare's median wall time, path's, the global spp) over ``pairs``
+    runs of compare and of one path render of its global spp, taken in turn (compare,
+    path, compare, ...) so that a drifting machine moves both sides of each ratio."""
     pk.compare(scene, spp=spp, global_spp=16)  # compile every kernel once
-    start = time.perf_counter()
-    comparison = pk.compare(scene, spp=spp)
-    compare_s = time.perf_counter() - start
-    print("  compare timings (s):", ", ".join(f"{k} {v:.2f}" for k, v in
-                                              comparison.metrics["timings_s"].items()))
-    global_spp = comparison.metrics["spp"]["global"]
     path = mi.load_dict(integrator_dict(scene, "path"))
-    timed_render(scene.mi_scene, path, global_spp, 0)
-    path_s = min(timed_render(scene.mi_scene, path, global_spp, seed) for seed in (1, 2))
-    return compare_s, path_s, global_spp
+    compare_s, path_s, global_spp = [], [], 0
+    for pair in range(pairs):
+        start = time.perf_counter()
+        comparison = pk.compare(scene, spp=spp, seed=pair)
+        compare_s.append(time.perf_counter() - start)
+        print("  compare timings (s):", ", ".join(f"{k} {v:.2f}" for k, v in
+                                                  comparison.metrics["timings_s"].items()))
+        global_spp = comparison.metrics["spp"]["global"]
+        if pair == 0:
+            timed_render(scene.mi_scene, path, global_spp, 0)
+        path_s.append(timed_render(scene.mi_scene, path, global_spp, pair + 1))
+        print(f"  pair {pair + 1}: compare {compare_s[-1]:.2f} s, path {path_s[-1]:.2f} s, "
+              f"{compare_s[-1] / path_s[-1]:.3f}x")
+    ratio = statistics.median(c / p for c, p in zip(compare_s, path_s))
+    return ratio, statistics.median(compare_s), statistics.median(path_s), global_spp
 
 
 def main() -> int:
@@ -69,6 +78,8 @@ def main() -> int:
     parser.add_argument("--compare-spp", type=int, default=None,
                         help="local spp of the compare run (default: the scene's; its "
                              "reference: 16x)")
+    parser.add_argument("--pairs", type=int, default=3,
+                        help="compare / path pairs to take the median ratio of")
     parser.add_argument("--skip-compare", action="store_true")
     args = parser.parse_args()
 
@@ -88,12 +99,12 @@ def main() -> int:
               f"{ratio:5.3f}x path  {verdict}")
     if not args.skip_compare:
         compare_spp = args.compare_spp or pk.load_scene(args.scene).spp
-        compare_s, path_s, global_spp = compare_cost(scene, compare_spp)
-        ratio = compare_s / path_s
+        ratio, compare_s, path_s, global_spp = compare_cost(scene, compare_spp, args.pairs)
         missed += ratio > COMPARE_TARGET
         print(f"  compare (spp {compare_spp}, global {global_spp}, no cache) "
-              f"{compare_s:.2f} s vs path at {global_spp} spp {path_s:.2f} s: {ratio:.3f}x "
-              f"(target <= {COMPARE_TARGET}x) {'ok' if ratio <= COMPARE_TARGET else 'MISSED'}")
+              f"{compare_s:.2f} s vs path at {global_spp} spp {path_s:.2f} s (medians): "
+              f"{ratio:.3f}x, median of {args.pairs} pairs (target <= {COMPARE_TARGET}x) "
+              f"{'ok' if ratio <= COMPARE_TARGET else 'MISSED'}")
     return 1 if missed else 0
 
 

@@ -7,10 +7,10 @@ same shape. Inputs are validated: a shape mismatch raises
 :class:`~phongkit.errors.PhongkitError`. Scalars come back as Python floats, maps as
 float32 arrays (HxWx3 per channel, or HxW per pixel).
 
-Colour conversions and CIEDE2000 come from :mod:`phongkit.colorimetry` and HDR-FLIP from
-:mod:`phongkit.flip` (numpy only, each held to colour-science and flip-evaluator in the
-tests); scipy is imported inside the function that needs it, so ``import
-phongkit.metrics`` stays fast.
+Colour conversions and CIEDE2000 come from :mod:`phongkit.colorimetry`, HDR-FLIP from
+:mod:`phongkit.flip` and the z-test's Student-t tails from :func:`tail_sf`: numpy only,
+each held to colour-science, flip-evaluator and scipy.stats in the tests. Importing
+those takes 0.3 to 1 s each; a comparison pays none of it.
 """
 
 from __future__ import annotations
@@ -412,7 +412,7 @@ def z_test(
     exact image. With ``n`` pixel-channels::
 
         z = |a - b| / sqrt(max(var_a + var_b, min_var))
-        p = 2 (1 - Phi(z))                         (scipy.special.ndtr)
+        p = 2 (1 - Phi(z))                         (tail_sf)
         significance = 1 - (1 - alpha)^(1/n)       (Sidak correction)
         passed = mean(p > significance) >= pass_fraction
 
@@ -425,11 +425,8 @@ def z_test(
     statistic follows Student's t, not a normal law, and its tails at Sidak-corrected
     levels are much heavier (P(|t_3| > 5) = 1.5 %); give the degrees of freedom
     (passes - 1; for two estimated sides the smaller of the two, a conservative Welch
-    bound) and the p-values come from Student's t (``scipy.special.stdtr``).
+    bound) and the p-values come from Student's t (:func:`tail_sf`).
     """
-    # scipy.special, not scipy.stats: the same functions, without 0.6 s of import.
-    from scipy.special import ndtr, stdtr
-
     aa, ba = _as_finite(a, "first estimate"), _as_finite(b, "second estimate")
     check_same_shape(aa, ba, names=("first estimate", "second estimate"))
     if aa.size == 0:
@@ -443,18 +440,80 @@ def z_test(
     z = np.abs(aa - ba) / np.sqrt(np.maximum(var, min_var))
     if dof is not None and not dof > 0:
         raise PhongkitError(f"z-test degrees of freedom must be > 0, got {dof}")
-    p = 2.0 * (ndtr(-z) if dof is None else stdtr(dof, -z))
     n = int(aa.size)
     significance = float(-np.expm1(np.log1p(-alpha) / n))  # 1 - (1 - alpha)^(1/n), exactly
-    fraction = float((p > significance).mean())
+    # p = 2 sf(z) > significance  <=>  z < isf(significance / 2): two tail evaluations in
+    # all, not one per pixel (and no scipy import, 0.3 s).
+    fraction = float((z < tail_isf(significance / 2, dof)).mean())
     return ZTestResult(
         passed=fraction >= pass_fraction,
         fraction_passed=fraction,
         z_map=z,
-        p_min=float(p.min()),
+        p_min=2.0 * tail_sf(float(z.max()), dof),
         significance=significance,
         n=n,
     )
+
+
+def tail_sf(x: float, dof: float | None = None) -> float:
+    """P(T > x): the upper tail of Student's t with ``dof`` degrees of freedom, or of the
+    standard normal law with ``dof=None``.
+
+    Student: P(T > x) = I_{dof / (dof + x^2)}(dof / 2, 1 / 2) / 2 for x >= 0, with the
+    regularized incomplete beta function I (:func:`_incomplete_beta`); symmetric below 0.
+    Normal: erfc(x / sqrt 2) / 2. Agrees with scipy.stats to 1e-10, relative (tests).
+    """
+    if dof is None:
+        return 0.5 * math.erfc(x / math.sqrt(2.0))
+    if math.isinf(x):
+        return 0.0 if x > 0 else 1.0
+    # x and 1 - x of the beta function both written out: no cancellation near x = 0.
+    tail = 0.5 * _incomplete_beta(dof / 2.0, 0.5, dof / (dof + x * x), x * x / (dof + x * x))
+    return tail if x >= 0 else 1.0 - tail
+
+
+def tail_isf(q: float, dof: float | None = None) -> float:
+    """The x with P(T > x) = q, 0 < q <= 1/2 (the inverse of :func:`tail_sf`), by
+    bisection to the last bit."""
+    if not 0.0 < q <= 0.5:
+        raise PhongkitError(f"tail probability must be in (0, 0.5], got {q}")
+    if q == 0.5:
+        return 0.0
+    lo, hi = 0.0, 1.0
+    while tail_sf(hi, dof) > q:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        lo, hi = (mid, hi) if tail_sf(mid, dof) > q else (lo, mid)
+    return hi
+
+
+def _incomplete_beta(a: float, b: float, x: float, y: float) -> float:
+    """The regularized incomplete beta function I_x(a, b), 0 <= x <= 1, y = 1 - x: the
+    continued fraction (modified Lentz), on the side of x where it converges fast."""
+    if x <= 0.0 or y <= 0.0:
+        return 0.0 if x <= 0.0 else 1.0
+    if x > (a + 1.0) / (a + b + 2.0):
+        return 1.0 - _incomplete_beta(b, a, y, x)
+    log_front = (math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b)
+                 + a * math.log(x) + b * math.log(y))
+    tiny = 1e-300
+    c, d = 1.0, 1.0 - (a + b) * x / (a + 1.0)
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    fraction = d
+    for m in range(1, 1000):
+        for numerator in (m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)),
+                          -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))):
+            d = 1.0 + numerator * d
+            d = 1.0 / (d if abs(d) > tiny else tiny)
+            c = 1.0 + numerator / c
+            c = c if abs(c) > tiny else tiny
+            fraction *= c * d
+        if abs(c * d - 1.0) < 1e-16:
+            break
+    return math.exp(log_front) * fraction / a
 
 
 def mean_relative_standard_error(

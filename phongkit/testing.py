@@ -691,8 +691,6 @@ def unbiased_test(
         min_var = MITSUBA_MIN_SAMPLE_VARIANCE / spp if spp else 1e-8
     z = metrics.z_test(a, r, actual_variance, var_r, alpha=alpha, pass_fraction=pass_fraction,
                        min_var=min_var)
-    from scipy.special import ndtri
-
     var_total = (np.broadcast_to(np.asarray(actual_variance, dtype=np.float64), a.shape)
                  + np.broadcast_to(var_r, a.shape))
     y, x, c = np.unravel_index(int(np.argmax(z.z_map)), z.z_map.shape)
@@ -700,7 +698,7 @@ def unbiased_test(
     return UnbiasedResult(
         passed=z.passed, fraction_passed=z.fraction_passed, pass_fraction=pass_fraction,
         alpha=alpha, significance=z.significance,
-        z_critical=float(-ndtri(z.significance / 2)), n=z.n, n_failed=n_failed,
+        z_critical=metrics.tail_isf(z.significance / 2), n=z.n, n_failed=n_failed,
         worst_z=float(z.z_map[y, x, c]), worst_xyc=(int(x), int(y), int(c)),
         worst_actual=float(a[y, x, c]), worst_reference=float(r[y, x, c]),
         worst_sd=float(np.sqrt(max(var_total[y, x, c], min_var))),

@@ -238,3 +238,25 @@ def test_metrics_do_not_import_colour_science(ref):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
     assert out.strip() == "False"
+
+
+@pytest.mark.parametrize("dof", [1, 3, 15, 63, 1023, 65535, None])
+def test_student_and_normal_tails_match_scipy(dof):
+    stats = pytest.importorskip("scipy.stats")
+    law = stats.norm if dof is None else stats.t(dof)
+    for x in (0.0, 1e-6, 0.3, 1.0, 3.5, 7.0, 20.0, 100.0, -2.0):
+        assert metrics.tail_sf(x, dof) == pytest.approx(law.sf(x), rel=1e-10, abs=1e-300)
+    for q in (0.49, 1e-3, 2.5e-9, 1e-15, 1e-30):
+        assert metrics.tail_isf(q, dof) == pytest.approx(law.isf(q), rel=1e-10)
+    assert metrics.tail_isf(0.5, dof) == 0.0
+    with pytest.raises(PhongkitError, match="tail probability"):
+        metrics.tail_isf(0.7, dof)
+
+
+def test_z_test_does_not_import_scipy():
+    """scipy.stats takes 0.6 s to import: the z-test evaluates its two tails itself."""
+    code = ("import sys, numpy as np; from phongkit import metrics; x = np.ones((8, 8, 3)); "
+            "metrics.z_test(x, x * 1.01, 1e-4, 1e-4, dof=15); print('scipy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "False"
