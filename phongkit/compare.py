@@ -63,6 +63,12 @@ BOUNCES = 4
 LIGHT_GROUPS = 8
 #: The light_paths vs path check renders this many samples per pixel.
 CHECK_SPP = 1
+#: The bitwise check of local_shadowed against path (one delta light) renders both at
+#: this many spp at most: it compares sample by sample, so 4 spp decide what 64 do, and
+#: path at max_depth=2 takes 0.3 s at 64 spp (256x256).
+LOCAL_CHECK_SPP = 4
+#: The AOVs of compare's local renders.
+LOCAL_AOVS = {"local": "terms, ka, lights", "local_shadowed": "terms, lights, moments"}
 #: The ambient-occlusion rung traces at least this many AO rays per pixel (spread over
 #: its samples), so that its noise does not decide its error.
 AO_RAYS_PER_PIXEL = 64
@@ -275,11 +281,11 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
 
     # ---------------- local and local_shadowed, with the same seed ----------------
     local = timed("local", lambda: render(scene, "local", spp=spp, seed=seed,
-                                          options={"aovs": "terms, ka, lights"}))
+                                          options={"aovs": LOCAL_AOVS["local"]}))
     progress("local", 1, 1)
     shadowed = timed("local_shadowed", lambda: render(
         scene, "local_shadowed", spp=spp, seed=seed,
-        options={"aovs": "terms, lights, moments"}))
+        options={"aovs": LOCAL_AOVS["local_shadowed"]}))
     progress("local_shadowed", 1, 1)
     occluded = timed("local_ao", lambda: render(
         scene, "local_ao", spp=spp, seed=seed,
@@ -416,8 +422,9 @@ def _bitwise(ours: np.ndarray, theirs: np.ndarray, method: str) -> dict:
 
 def _validate_local(scene: Scene, form: str, shadowed: Image, direct: Image,
                     seed: int) -> dict:
-    """local_shadowed vs direct: bitwise (against Mitsuba's own path at max_depth=2, same
-    seed) for one delta light, else a per-pixel z-test against the reference's direct."""
+    """local_shadowed vs direct: bitwise against Mitsuba's own path at max_depth=2 (same
+    seed, LOCAL_CHECK_SPP spp at most) for one delta light, else a per-pixel z-test
+    against the reference's direct."""
     relmse = metrics.relmse(shadowed.rgb, direct.rgb)
     if form != "physical":
         return {"applicable": False, "passed": None, "relmse": relmse, "method": "none",
@@ -425,11 +432,15 @@ def _validate_local(scene: Scene, form: str, shadowed: Image, direct: Image,
                         "differs from the physical BRDF by design (see the model term)"}
     if scene.has_single_delta_light:
         # Deterministic per camera ray: the same seed gives the same pixels as `path`.
-        theirs = render(scene, "path", spp=shadowed.spp, seed=seed, options={"max_depth": 2})
-        check = _bitwise(shadowed.rgb, theirs.rgb, "bitwise against Mitsuba path at "
-                         "max_depth=2 (one delta light, same seed and spp)")
-        return {**check, "relmse": relmse,
-                "relmse_same_seed": metrics.relmse(shadowed.rgb, theirs.rgb)}
+        spp = min(shadowed.spp, LOCAL_CHECK_SPP)
+        ours = shadowed if spp == shadowed.spp else render(
+            scene, "local_shadowed", spp=spp, seed=seed,
+            options={"aovs": LOCAL_AOVS["local_shadowed"]})
+        theirs = render(scene, "path", spp=spp, seed=seed, options={"max_depth": 2})
+        check = _bitwise(ours.rgb, theirs.rgb, "bitwise against Mitsuba path at "
+                         f"max_depth=2 (one delta light, same seed, {spp} spp)")
+        return {**check, "relmse": relmse, "spp": spp,
+                "relmse_same_seed": metrics.relmse(ours.rgb, theirs.rgb)}
     if shadowed.variance is None or direct.variance is None:
         return {"applicable": False, "passed": None, "relmse": relmse, "method": "none",
                 "note": "a z-test needs variances: render at least 2 spp"}
