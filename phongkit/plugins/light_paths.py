@@ -122,6 +122,7 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         self.film_channels = 4  # R, G, B and the film's weight
         # Bound too: the channels derived from others (name -> recipe, see derivations()).
         self.derived: dict[str, Recipe] = {}
+        self.kinds: set[str] = set(LOBES)  # the lobe kinds the scene's BSDFs have
         self.rendering = False
 
     # ------------------------------------------------------------------
@@ -152,9 +153,9 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         self.has_other = len(emitters) > self.light_groups
         # The film's own channels: R, G, B (, A) and the weight.
         self.film_channels = film.base_channels_count() + 1
-        kinds, has_delta = lobe_census(scene)
+        self.kinds, has_delta = lobe_census(scene)
         self.derived = derivations(self.groups, self.bounces, self.light_group_keys(),
-                                   kinds, has_delta)
+                                   self.kinds, has_delta)
 
     def channel_names(self) -> list[str]:
         """The RGB channels written, without padding: 'emission', 'bounce.1', ..."""
@@ -306,7 +307,8 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         s.result[active_em] = dr.fma(s.throughput, L_em, s.result)
         tallies_lobes = bool(s.tally.lobes)
         if tallies_lobes:
-            nee_lobe_w = dr.select(first, lobe_ratios(bsdf, si, wo, bsdf_val, first & active_em),
+            nee_lobe_w = dr.select(first, lobe_ratios(bsdf, si, wo, bsdf_val,
+                                                      first & active_em, self.kinds),
                                    s.tally.lobe_w)
         else:
             nee_lobe_w = s.tally.lobe_w
@@ -316,7 +318,10 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         # ---------------- BSDF sampling ----------------
         s.ray = si.spawn_ray(si.to_world(bsdf_sample.wo))
         if tallies_lobes:
-            s.tally.lobe_w = dr.select(first, sampled_lobe_weights(bsdf, si, bsdf_sample, first),
+            # f_r cos at the sampled direction is weight * pdf: no second evaluation.
+            f_sampled = bsdf_weight * bsdf_sample.pdf
+            s.tally.lobe_w = dr.select(first, sampled_lobe_weights(
+                bsdf, si, bsdf_sample, f_sampled, first, self.kinds),
                                        s.tally.lobe_w)
 
         # ---------------- update loop variables ----------------
@@ -554,14 +559,18 @@ def _has_any(flags: mi.UInt32, bits: int) -> mi.Bool:
 
 
 def lobe_ratios(bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
-                f: mi.Color3f, active: mi.Bool) -> tuple[mi.Color3f, mi.Color3f]:
+                f: mi.Color3f, active: mi.Bool, kinds: set[str]
+                ) -> tuple[mi.Color3f, mi.Color3f]:
     """(f_diffuse / f, f_transmission / f) per channel at ``wo``; f = the whole f_r cos.
 
     A BSDF whose smooth lobes are all of one kind weighs exactly 1 for it and 0 for the
     others, without evaluating anything; a mixed one evaluates the lobe (divided, not
-    multiplied by 1/f, so that the weights of a lobe that is all of f_r are exactly 1)."""
-    return (_ratio(bsdf, si, wo, f, active, SMOOTH_DIFFUSE),
-            _ratio(bsdf, si, wo, f, active, SMOOTH_TRANSMISSION))
+    multiplied by 1/f, so that the weights of a lobe that is all of f_r are exactly 1).
+    A kind that no BSDF of the scene has (``kinds``, see :func:`lobe_census`) is 0
+    without a trace of its evaluation in the kernel."""
+    return tuple(_ratio(bsdf, si, wo, f, active, bits) if kind in kinds else mi.Color3f(0)
+                 for kind, bits in (("diffuse", SMOOTH_DIFFUSE),
+                                    ("transmission", SMOOTH_TRANSMISSION)))
 
 
 def _ratio(bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f, wo: mi.Vector3f, f: mi.Color3f,
@@ -571,21 +580,18 @@ def _ratio(bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f, wo: mi.Vector3f, f: mi
     others = _has_any(flags, SMOOTH & ~lobe)
     f_lobe = bsdf.eval(_context(lobe), si, wo, active & has & others)
     positive = f > 0
-    ratio = dr.select(positive, f_lobe / dr.select(positive, f, 1), 0)
+    # At most 1: f may come from weight * pdf, a rounding away from the sum of its lobes.
+    ratio = dr.select(positive, dr.minimum(f_lobe / dr.select(positive, f, 1), 1), 0)
     return dr.select(has, dr.select(others, ratio, 1), 0)
 
 
 def sampled_lobe_weights(bsdf: mi.BSDFPtr, si: mi.SurfaceInteraction3f,
-                         bs: mi.BSDFSample3f, active: mi.Bool
-                         ) -> tuple[mi.Color3f, mi.Color3f]:
-    """Lobe weights of a sampled direction: the f_r ratios for a smooth sample; a delta
-    sample counts as glossy when reflected, as transmission when transmitted or null."""
-    flags = bsdf.flags()
-    mixed = mi.Bool(False)
-    for lobe in (SMOOTH_DIFFUSE, SMOOTH_TRANSMISSION):  # where a ratio is needed
-        mixed |= _has_any(flags, lobe) & _has_any(flags, SMOOTH & ~lobe)
-    f = bsdf.eval(mi.BSDFContext(), si, bs.wo, active & mixed)
-    w_diffuse, w_transmission = lobe_ratios(bsdf, si, bs.wo, f, active)
+                         bs: mi.BSDFSample3f, f: mi.Color3f, active: mi.Bool,
+                         kinds: set[str]) -> tuple[mi.Color3f, mi.Color3f]:
+    """Lobe weights of a sampled direction (``f``: f_r cos there): the f_r ratios for a
+    smooth sample; a delta sample counts as glossy when reflected, as transmission when
+    transmitted or null."""
+    w_diffuse, w_transmission = lobe_ratios(bsdf, si, bs.wo, f, active, kinds)
     delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)  # Delta includes Null
     passed = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Transmission)  # includes Null
     w_diffuse = dr.select(delta, 0, w_diffuse)
