@@ -213,7 +213,9 @@ def _use_every_core() -> None:
     """OpenEXR (de)compresses line blocks on its own thread pool, which is empty unless
     asked for: the 57-layer global.exr of a comparison writes in half the time on 2."""
     if OpenEXR.global_thread_count() == 0:
-        OpenEXR.set_global_thread_count(os.cpu_count() or 1)
+        cores = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                 else os.cpu_count() or 1)
+        OpenEXR.set_global_thread_count(cores)
 
 
 def _write_exr_file(header: dict[str, object], channels: dict[str, np.ndarray], path: str) -> None:

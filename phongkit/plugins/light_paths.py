@@ -141,7 +141,8 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
             with film_scatter_as_without_aovs(film, len(self.aov_names())):
                 image = super().render(scene, sensor, seed, spp, develop, evaluate)
         finally:
-            self.rendering = self.rendering and not outer
+            if outer:
+                self.rendering = False
         if not (develop and outer):
             return image
         return self.with_every_channel(image, film.base_channels_count())
