@@ -20,8 +20,9 @@ import textwrap
 from pathlib import Path
 
 import phongkit as pk
-from phongkit.compare import GLOBAL_SEED_OFFSET, _validate_local, direct_of, render_reference
+from phongkit.compare import GLOBAL_SEED_OFFSET, direct_of, render_reference
 from phongkit.render import Image
+from phongkit.validation import validate_local
 
 SCENE = """<scene version="3.0.0">
   <sensor type="perspective"><float name="fov" value="45"/>
@@ -62,9 +63,9 @@ def main() -> int:
                                  options={"aovs": "terms, moments"})
             direct = direct_of(render_reference(scene, spp=args.global_spp,
                                                 seed=seed + GLOBAL_SEED_OFFSET))
-            clean += bool(_validate_local(scene, "physical", shadowed, direct, seed)["passed"])
-            biased += not _validate_local(scene, "physical", brighter(shadowed, 1.05), direct,
-                                          seed)["passed"]
+            clean += bool(validate_local(scene, "physical", shadowed, direct, seed)["passed"])
+            biased += not validate_local(scene, "physical", brighter(shadowed, 1.05), direct,
+                                         seed)["passed"]
             print(f"\r  {seed + 1}/{args.seeds} seeds", end="", file=sys.stderr)
         print(file=sys.stderr)
     n = args.seeds

@@ -8,7 +8,8 @@ give every variance (spp - 1 degrees of freedom). Two validations run on every
 comparison: ``local_shadowed`` against ``direct`` (the local model against Mitsuba's
 path tracer: bitwise for one delta light, a per-pixel z-test otherwise) and
 ``light_paths`` against Mitsuba's own ``path`` at the same seed on a 1-spp render
-(bitwise). Then the terms and metrics of DESIGN.md 3.3-3.5.
+(bitwise); both are in :mod:`phongkit.validation`. Then the terms and metrics of
+DESIGN.md 3.3-3.5.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from .ladder import Rung, fit_ambients, measure, rung_ids, rungs
 from .plugins import light_keys
 from .render import Image, combine, moment_variance, render, require_jit_variant
 from .scenes import Scene
+from .validation import validate_light_paths, validate_local
 
 #: progress(stage, done, total): called as work advances; the CLI draws it.
 Progress = Callable[[str, int, int], None]
@@ -61,12 +63,16 @@ REFERENCE_RECIPE = 2
 #: light_paths' settings for the reference: bounce channels and lights with their own.
 BOUNCES = 4
 LIGHT_GROUPS = 8
-#: The light_paths vs path check renders this many samples per pixel.
-CHECK_SPP = 1
-#: The bitwise check of local_shadowed against path (one delta light) renders both at
-#: this many spp at most: it compares sample by sample, so 4 spp decide what 64 do, and
-#: path at max_depth=2 takes 0.3 s at 64 spp (256x256).
-LOCAL_CHECK_SPP = 4
+#: light_paths' settings that the reference fixes, whatever the scene's own
+#: ``<integrator type="light_paths">`` says, and why (hide_emitters: the local renders').
+REFERENCE_SETTINGS = {
+    "max_depth": (-1, "the reference is the full rendering equation"),
+    "rr_depth": (5, "Mitsuba path's default, which the light_paths vs path check uses"),
+    "channels": ("all", "the decomposition needs every channel"),
+    "bounces": (BOUNCES, "the decomposition's bounce channels"),
+    "light_groups": (LIGHT_GROUPS, "the per-light numbers' channels"),
+    "hide_emitters": (None, "the same as the local renders' (local_phong's hide_emitters)"),
+}
 #: The AOVs of compare's local renders.
 LOCAL_AOVS = {"local": "terms, ka, lights", "local_shadowed": "terms, lights, moments"}
 #: The ambient-occlusion rung traces at least this many AO rays per pixel (spread over
@@ -166,7 +172,7 @@ def render_reference(scene: Scene, *, spp: int | None = None, noise: float | Non
     Rendered in chunks (one kernel launch each, seeds ``seed``, ``seed + 1``, ...) whose
     means and second moments are combined.
     """
-    options = {"bounces": BOUNCES, "light_groups": LIGHT_GROUPS}
+    options = reference_options(scene)
     key = None
     if cache is not None:
         key = cache.key(scene=scene.content_hash, technique="global", spp=spp, noise=noise,
@@ -230,6 +236,23 @@ def _image_from_cache(hit, scene: Scene, seed: int) -> Image:  # noqa: ANN001 - 
                  variance=None if m2 is None or spp < 2 else moment_variance(hit.rgb, m2, spp))
 
 
+def reference_options(scene: Scene) -> dict:
+    """light_paths' settings for the reference (and its check against path): every
+    setting of :data:`REFERENCE_SETTINGS`, so none of the scene's own applies."""
+    hide = bool(scene.local_config.get("hide_emitters", False))
+    return {key: hide if value is None else value
+            for key, (value, _) in REFERENCE_SETTINGS.items()}
+
+
+def integrator_overrides(scene: Scene) -> dict:
+    """The settings of the scene's ``<integrator type="light_paths">`` that the
+    comparison replaces: {setting: {"scene": ..., "used": ..., "why": ...}}."""
+    used = reference_options(scene)
+    return {key: {"scene": value, "used": used[key], "why": REFERENCE_SETTINGS[key][1]}
+            for key, value in scene.global_config.items()
+            if key in used and value != used[key]}
+
+
 def direct_of(global_: Image) -> Image:
     """``direct`` from the global render: emission + the k = 1 channels (as ``path`` at
     max_depth=2 would render it), with its variance from ``m2.direct``."""
@@ -271,6 +294,12 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     if not scene.mi_scene.emitters():
         raise PhongkitError(f"scene {scene.name} has no lights: there is nothing to compare; "
                             "add an emitter")
+    overrides = integrator_overrides(scene)
+    if overrides:
+        warnings.warn(f"{scene.name}: the comparison overrides the scene's light_paths "
+                      "settings " + ", ".join(f"{k}={v['scene']} -> {v['used']} ({v['why']})"
+                                             for k, v in overrides.items()),
+                      PhongkitWarning, stacklevel=2)
     timings: dict[str, float] = {}
 
     def timed(stage: str, work: Callable[[], object]) -> object:
@@ -305,10 +334,10 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     # ---------------- the two validations ----------------
     form = scene.local_config.get("form", "physical")
     validation = {
-        "local_shadowed_vs_direct": timed("validation", lambda: _validate_local(
-            scene, form, shadowed, direct, seed)),
-        "light_paths_vs_path": timed("validation_light_paths", lambda: _validate_light_paths(
-            scene, seed)),
+        "local_shadowed_vs_direct": timed("validation", lambda: validate_local(
+            scene, form, shadowed, direct, seed, {"aovs": LOCAL_AOVS["local_shadowed"]})),
+        "light_paths_vs_path": timed("validation_light_paths", lambda: validate_light_paths(
+            scene, seed + GLOBAL_SEED_OFFSET, reference_options(scene))),
     }
     for name, check in validation.items():
         if check["passed"] is False:
@@ -354,6 +383,9 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
         "variant": scene.variant,
         "form": form,
         "rfilter": scene.rfilter,
+        "scene_parameters": dict(scene.params),
+        "sensor": scene.sensor,
+        "integrator_overrides": integrator_overrides(scene),
         "resolution": list(scene.resolution),
         "spp": {"local": local.spp, "global": global_.spp},
         "seed": local.seed,
@@ -407,62 +439,6 @@ def _noise(global_: Image, direct: Image, target: float | None) -> dict:
     return {"method": f"per-sample second moments of light_paths ({global_.spp} spp, "
                       f"{global_.spp - 1} degrees of freedom): {FORMULAS['variance']}",
             "global_mrse": mrse(global_), "direct_mrse": mrse(direct), "target": target}
-
-
-# ----------------------------------------------------------------------
-#  Validation
-# ----------------------------------------------------------------------
-
-def _bitwise(ours: np.ndarray, theirs: np.ndarray, method: str) -> dict:
-    difference = np.abs(ours.astype(np.float64) - theirs)
-    return {"applicable": True, "method": method, "passed": bool((ours == theirs).all()),
-            "max_abs_diff": float(difference.max()),
-            "identical_fraction": float((ours == theirs).mean())}
-
-
-def _validate_local(scene: Scene, form: str, shadowed: Image, direct: Image,
-                    seed: int) -> dict:
-    """local_shadowed vs direct: bitwise against Mitsuba's own path at max_depth=2 (same
-    seed, LOCAL_CHECK_SPP spp at most) for one delta light, else a per-pixel z-test
-    against the reference's direct."""
-    relmse = metrics.relmse(shadowed.rgb, direct.rgb)
-    if form != "physical":
-        return {"applicable": False, "passed": None, "relmse": relmse, "method": "none",
-                "note": f"validation applies to the physical form only; the {form} form "
-                        "differs from the physical BRDF by design (see the model term)"}
-    if scene.has_single_delta_light:
-        # Deterministic per camera ray: the same seed gives the same pixels as `path`.
-        spp = min(shadowed.spp, LOCAL_CHECK_SPP)
-        ours = shadowed if spp == shadowed.spp else render(
-            scene, "local_shadowed", spp=spp, seed=seed,
-            options={"aovs": LOCAL_AOVS["local_shadowed"]})
-        theirs = render(scene, "path", spp=spp, seed=seed, options={"max_depth": 2})
-        check = _bitwise(ours.rgb, theirs.rgb, "bitwise against Mitsuba path at "
-                         f"max_depth=2 (one delta light, same seed, {spp} spp)")
-        return {**check, "relmse": relmse, "spp": spp,
-                "relmse_same_seed": metrics.relmse(ours.rgb, theirs.rgb)}
-    if shadowed.variance is None or direct.variance is None:
-        return {"applicable": False, "passed": None, "relmse": relmse, "method": "none",
-                "note": "a z-test needs variances: render at least 2 spp"}
-    dof = min(shadowed.spp, direct.spp) - 1
-    z = metrics.z_test(shadowed.rgb, direct.rgb, shadowed.variance, direct.variance,
-                       dof=dof, min_var=metrics.MIN_SAMPLE_VARIANCE / shadowed.spp)
-    return {"applicable": True, "method": f"per-pixel z-test, Student-t with {dof} dof "
-                                          "(variances from second moments)",
-            "passed": bool(z.passed), "relmse": relmse, "fraction_passed": z.fraction_passed,
-            "p_min": z.p_min, "significance": z.significance}
-
-
-def _validate_light_paths(scene: Scene, seed: int) -> dict:
-    """light_paths (all channels on) vs Mitsuba's path, same seed, CHECK_SPP spp."""
-    check_seed = seed + GLOBAL_SEED_OFFSET
-    ours = render(scene, "global", spp=CHECK_SPP, seed=check_seed,
-                  options={"bounces": BOUNCES, "light_groups": LIGHT_GROUPS})
-    theirs = render(scene, "path", spp=CHECK_SPP, seed=check_seed)
-    method = (f"bitwise: light_paths (all channels) vs Mitsuba path, max_depth=-1, "
-              f"{CHECK_SPP} spp at {scene.resolution[0]}x{scene.resolution[1]}, seed "
-              f"{check_seed}")
-    return {**_bitwise(ours.rgb, theirs.rgb, method), "spp": CHECK_SPP}
 
 
 def _versions() -> dict[str, str]:

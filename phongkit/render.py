@@ -101,9 +101,11 @@ def integrator_dict(scene: Scene, technique: str, light: int | None = None,
         config = {**local, "shadows": True, "ambient_occlusion": True}
     elif technique == "path":
         config = {"type": "path", "max_depth": -1, "hide_emitters": hide}
-    else:
-        depth = 2 if technique == "direct" else -1
-        config = {"type": "light_paths", "max_depth": depth, "hide_emitters": hide}
+    elif technique == "direct":
+        config = {"type": "light_paths", "max_depth": 2, "hide_emitters": hide}
+    else:  # global: the scene's own <integrator type="light_paths"> settings, if any
+        config = {"type": "light_paths", "max_depth": -1, "hide_emitters": hide,
+                  **scene.global_config}
     return {**config, **dict(options or {})}
 
 
@@ -138,12 +140,13 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
                                  channels=3 + len(integrator.aov_names()),
                                  what=f"rendering {technique}")
     start = time.perf_counter()
-    tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed)
+    tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed,
+                       sensor=scene.mi_sensor)
     backend.after_render()
     pixels = np.asarray(tensor, dtype=np.float32)
     elapsed = time.perf_counter() - start
 
-    names = film_channel_names(scene.mi_scene.sensors()[0].film(), returned_aovs(integrator))
+    names = film_channel_names(scene.mi_sensor.film(), returned_aovs(integrator))
     rgb, aovs = split_channels(pixels, names)
     m2 = aovs.get("m2.image", aovs.get("m2"))
     variance = None if m2 is None or spp < 2 else moment_variance(rgb, m2, spp)

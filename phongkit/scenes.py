@@ -20,13 +20,15 @@ scene's parameters (``mi.traverse``), plus the settings phongkit applied.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import importlib.resources
 import json
+import numbers
 import os
 import re
 import xml.etree.ElementTree as ET
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -55,6 +57,19 @@ DEFAULT_RFILTER = "box"
 EMISSION_KEYS = ("intensity", "radiance", "irradiance", "data", "scale", "value")
 #: local_phong settings that are light intensities (``Ia_KEY`` and friends are prefixed).
 LOCAL_INTENSITY_KEYS = ("ambient", "Ia_", "Id_", "Is_")
+#: load_scene's own keywords: a scene parameter of one of these names goes in ``params=``.
+LOAD_KEYWORDS = ("res", "spp", "rfilter", "variant", "materials", "sensor", "params")
+#: The settings of an ``<integrator type="light_paths">`` that ``-t global`` honours.
+LIGHT_PATHS_SETTINGS = ("max_depth", "rr_depth", "hide_emitters", "bounces", "light_groups",
+                        "channels")
+#: Mitsuba's messages for plugins that exist only in other variants -> the variant family
+#: that loads them (phongkit itself runs in RGB variants only: docs/design.md 2).
+VARIANT_MESSAGES = (
+    ("only be used in polarized mode", "spectral_polarized"),
+    ("In non-spectral modes, the measured polarized", "spectral_polarized"),
+    ("variants that perform a spectral simulation", "spectral"),
+    ("Not implemented for non-spectral modes", "spectral"),
+)
 
 
 def bundled_scenes_dir() -> Path:
@@ -86,6 +101,28 @@ class Scene:
     content_hash: str = ""
     variant: str = ""
     materials: str = "original"
+    #: Which of the scene's sensors renders (its index in ``mi_scene.sensors()``).
+    sensor: int = 0
+    #: The ``mi.Sensor`` renders use (default: ``mi_scene.sensors()[sensor]``); a
+    #: box-filtered copy in :meth:`box_filtered`.
+    camera: object = None
+    #: The chosen sensor with a box reconstruction filter, for the validations.
+    box_camera: object = None
+    #: The settings of the scene's own ``<integrator type="light_paths">`` (``-t global``).
+    global_config: dict = field(default_factory=dict)
+
+    @property
+    def mi_sensor(self) -> mi.Sensor:
+        """The sensor every render of this scene uses."""
+        return self.camera if self.camera is not None else self.mi_scene.sensors()[self.sensor]
+
+    def box_filtered(self) -> Scene:
+        """This scene seen through a box-filtered copy of its sensor (same camera, film
+        size, sampler and seed): every sample lands in one pixel, so two renders that
+        agree sample by sample agree bitwise, whatever the scene's own filter."""
+        if self.rfilter == "box" or self.box_camera is None:
+            return self
+        return dataclasses.replace(self, camera=self.box_camera, rfilter="box")
 
     @property
     def has_single_delta_light(self) -> bool:
@@ -155,15 +192,20 @@ def resolve_scene_path(name_or_path: str | os.PathLike) -> Path:
 def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
                res: int | tuple[int, int] | None = None, spp: int | None = None,
                rfilter: str | None = None, variant: str | None = None,
-               materials: str = "original", **overrides: object) -> Scene:
+               materials: str = "original", sensor: int = 0,
+               params: Mapping[str, object] | None = None, **overrides: object) -> Scene:
     """Load a bundled scene or a Mitsuba XML file.
 
-    ``res`` (N or (W, H)) and ``spp`` override the file's film and sampler;
-    other keyword arguments set the file's ``<default name=...>`` parameters.
+    ``res`` (N or (W, H)) and ``spp`` override the chosen sensor's film and sampler;
+    other keyword arguments (or ``params``, for names that are keywords here, e.g.
+    ``params={"spp": 8}`` for a ``$spp``) set the file's parameters, as Mitsuba's
+    ``-D name=value``: a ``<default>`` or a ``$name`` the file uses without one.
     ``rfilter`` forces a reconstruction filter (default: the file's, else box).
     ``materials="phong"`` replaces every BSDF by its Phong stand-in
     (:mod:`phongkit.materials`), for the local and the global renders alike.
-    Emitters with negative or NaN intensities are refused here, before any render.
+    ``sensor`` picks which of the scene's sensors renders (default: the first).
+    Refused here, before any render, with one line: emitters with negative or NaN
+    intensities, participating media, plugins that need another Mitsuba variant.
     """
     backend.init(variant)
     if materials not in MATERIAL_MODES:
@@ -173,27 +215,37 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
     resolution = None if res is None else parse_resolution(res)
     spp = None if spp is None else check_spp(spp)
     text = _read_scene_file(path)
-    params = _loader_parameters(text, path, overrides)
+    params = _loader_parameters(dict(params or {}), overrides)
 
     with _resolving_relative_to(path.parent):
         state = _parse(path, text, params, materials)
-        chosen_filter = _configure_sensor(state, path, resolution, spp, rfilter)
+        _check_parameters_used(state, path, text, params)
+        _check_media(state, path)
+        sensors = _sensor_nodes(state, path)
+        index = _check_sensor(sensor, len(sensors), path)
+        chosen_filter = _configure_sensor(state, sensors[index], resolution, spp, rfilter)
+        # Before instantiating: that replaces the parsed references by the objects.
+        box_camera = (None if chosen_filter == "box"
+                      else _box_filtered_sensor(state, sensors[index], path))
+        global_config = _light_paths_settings(state)
         mi_scene = _instantiate(state, path)
-        settings = {"parameters": params, "rfilter": chosen_filter, "materials": materials}
+        settings = {"parameters": params, "rfilter": chosen_filter, "materials": materials,
+                    "sensor": index}
         content_hash = _content_hash(state, path, mi_scene, settings)
 
     _check_light_intensities(mi_scene, path)
-    sensor = mi_scene.sensors()[0]
-    size = sensor.film().size()
+    camera = mi_scene.sensors()[index]
+    size = camera.film().size()
     integrator = mi_scene.integrator()
     local_config = dict(integrator.config) if hasattr(integrator, "config") else {}
     _check_local_intensities(local_config, path)
     return Scene(
         name=path.stem, path=path, mi_scene=mi_scene,
         resolution=(int(size[0]), int(size[1])),
-        spp=int(sensor.sampler().sample_count()),
+        spp=int(camera.sampler().sample_count()),
         rfilter=chosen_filter, local_config=local_config, params=params,
         content_hash=content_hash, variant=mi.variant(), materials=materials,
+        sensor=index, camera=camera, box_camera=box_camera, global_config=global_config,
     )
 
 
@@ -240,17 +292,46 @@ def _read_scene_file(path: Path) -> str:
     return text
 
 
-def _loader_parameters(text: str, path: Path, overrides: dict[str, object]) -> dict[str, str]:
-    """Keyword overrides -> Mitsuba loader parameters; each must be a declared <default>."""
-    declared = list(dict.fromkeys(d.get("name") for d in ET.fromstring(text).iter("default")))
-    params = {}
-    for key, value in overrides.items():
-        if key not in declared:
-            known = ", ".join(k for k in declared if k) or "none"
-            raise PhongkitError(f"scene {path.name} has no parameter {key!r}; "
-                                f"its <default> parameters: {known}")
-        params[key] = _xml_value(value)
-    return params
+def _loader_parameters(params: dict[object, object],
+                       overrides: dict[str, object]) -> dict[str, str]:
+    """Scene parameters (``params`` and keywords) -> Mitsuba loader parameters (text)."""
+    for key in params:
+        if key in overrides:
+            raise PhongkitError(f"scene parameter {key!r} is given twice (as a keyword and "
+                                "in params=); give it once")
+        if not isinstance(key, str) or not re.fullmatch(r"[A-Za-z_][\w.-]*", key):
+            raise PhongkitError(f"scene parameter name {key!r} is not one Mitsuba takes; "
+                                "give a name like spp or light_scale")
+    return {key: _xml_value(value) for key, value in {**params, **overrides}.items()}
+
+
+def _parameter_hint(name: str) -> str:
+    python = (f"load_scene(..., params={{{name!r}: ...}})" if name in LOAD_KEYWORDS
+              else f"load_scene(..., {name}=...)")
+    return f"use -D {name}=VALUE (or {python})"
+
+
+def _check_parameters_used(state, path: Path, text: str,  # noqa: ANN001 - a ParserState
+                           params: dict[str, str]) -> None:
+    """Every parameter given is one the scene has: a ``<default>`` or a ``$name`` in the
+    file or its includes (Mitsuba itself ignores the others, so a typo would go unseen)."""
+    texts = [text] + [_text_of(Path(str(f))) for f in state.files if Path(str(f)) != path]
+    known = set()
+    for body in texts:
+        known.update(re.findall(r"<default\s+name\s*=\s*[\"']([^\"']+)", body))
+        known.update(re.findall(r"\$([A-Za-z_][\w.-]*)", body))
+    unknown = [key for key in params if key not in known]
+    if unknown:
+        names = ", ".join(sorted(known)) or "none"
+        raise PhongkitError(f"scene {path.name} has no parameter {unknown[0]!r} (no "
+                            f"<default> and no ${unknown[0]}); its parameters: {names}")
+
+
+def _text_of(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return ""
 
 
 @contextlib.contextmanager
@@ -292,6 +373,11 @@ def _parse(path: Path, text: str, params: dict[str, str], materials: str):  # no
             state = mi.parser.parse_file(config, str(path), **params)
         mi.parser.transform_all(config, state)
     except Exception as e:  # noqa: BLE001 - Mitsuba raises RuntimeError/ValueError with context
+        undefined = re.search(r"undefined parameter: \$([\w.-]+)", str(e))
+        if undefined:
+            name = undefined.group(1)
+            raise PhongkitError(f"scene {path.name} uses ${name} and gives it no <default>; "
+                                f"{_parameter_hint(name)}") from None
         raise PhongkitError(f"cannot load scene {path}: {clean_mitsuba_error(e, path)}") \
             from None
     return state
@@ -301,12 +387,25 @@ def _instantiate(state, path: Path) -> mi.Scene:  # noqa: ANN001 - a mitsuba.par
     try:
         scene = mi.parser.instantiate(_parser_config(), state)
     except Exception as e:  # noqa: BLE001 - as in _parse
-        raise PhongkitError(f"cannot load scene {path}: {clean_mitsuba_error(e, path)}") \
-            from None
+        raise PhongkitError(f"cannot load scene {path}: {_variant_hint(e, path)}") from None
     if not isinstance(scene, mi.Scene):
         raise PhongkitError(f"scene file {path} does not describe a scene; give a Mitsuba 3 "
                             "scene file")
     return scene
+
+
+def _variant_hint(error: Exception, path: Path) -> str:
+    """Mitsuba's message, and for a plugin that only another variant has, which one."""
+    message = clean_mitsuba_error(error, path)
+    family = next((v for text, v in VARIANT_MESSAGES if text in str(error)), None)
+    if family is None:
+        return message
+    plugin = re.search(r'plugin of type "(\w+)"', message)
+    what = f"its {plugin.group(1)} plugin" if plugin else "it"
+    return (f"{what} loads only in a {family.replace('_', ' ')} variant of Mitsuba "
+            f"(llvm_ad_{family} or cuda_ad_{family}), and phongkit runs in RGB variants "
+            f"(llvm_ad_rgb, cuda_ad_rgb): render it with Mitsuba in that variant, or "
+            f"replace the plugin to compare it here ({message})")
 
 
 # ----------------------------------------------------------------------
@@ -335,14 +434,28 @@ def _add_node(state, parent: int, key: str, kind: object, plugin: str) -> int:  
     return index
 
 
-def _configure_sensor(state, path: Path, resolution: tuple[int, int] | None,  # noqa: ANN001
-                      spp: int | None, rfilter: str | None) -> str:
-    """Apply res/spp overrides and the reconstruction filter to the first sensor's
-    parsed film and sampler; returns the filter's name."""
-    sensor = next((i for i, n in enumerate(state.nodes) if n.type == mi.ObjectType.Sensor),
-                  None)
-    if sensor is None:
+def _sensor_nodes(state, path: Path) -> list[int]:  # noqa: ANN001 - a ParserState
+    """The parsed sensors, in the order of ``mi.Scene.sensors()``."""
+    sensors = [i for i, n in enumerate(state.nodes) if n.type == mi.ObjectType.Sensor]
+    if not sensors:
         raise PhongkitError(f"scene file {path} has no <sensor>; add a camera to render it")
+    return sensors
+
+
+def _check_sensor(sensor: object, count: int, path: Path) -> int:
+    if isinstance(sensor, bool) or not isinstance(sensor, numbers.Integral):
+        raise PhongkitError(f"sensor must be a sensor's index (an integer), got {sensor!r}")
+    if not 0 <= sensor < count:
+        which = "1 sensor (--sensor 0)" if count == 1 else \
+            f"{count} sensors (--sensor 0 to {count - 1})"
+        raise PhongkitError(f"scene {path.name} has {which}; there is no sensor {sensor}")
+    return int(sensor)
+
+
+def _configure_sensor(state, sensor: int, resolution: tuple[int, int] | None,  # noqa: ANN001
+                      spp: int | None, rfilter: str | None) -> str:
+    """Apply res/spp overrides and the reconstruction filter to the chosen sensor's
+    parsed film and sampler; returns the filter's name."""
     film = _children(state, sensor).get(mi.ObjectType.Film)
     if film is None:
         film = _add_node(state, sensor, "film", mi.ObjectType.Film, "hdrfilm")
@@ -357,21 +470,88 @@ def _configure_sensor(state, path: Path, resolution: tuple[int, int] | None,  # 
     existing = _children(state, film).get(mi.ObjectType.ReconstructionFilter)
     if existing is not None and rfilter is None:
         return state.nodes[existing].props.plugin_name()
-    chosen = rfilter or DEFAULT_RFILTER
-    # A forced filter replaces the file's: a new node, the film's reference moved to it.
-    _add_node(state, film, "rfilter", mi.ObjectType.ReconstructionFilter, chosen)
+    _set_filter(state, film, rfilter or DEFAULT_RFILTER)
+    return rfilter or DEFAULT_RFILTER
+
+
+def _set_filter(state, film: int, name: str) -> None:  # noqa: ANN001 - a ParserState
+    """Give parsed film ``film`` a new reconstruction filter ``name``: a new node, the
+    film's reference moved to it."""
+    existing = _children(state, film).get(mi.ObjectType.ReconstructionFilter)
     if existing is not None:
         props = state.nodes[film].props
         for key in list(props.keys()):
             if (props.type(key) == mi.Properties.Type.ResolvedReference
                     and props[key].index() == existing):
                 del props[key]
-    return chosen
+    _add_node(state, film, "rfilter", mi.ObjectType.ReconstructionFilter, name)
+
+
+def _box_filtered_sensor(state, sensor: int, path: Path) -> mi.Sensor:  # noqa: ANN001
+    """A copy of parsed sensor ``sensor`` with a box filter, instantiated on its own: a
+    new parser state holding the sensor's subtree (film, sampler), its film's filter
+    replaced. The scene itself is not touched."""
+    copy = mi.parser.ParserState()
+    for name in state.files:
+        copy.files.append(name)
+
+    def clone(index: int) -> int:
+        node, new = state.nodes[index], mi.parser.SceneNode()
+        new.type, new.file_index = node.type, node.file_index
+        new.props = mi.Properties(node.props)
+        copy.nodes.append(new)
+        at = len(copy.nodes) - 1
+        for key, child in _children_by_key(state, index).items():
+            copy.nodes[at].props[key] = mi.Properties.ResolvedReference(clone(child))
+        return at
+
+    clone(sensor)
+    film = _children(copy, 0).get(mi.ObjectType.Film)
+    _set_filter(copy, film, "box")
+    try:
+        return mi.parser.instantiate(_parser_config(), copy)
+    except Exception as e:  # noqa: BLE001 - as in _parse
+        raise PhongkitError(f"cannot make a box-filtered copy of the sensor of {path}: "
+                            f"{clean_mitsuba_error(e, path)}") from None
+
+
+def _children_by_key(state, parent: int) -> dict[str, int]:  # noqa: ANN001 - a ParserState
+    props = state.nodes[parent].props
+    return {key: props[key].index() for key in props.keys()
+            if props.type(key) == mi.Properties.Type.ResolvedReference}
+
+
+def _light_paths_settings(state) -> dict:  # noqa: ANN001 - a ParserState
+    """The settings of the scene's ``<integrator type="light_paths">``, if it has one."""
+    for node in state.nodes:
+        if node.type == mi.ObjectType.Integrator and node.props.plugin_name() == "light_paths":
+            return {key: node.props[key] for key in node.props.keys()
+                    if key in LIGHT_PATHS_SETTINGS}
+    return {}
 
 
 # ----------------------------------------------------------------------
 #  What a scene may not contain
 # ----------------------------------------------------------------------
+
+def _check_media(state, path: Path) -> None:  # noqa: ANN001 - a ParserState
+    """Participating media are refused: the reference (light_paths) is Mitsuba's ``path``
+    operation for operation, and ``path`` ignores media, so every number would be that of
+    the scene without them (docs/design.md 3.5)."""
+    for index, node in enumerate(state.nodes):
+        for key, child in _children_by_key(state, index).items():
+            medium = state.nodes[child]
+            if medium.type != mi.ObjectType.Medium:
+                continue
+            owner = (f"{node.props.plugin_name()} '{node.props.id()}'" if node.props.id()
+                     else f"a {node.props.plugin_name()}")
+            name = f" '{medium.props.id()}'" if medium.props.id() else ""
+            raise PhongkitError(
+                f"scene {path.name} has a participating medium ({medium.props.plugin_name()}"
+                f"{name}, the {key} of {owner}): phongkit's reference mirrors Mitsuba's path "
+                "integrator, which ignores media, so its numbers would be wrong; remove the "
+                "medium to compare the surfaces (render it with Mitsuba's volpath)")
+
 
 def _bad_values(values: np.ndarray) -> str | None:
     if np.isnan(values).any():

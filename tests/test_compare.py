@@ -152,7 +152,8 @@ def _renders_counted(monkeypatch) -> list[str]:
         rendered.append(f"{technique}@{kwargs.get('spp')}")
         return original(scene, technique, **kwargs)
 
-    monkeypatch.setattr(compare_module, "render", counting)
+    for module in (compare_module, importlib.import_module("phongkit.validation")):
+        monkeypatch.setattr(module, "render", counting)
     return rendered
 
 
@@ -272,19 +273,20 @@ def test_shadow_term_split_per_light(make_scene):
 def test_moment_validation_passes_clean_renders_and_catches_a_bias(make_scene):
     """The z-test with moment variances (benchmarks/bench_ztest.py measures it over 300
     seeds: 100 % of clean renders pass, 90 % of 5 % biased ones fail)."""
-    from phongkit.compare import GLOBAL_SEED_OFFSET, _validate_local, direct_of, render_reference
+    from phongkit.compare import GLOBAL_SEED_OFFSET, direct_of, render_reference
     from phongkit.render import Image
+    from phongkit.validation import validate_local
 
     scene = pk.load_scene(make_scene(FLOOR_AND_BOX + AREA + LIGHT, res=24))
     for seed in range(3):
         shadowed = pk.render(scene, "local_shadowed", spp=64, seed=seed,
                              options={"aovs": "terms, moments"})
         direct = direct_of(render_reference(scene, spp=1024, seed=seed + GLOBAL_SEED_OFFSET))
-        assert _validate_local(scene, "physical", shadowed, direct, seed)["passed"] is True
+        assert validate_local(scene, "physical", shadowed, direct, seed)["passed"] is True
         brighter = Image(rgb=shadowed.rgb * 1.1, technique="local_shadowed", spp=64,
                          seed=seed, variant=shadowed.variant,
                          variance=shadowed.variance * 1.1**2)
-        assert _validate_local(scene, "physical", brighter, direct, seed)["passed"] is False
+        assert validate_local(scene, "physical", brighter, direct, seed)["passed"] is False
 
 
 def test_spp_is_honoured_exactly_and_channels_are_saved(make_scene, tmp_path):
