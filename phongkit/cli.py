@@ -43,6 +43,31 @@ def _resolution(value: str | None) -> tuple[int, int] | None:
     return None if value is None else parse_resolution(value)
 
 
+def scene_parameters(defines: tuple[str, ...]) -> dict[str, str]:
+    """``-D NAME=VALUE`` options (Mitsuba's convention) -> the scene's parameters."""
+    params: dict[str, str] = {}
+    for text in defines:
+        name, equals, value = text.partition("=")
+        name = name.strip()
+        if not equals or not name:
+            raise PhongkitError(f"-D {text} is not NAME=VALUE; give e.g. -D spp=16")
+        if name in params:
+            raise PhongkitError(f"-D {name} is given twice; give each parameter once")
+        params[name] = value
+    return params
+
+
+#: The options that set the scene's parameters and pick its sensor (every command that
+#: renders has them).
+DEFINE_OPTION = click.option(
+    "-D", "--define", "define", multiple=True, metavar="NAME=VALUE",
+    help="Set the scene's parameter $NAME (a <default>, or one it has no default for), "
+         "as Mitsuba's -D. Repeat for several.")
+SENSOR_OPTION = click.option(
+    "--sensor", type=int, default=0, show_default=True,
+    help="Which of the scene's sensors renders (its index, in file order).")
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="phongkit", prog_name="phongkit")
 def cli() -> None:
@@ -130,9 +155,11 @@ def _route_messages(progress: TerminalProgress) -> None:
 @click.option("--variant", default=None, help="Mitsuba variant (default: cuda, else llvm).")
 @click.option("--materials", type=click.Choice(["original", "phong"]), default="original",
               show_default=True, help="Keep the scene's BSDFs or use Phong stand-ins.")
+@DEFINE_OPTION
+@SENSOR_OPTION
 def render_command(scene: str, technique: str, max_depth: int | None, spp: int | None,
                    seed: int, res: str | None, output: str | None, variant: str | None,
-                   materials: str) -> None:
+                   materials: str, define: tuple[str, ...], sensor: int) -> None:
     """Render SCENE with one TECHNIQUE and write a float32 EXR.
 
     `-t global` is light_paths (its channels as EXR layers, its variance from second
@@ -162,7 +189,9 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     out = Path(output) if output else Path(f"{Path(scene).stem}_{technique}.exr")
     check_output_tree(out.parent, [out.name])
     _route_messages(TerminalProgress())
-    loaded = load_scene(scene, res=resolution, variant=variant, materials=materials)
+    params = scene_parameters(define)
+    loaded = load_scene(scene, res=resolution, variant=variant, materials=materials,
+                        sensor=sensor, params=params)
     _check_render_budget(loaded, technique, spp or loaded.spp, options)
     image = render(loaded, technique, spp=spp, seed=seed, options=options)
     backend.after_render()  # Ctrl-C in Mitsuba's render: a partial image
@@ -209,6 +238,8 @@ def comparison_options(command):  # noqa: ANN001, ANN201 - a click decorator
                      default="original", show_default=True,
                      help="Keep the scene's BSDFs or replace them by Phong stand-ins."),
         click.option("--variant", default=None, help="Mitsuba variant."),
+        DEFINE_OPTION,
+        SENSOR_OPTION,
         click.option("--no-cache", is_flag=True, help="Do not read or write the reference cache."),
         click.option("--cache-dir", default=None, help="Reference cache folder "
                      "(default: $XDG_CACHE_HOME/phongkit)."),
@@ -242,6 +273,7 @@ def check_comparison_options(options: dict) -> None:
                      noise=options["noise"], names=CLI_NAMES)
     check_seed(options["seed"], "--seed")
     _resolution(options["res"])
+    scene_parameters(options["define"])
 
 
 def _prepare_output(out: Path, files: list[str]) -> None:
@@ -261,7 +293,8 @@ def run_comparison(scene: str, options: dict, progress: TerminalProgress):  # no
 
     cache = _cache_from_options(options["no_cache"], options["cache_dir"])
     loaded = load_scene(scene, res=_resolution(options["res"]), variant=options["variant"],
-                        materials=options["materials"])
+                        materials=options["materials"], sensor=options["sensor"],
+                        params=scene_parameters(options["define"]))
     comparison = compare(loaded, spp=options["spp"], global_spp=options["global_spp"],
                          noise=options["noise"], seed=options["seed"], cache=cache,
                          progress=progress)
@@ -480,6 +513,7 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
             raise PhongkitError(f"--param {name} is given twice; give all its values in one "
                                 f"--param, e.g. {name}=1,2,3")
         grid[name] = values
+    grid.update(_fixed_sweep_parameters(options, grid))
     if workers is not None:
         check_spp(workers, "--workers")
     if workers is not None and scheduler is not None:
@@ -513,6 +547,27 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
         progress.warn("validation failed at some points: local_shadowed does not match "
                       "Mitsuba's direct illumination (see sweep.csv)")
         sys.exit(EXIT_OVER_THRESHOLD)
+
+
+def _fixed_sweep_parameters(options: dict, grid: dict[str, list]) -> dict[str, list]:
+    """-D and --sensor for a sweep: one-value parameters of every point (the sweep loads
+    each point's scene with its parameters as load_scene's keywords)."""
+    from .scenes import LOAD_KEYWORDS
+
+    fixed: dict[str, list] = {}
+    for name, value in scene_parameters(options["define"]).items():
+        if name in LOAD_KEYWORDS:
+            raise PhongkitError(f"-D {name}=... cannot reach the scene through a sweep ({name} "
+                                f"is one of load_scene's own settings there); give the scene "
+                                f"a <default name=\"{name}\"> or rename the parameter")
+        fixed[name] = [value]
+    if options["sensor"]:
+        fixed["sensor"] = [options["sensor"]]
+    for name in fixed:
+        if name in grid:
+            raise PhongkitError(f"{name} is given both as --param and as "
+                                f"{'--sensor' if name == 'sensor' else '-D'}; give it once")
+    return fixed
 
 
 # ----------------------------------------------------------------------

@@ -218,8 +218,8 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
     params = _loader_parameters(dict(params or {}), overrides)
 
     with _resolving_relative_to(path.parent):
+        _check_parameters_used(path, text, params)
         state = _parse(path, text, params, materials)
-        _check_parameters_used(state, path, text, params)
         _check_media(state, path)
         sensors = _sensor_nodes(state, path)
         index = _check_sensor(sensor, len(sensors), path)
@@ -311,13 +311,11 @@ def _parameter_hint(name: str) -> str:
     return f"use -D {name}=VALUE (or {python})"
 
 
-def _check_parameters_used(state, path: Path, text: str,  # noqa: ANN001 - a ParserState
-                           params: dict[str, str]) -> None:
+def _check_parameters_used(path: Path, text: str, params: dict[str, str]) -> None:
     """Every parameter given is one the scene has: a ``<default>`` or a ``$name`` in the
     file or its includes (Mitsuba itself ignores the others, so a typo would go unseen)."""
-    texts = [text] + [_text_of(Path(str(f))) for f in state.files if Path(str(f)) != path]
-    known = set()
-    for body in texts:
+    known: set[str] = set()
+    for body in _scene_texts(path, text):
         known.update(re.findall(r"<default\s+name\s*=\s*[\"']([^\"']+)", body))
         known.update(re.findall(r"\$([A-Za-z_][\w.-]*)", body))
     unknown = [key for key in params if key not in known]
@@ -325,6 +323,21 @@ def _check_parameters_used(state, path: Path, text: str,  # noqa: ANN001 - a Par
         names = ", ".join(sorted(known)) or "none"
         raise PhongkitError(f"scene {path.name} has no parameter {unknown[0]!r} (no "
                             f"<default> and no ${unknown[0]}); its parameters: {names}")
+
+
+def _scene_texts(path: Path, text: str) -> list[str]:
+    """The file's text and its ``<include>``s' (followed as the file resolver finds them;
+    one that is missing is Mitsuba's to report)."""
+    texts, queue, seen = [text], [text], {path}
+    resolver = mi.file_resolver()
+    while queue:
+        for name in re.findall(r"<include\s+filename\s*=\s*[\"']([^\"']+)", queue.pop()):
+            included = Path(str(resolver.resolve(name)))
+            if included not in seen and included.is_file():
+                seen.add(included)
+                texts.append(_text_of(included))
+                queue.append(texts[-1])
+    return texts
 
 
 def _text_of(path: Path) -> str:

@@ -219,14 +219,15 @@ def regenerate_command(scenes: Sequence[str], out_dir: str | os.PathLike,
 
     ``options`` maps option names as the CLI spells them without the dashes
     (``global_spp`` for ``--global-spp``) to values; ``None`` and ``False`` are left
-    out, ``True`` is a bare flag.
+    out, ``True`` is a bare flag, a list or tuple repeats the flag (``-D``'s ``define``).
     """
     args = ["phongkit", "report", *(str(s) for s in scenes), "-o", str(out_dir)]
     for name, value in options.items():
         if value is None or value is False:
             continue
         flag = "--" + name.replace("_", "-")
-        args += [flag] if value is True else [flag, str(value)]
+        values = value if isinstance(value, (list, tuple)) else [value]
+        args += [flag] if value is True else [a for v in values for a in (flag, str(v))]
     return shlex.join(args)
 
 
@@ -243,6 +244,8 @@ def comparison_command(comparisons: Sequence[Comparison], out_dir: str | os.Path
                    "seed": m["seed"], "variant": m["variant"]}
         materials = getattr(comparisons[0].scene, "materials", "original")
         options["materials"] = materials if materials != "original" else None
+        options["define"] = [f"{k}={v}" for k, v in m.get("scene_parameters", {}).items()]
+        options["sensor"] = m.get("sensor") or None
     return regenerate_command(scenes, out_dir, options)
 
 
