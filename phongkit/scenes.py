@@ -314,15 +314,18 @@ def _parameter_hint(name: str) -> str:
 def _check_parameters_used(path: Path, text: str, params: dict[str, str]) -> None:
     """Every parameter given is one the scene has: a ``<default>`` or a ``$name`` in the
     file or its includes (Mitsuba itself ignores the others, so a typo would go unseen)."""
-    known: set[str] = set()
+    declared: dict[str, None] = {}
+    used: dict[str, None] = {}
     for body in _scene_texts(path, text):
-        known.update(re.findall(r"<default\s+name\s*=\s*[\"']([^\"']+)", body))
-        known.update(re.findall(r"\$([A-Za-z_][\w.-]*)", body))
-    unknown = [key for key in params if key not in known]
+        declared.update(dict.fromkeys(re.findall(r"<default\s+name\s*=\s*[\"']([^\"']+)",
+                                                 body)))
+        used.update(dict.fromkeys(re.findall(r"\$([A-Za-z_][\w.-]*)", body)))
+    unknown = [key for key in params if key not in declared and key not in used]
     if unknown:
-        names = ", ".join(sorted(known)) or "none"
-        raise PhongkitError(f"scene {path.name} has no parameter {unknown[0]!r} (no "
-                            f"<default> and no ${unknown[0]}); its parameters: {names}")
+        undeclared = [name for name in used if name not in declared]
+        more = f"; without a <default>: {', '.join(undeclared)}" if undeclared else ""
+        raise PhongkitError(f"scene {path.name} has no parameter {unknown[0]!r}; its "
+                            f"<default> parameters: {', '.join(declared) or 'none'}{more}")
 
 
 def _scene_texts(path: Path, text: str) -> list[str]:

@@ -56,16 +56,15 @@ def write(tmp_path, xml: str, name: str = "scene"):
 @pytest.mark.parametrize("rfilter", FILTERS)
 def test_bitwise_validations_pass_whatever_the_films_filter(tmp_path, rfilter):
     """Both identities are about per-sample radiance: on a box-filtered copy of the
-    sensor they hold exactly, seed after seed. (On main, with the scene's gaussian film
-    used directly, 2 of 3 seeds failed at 64x64 and 2 threads: overlapping splats are
-    added by atomics in a varying order.)"""
+    sensor they hold exactly, seed after seed. (Before, with the scene's own film, every
+    filter failed one of the two checks at some of these 4 seeds at 64x64 and 2 threads,
+    gaussian all 4: overlapping splats are added by atomics in a varying order.)"""
     xml = with_filter(scene_xml(FLOOR_AND_BOX + LIGHT, res=64, spp=4), rfilter)
     scene = pk.load_scene(write(tmp_path, xml))
     assert scene.rfilter == rfilter and scene.box_filtered().rfilter == "box"
     assert scene.box_filtered().mi_sensor.film().rfilter().radius() == pytest.approx(0.5)
     local_options = {"aovs": compare_module.LOCAL_AOVS["local_shadowed"]}
-    seeds = range(4) if rfilter == "gaussian" else range(1)
-    for seed in seeds:
+    for seed in range(4):
         shadowed = pk.render(scene, "local_shadowed", spp=4, seed=seed, options=local_options)
         local = validate_local(scene, "physical", shadowed, shadowed, seed, local_options)
         paths = validate_light_paths(scene, seed, compare_module.reference_options(scene))
@@ -124,7 +123,8 @@ def test_parameters_without_a_default_are_accepted(tmp_path):
 
 
 def test_a_parameter_the_scene_does_not_have_is_refused(tmp_path):
-    with pytest.raises(PhongkitError, match=r"no parameter 'powr'.*its parameters: power, spp"):
+    with pytest.raises(PhongkitError, match=r"no parameter 'powr'; its <default> parameters: "
+                                            "none; without a <default>: spp, power"):
         pk.load_scene(write(tmp_path, PARAMETRIC), powr=5, params={"spp": 3})
     with pytest.raises(PhongkitError, match="given twice"):
         pk.load_scene(write(tmp_path, PARAMETRIC), power=5, params={"power": 3})
