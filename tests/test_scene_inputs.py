@@ -326,3 +326,23 @@ def test_compare_says_which_light_paths_settings_it_overrides(tmp_path, capsys):
     assert m["integrator_overrides"]["channels"] == {
         "scene": "bounces", "used": "all", "why": "the decomposition needs every channel"}
     assert m["validation"]["light_paths_vs_path"]["passed"] is True
+
+
+def test_a_thin_lens_cameras_box_copy_keeps_its_lens_samples(tmp_path):
+    """The copy is the whole sensor subtree (camera, film, sampler): a thin lens draws its
+    aperture samples from the same sampler, so the identities still hold bitwise."""
+    xml = with_filter(scene_xml(FLOOR_AND_BOX + LIGHT, res=32, spp=4), "gaussian").replace(
+        '<sensor type="perspective">', '<sensor type="thinlens"><float name="aperture_radius" '
+        'value="0.1"/><float name="focus_distance" value="4"/>')
+    scene = pk.load_scene(write(tmp_path, xml))
+    assert "ThinLens" in str(scene.box_filtered().mi_sensor)
+    shadowed = pk.render(scene, "local_shadowed", spp=4, seed=2)
+    assert validate_local(scene, "physical", shadowed, shadowed, 2)["passed"] is True
+    assert validate_light_paths(scene, 2, compare_module.reference_options(scene))["passed"]
+
+
+def test_the_report_command_repeats_defines_and_the_sensor():
+    from phongkit.report import regenerate_command
+
+    assert regenerate_command(["s.xml"], "out", {"define": ("a=1", "b=x y"), "sensor": 1}) == \
+        "phongkit report s.xml -o out --define a=1 --define 'b=x y' --sensor 1"
