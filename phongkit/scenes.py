@@ -451,8 +451,15 @@ def _add_node(state, parent: int, key: str, kind: object, plugin: str) -> int:  
 
 
 def _sensor_nodes(state, path: Path) -> list[int]:  # noqa: ANN001 - a ParserState
-    """The parsed sensors, in the order of ``mi.Scene.sensors()``."""
-    sensors = [i for i, n in enumerate(state.nodes) if n.type == mi.ObjectType.Sensor]
+    """The parsed sensors of the scene itself, in file order: the first entries of
+    ``mi.Scene.sensors()`` (which lists sensors nested in shapes, such as an
+    irradiancemeter, after them)."""
+    # (Mitsuba's merge transform nests the scene's children in a "merge" shape: not one.)
+    in_shapes = {child for i, node in enumerate(state.nodes)
+                 if node.type == mi.ObjectType.Shape and node.props.plugin_name() != "merge"
+                 for child in _children_by_key(state, i).values()}
+    sensors = [i for i, node in enumerate(state.nodes)
+               if node.type == mi.ObjectType.Sensor and i not in in_shapes]
     if not sensors:
         raise PhongkitError(f"scene file {path} has no <sensor>; add a camera to render it")
     return sensors

@@ -274,6 +274,22 @@ def test_a_sensor_that_does_not_exist_says_how_many_there_are(tmp_path, capsys):
     one_line_error(code, err, "has 2 sensors", "no sensor -1")
 
 
+def test_a_sensor_nested_in_a_shape_is_not_one_of_the_scenes(tmp_path):
+    """Mitsuba lists an irradiancemeter inside a shape after the scene's own sensors,
+    wherever it is in the file: --sensor counts the scene's own, as Mitsuba orders them."""
+    meter = ('<shape type="rectangle"><sensor type="irradiancemeter"><film type="hdrfilm">'
+             '<integer name="width" value="1"/><integer name="height" value="1"/>'
+             '<rfilter type="box"/></film></sensor></shape>')
+    xml = scene_xml(FLOOR_AND_BOX + LIGHT, res=16).replace(
+        '<scene version="3.0.0">', '<scene version="3.0.0">' + meter)
+    path = write(tmp_path, xml)
+    scene = pk.load_scene(path, res=9)
+    assert scene.resolution == (9, 9) and scene.mi_sensor is scene.mi_scene.sensors()[0]
+    assert "Perspective" in str(scene.mi_sensor) or "fov" in str(scene.mi_sensor)
+    with pytest.raises(PhongkitError, match=r"has 1 sensor \(--sensor 0\)"):
+        pk.load_scene(path, sensor=1)
+
+
 def test_cli_sensor_option_renders_and_compares_that_sensor(tmp_path, capsys):
     path = two_sensors(tmp_path)
     code, _, err = run_cli(["render", str(path), "-t", "local", "--sensor", "1",
