@@ -115,13 +115,78 @@ def _route_messages(progress: TerminalProgress) -> None:
 #  render
 # ----------------------------------------------------------------------
 
+class TechniqueChoice(click.Choice):
+    """``-t``'s choices: the techniques registered when the command runs (the registry,
+    :mod:`phongkit.techniques`, needs no Mitsuba)."""
+
+    def __init__(self) -> None:
+        super().__init__([])
+
+    @property
+    def choices(self) -> tuple[str, ...]:  # type: ignore[override]
+        from .techniques import TECHNIQUES
+
+        return tuple(TECHNIQUES)
+
+    @choices.setter
+    def choices(self, value: object) -> None:  # click's __init__ sets it; the registry rules
+        pass
+
+    def get_missing_message(self, param: click.Parameter,
+                            ctx: click.Context | None) -> str:
+        return "Choose one of " + ", ".join(self.choices)  # one line, as every error
+
+    def convert(self, value: object, param: click.Parameter | None,
+                ctx: click.Context | None) -> object:
+        from .techniques import TECHNIQUES, get
+
+        if value in TECHNIQUES:
+            return value
+        try:
+            get(value)  # type: ignore[arg-type]
+        except PhongkitError as e:
+            self.fail(str(e), param, ctx)
+        return value
+
+
+class TechniqueOption(click.Option):
+    """``-t``: its help lists every registered technique with its help line."""
+
+    @property
+    def help(self) -> str:  # type: ignore[override]
+        from .techniques import help_text
+
+        return "What renders the image: " + help_text() + "."
+
+    @help.setter
+    def help(self, value: object) -> None:
+        pass
+
+
+class MaxDepthOption(click.Option):
+    """``--max-depth``: its help names the techniques that trace paths."""
+
+    @property
+    def help(self) -> str:  # type: ignore[override]
+        return f"Longest path of {_path_techniques('or')} (-1: no limit)."
+
+    @help.setter
+    def help(self, value: object) -> None:
+        pass
+
+
+def _path_techniques(last: str = "and") -> str:
+    """The techniques that take ``max_depth``, as a list in words."""
+    from .techniques import TECHNIQUES
+
+    names = [t.name for t in TECHNIQUES.values() if t.has_paths]
+    return ", ".join(names[:-1]) + f" {last} " + names[-1] if len(names) > 1 else names[0]
+
+
 @cli.command("render")
 @click.argument("scene")
-@click.option("-t", "--technique", required=True,
-              help="local | local_shadowed | direct | global (light_paths) | path "
-                   "(Mitsuba's own path tracer)")
-@click.option("--max-depth", type=int, default=None,
-              help="Longest path of direct, global or path (-1: no limit).")
+@click.option("-t", "--technique", required=True, type=TechniqueChoice(), cls=TechniqueOption)
+@click.option("--max-depth", type=int, default=None, cls=MaxDepthOption)
 @click.option("--spp", type=int, default=None, help="Samples per pixel (default: the scene's).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Sampler seed.")
 @click.option("--res", default=None, metavar="WxH", help="Resolution, e.g. 128 or 320x240.")
@@ -139,20 +204,17 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     moments); `-t path` is Mitsuba's own path tracer, bitwise the same image at the same
     seed and spp.
     """
-    from . import backend
+    from . import backend, techniques
     from .files import check_output_tree
-    from .render import LOCAL_TECHNIQUES, TECHNIQUES, render
+    from .render import render
     from .scenes import load_scene
     from .validate import check_seed, check_spp
 
-    if technique not in TECHNIQUES:
-        raise PhongkitError(f"unknown technique {technique!r}; use one of "
-                            f"{', '.join(TECHNIQUES)}")
     options = {}
     if max_depth is not None:
-        if technique in LOCAL_TECHNIQUES:
-            raise PhongkitError(f"--max-depth applies to direct, global and path, not "
-                                f"{technique}: the local model has no paths")
+        if not techniques.get(technique).has_paths:
+            raise PhongkitError(f"--max-depth applies to {_path_techniques()}, not "
+                                f"{technique}: it traces no paths")
         if max_depth < -1:
             raise PhongkitError(f"--max-depth must be -1 (no limit) or >= 0, got {max_depth}")
         options["max_depth"] = max_depth
@@ -163,24 +225,11 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     check_output_tree(out.parent, [out.name])
     _route_messages(TerminalProgress())
     loaded = load_scene(scene, res=resolution, variant=variant, materials=materials)
-    _check_render_budget(loaded, technique, spp or loaded.spp, options)
     image = render(loaded, technique, spp=spp, seed=seed, options=options)
     backend.after_render()  # Ctrl-C in Mitsuba's render: a partial image
     written = image.save(out)
     click.echo(f"{written}  ({technique}, {image.resolution[0]}x{image.resolution[1]}, "
                f"{image.spp} spp, {image.time_s:.2f} s)")
-
-
-def _check_render_budget(scene: object, technique: str, spp: int, options: dict) -> None:
-    """Refuse a render too big for Mitsuba or this machine's memory, before allocating."""
-    import mitsuba as mi
-
-    from .render import integrator_dict
-    from .validate import check_render_budget
-
-    aovs = mi.load_dict(integrator_dict(scene, technique, options=options)).aov_names()
-    check_render_budget(scene.resolution, spp, channels=3 + len(aovs),
-                        what=f"rendering {technique}")
 
 
 # ----------------------------------------------------------------------

@@ -42,6 +42,7 @@ from .ladder import Rung, fit_ambients, measure, rung_ids, rungs
 from .plugins import light_keys
 from .render import Image, combine, moment_variance, render, require_jit_variant
 from .scenes import Scene
+from .techniques import TECHNIQUES
 
 #: progress(stage, done, total): called as work advances; the CLI draws it.
 Progress = Callable[[str, int, int], None]
@@ -115,8 +116,10 @@ class Comparison:
         files.check_output_tree(out, output_files(BOUNCES))
         with files.staged_folder(out, label="save") as staging:
             for technique, image in self.images.items():
-                image.save(staging / f"{technique}.exr")  # its layers and variance too
-                self.files[technique] = f"{technique}.exr"
+                file = TECHNIQUES[technique].file
+                if file is not None:
+                    image.save(staging / file)  # its layers and variance too
+                    self.files[technique] = file
             provenance = {"scene": self.scene.name, "scene_hash": self.scene.content_hash}
             for name, term in self.terms.as_dict().items():
                 write_exr(staging / "terms" / f"{name}.exr", term.astype(np.float32),
@@ -132,14 +135,10 @@ class Comparison:
         return out
 
 
-#: The images a comparison saves, beside its terms and ladder.
-SAVED_IMAGES = ("local", "local_shadowed", "local_ao", "direct", "global")
-
-
 def output_files(bounces: int = BOUNCES) -> list[str]:
     """Every file :meth:`Comparison.save` writes, relative to its folder: what the CLI
-    checks before the first render."""
-    return ([f"{name}.exr" for name in SAVED_IMAGES]
+    checks before the first render (the renders' files are the technique registry's)."""
+    return ([t.file for t in TECHNIQUES.values() if t.file is not None]
             + [f"terms/{name}.exr" for name in TERM_NAMES]
             + [f"ladder/{rung}.exr" for rung in rung_ids(bounces)] + ["metrics.json"])
 

@@ -11,20 +11,12 @@ from pathlib import Path
 import mitsuba as mi
 import numpy as np
 
-from . import backend, validate
+from . import backend, techniques, validate
 from .errors import PhongkitError
 from .scenes import Scene
 
-#: technique -> what renders it (DESIGN.md 3.3, 3.5).
-TECHNIQUES = {
-    "local": "local_phong as the scene configures it, shadows off",
-    "local_shadowed": "local_phong with shadow rays, ambient 0",
-    "local_ao": "local_phong with shadow rays and its ambient weighted by ambient occlusion",
-    "direct": "light_paths, max_depth=2: Mitsuba's path tracer, direct light only",
-    "global": "light_paths, max_depth=-1: the rendering equation, split by light path",
-    "path": "Mitsuba's own path integrator, max_depth=-1 (to check light_paths against)",
-}
-LOCAL_TECHNIQUES = ("local", "local_shadowed", "local_ao")
+#: name -> Technique: what renders each (the registry, docs/design.md 3.3, 3.5).
+TECHNIQUES = techniques.TECHNIQUES
 #: The film formats phongkit reads: its images are linear RGB.
 FILM_CHANNELS = {"rgb": ("R", "G", "B"), "rgba": ("R", "G", "B", "A")}
 
@@ -80,31 +72,18 @@ def integrator_dict(scene: Scene, technique: str, light: int | None = None,
     ``light`` restricts a local technique to one emitter (its index in the scene);
     ``options`` are further properties of the integrator (e.g. ``{"aovs": "terms, ka"}``
     for local_phong, ``{"channels": "none"}`` for light_paths, ``{"max_depth": 2}`` for
-    path).
+    path). What each technique is: :data:`phongkit.techniques.TECHNIQUES`.
     """
-    if technique not in TECHNIQUES:
-        raise PhongkitError(f"unknown technique {technique!r}; use one of "
-                            f"{', '.join(TECHNIQUES)}")
-    local = {"type": "local_phong", **scene.local_config}
-    hide = bool(local.get("hide_emitters", False))
-    if light is not None:
-        if technique not in LOCAL_TECHNIQUES:
-            raise PhongkitError(f"only the local techniques can be restricted to one light, "
-                                f"not {technique!r}")
-        local["light"] = light
-    if technique == "local":
-        config = {**local, "shadows": False}
-    elif technique == "local_shadowed":
-        without_ambient = {k: v for k, v in local.items() if not k.startswith("Ia_")}
-        config = {**without_ambient, "shadows": True, "ambient": 0.0}
-    elif technique == "local_ao":
-        config = {**local, "shadows": True, "ambient_occlusion": True}
-    elif technique == "path":
-        config = {"type": "path", "max_depth": -1, "hide_emitters": hide}
-    else:
-        depth = 2 if technique == "direct" else -1
-        config = {"type": "light_paths", "max_depth": depth, "hide_emitters": hide}
-    return {**config, **dict(options or {})}
+    entry = techniques.get(technique)
+    _check_light_restriction(entry, light)
+    config = entry.integrator_dict(scene.local_config, options)
+    return config if light is None else {**config, "light": light}
+
+
+def _check_light_restriction(entry: techniques.Technique, light: int | None) -> None:
+    if light is not None and not entry.local:
+        raise PhongkitError(f"only the local techniques can be restricted to one light, "
+                            f"not {entry.name!r}")
 
 
 # ----------------------------------------------------------------------
@@ -127,11 +106,16 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
         raise PhongkitError(f"scene was loaded in variant {scene.variant} but "
                             f"{mi.variant()} is active; load it again after switching")
     light = validate.check_light(light, len(scene.mi_scene.emitters()))
-    config = integrator_dict(scene, technique, light, options)
-    if config["type"] == "light_paths":
-        require_jit_variant(f"the {technique} technique")
+    entry = techniques.get(technique)
     spp = scene.spp if spp is None else validate.check_spp(spp)
     seed = validate.check_seed(seed)
+    if entry.renderer is not None:  # a technique rendered by a Python function
+        _check_light_restriction(entry, light)
+        return entry.render_function()(scene, entry, spp=spp, seed=seed, light=light,
+                                       options=dict(options or {}))
+    config = integrator_dict(scene, technique, light, options)
+    if entry.needs_jit:
+        require_jit_variant(f"the {technique} technique")
 
     integrator = mi.load_dict(config)
     validate.check_render_budget(scene.resolution, spp,

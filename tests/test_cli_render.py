@@ -178,3 +178,50 @@ def test_max_depth_is_for_path_traced_techniques(make_scene, capsys):
     assert_one_line_error(code, err, "--max-depth applies to direct, global and path")
     code, _, err = run_cli(["render", scene, "-t", "global", "--max-depth", "-2"], capsys)
     assert_one_line_error(code, err, "--max-depth must be -1")
+
+
+# ----------------------------------------------------------------------
+#  The technique registry drives -t (issue 19, bugs 4 and 6)
+# ----------------------------------------------------------------------
+
+def test_technique_help_lists_every_registered_technique(capsys):
+    from phongkit.techniques import TECHNIQUES
+
+    code, out, _ = run_cli(["render", "--help"], capsys)
+    assert code == 0
+    text = " ".join(out.split())  # click wraps the help
+    for technique in TECHNIQUES.values():  # local_ao was missing from the hard-coded help
+        assert technique.name in text and " ".join(technique.help.split()) in text
+
+
+def test_help_and_choices_load_no_renderer():
+    code = ("import sys; from phongkit.cli import main\n"
+            "try:\n    main(['render', '--help'])\nexcept SystemExit:\n    pass\n"
+            "assert 'mitsuba' not in sys.modules and 'drjit' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+def test_render_loads_its_integrator_once(make_scene, tmp_path, capsys, monkeypatch):
+    import mitsuba as mi
+
+    loaded = []
+    load_dict = mi.load_dict
+
+    def counting(config, *args, **kwargs):
+        if isinstance(config, dict) and config.get("type") == "local_phong":
+            loaded.append(config)
+        return load_dict(config, *args, **kwargs)
+
+    monkeypatch.setattr(mi, "load_dict", counting)
+    code, _, _ = run_cli(["render", str(make_scene(FLOOR_AND_BOX + LIGHT, res=8)), "-t",
+                          "local", "--spp", "1", "-o", str(tmp_path / "x.exr")], capsys)
+    assert code == 0
+    assert len(loaded) == 1  # the CLI's own copy of the budget check loaded it a second time
+
+
+def test_render_budget_is_checked_by_render_itself(make_scene, tmp_path, capsys):
+    scene = str(make_scene(FLOOR_AND_BOX + LIGHT, res=8))
+    code, _, err = run_cli(["render", scene, "-t", "local", "--res", "16384x16384", "--spp",
+                            "64", "-o", str(tmp_path / "x.exr")], capsys)
+    assert_one_line_error(code, err, "too big", "2^32")
+    assert not (tmp_path / "x.exr").exists()
