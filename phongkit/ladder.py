@@ -18,7 +18,9 @@ each is measured against the global render. From the local model up:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -26,16 +28,175 @@ from . import metrics
 from .decompose import AmbientFit, Fractions, best_ambient
 from .flip import FlipReference
 
+# ----------------------------------------------------------------------
+#  The rungs: one table (docs/design.md 3.6)
+# ----------------------------------------------------------------------
+
+#: How a rung follows the page's light sliders: ``each`` light (it is made of per-light
+#: layers), only a ``uniform`` scale of all of them (path channels without a per-light
+#: split), or ``fixed`` (a render of its own: the page shows its rendered values).
+FOLLOWS = ("each", "uniform", "fixed")
+
+
+@dataclass(frozen=True)
+class LadderInputs:
+    """What the rungs are made of: the comparison's images (float, HxWx3).
+
+    ``local`` is the local render (constant ambient ``ambient`` = ka Ia), ``shadowed`` the
+    shadowed one without ambient, ``ambient_occlusion`` the local_ao render, ``ao`` its
+    occlusion, ``channels`` the light_paths channels of the global render (``emission``,
+    ``whitted``, ``bounce.k``), ``fits`` the ambients fitted by :func:`fit_ambients`, and
+    ``renders`` the comparison's renders by technique (for rungs that are a render of
+    their own; each with ``rgb`` and ``time_s``).
+    """
+
+    local: np.ndarray | None = None
+    ambient: np.ndarray | None = None
+    ka: np.ndarray | None = None
+    shadowed: np.ndarray | None = None
+    ambient_occlusion: np.ndarray | None = None
+    ao: np.ndarray | None = None
+    global_: np.ndarray | None = None
+    channels: Mapping[str, np.ndarray] = field(default_factory=dict)
+    bounces: int = 0
+    fits: LadderFits | None = None
+    renders: Mapping[str, object] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RungSpec:
+    """One rung of the ladder, as the table holds it.
+
+    Parameters
+    ----------
+    id
+        Its name in metrics.json (``ladder/ID.exr``); ``bounce_{k}`` with ``per_bounce``.
+    label
+        For people; ``{k}`` and ``{indirect}`` (k - 1) with ``per_bounce``.
+    image
+        ``image(inputs)`` (``image(inputs, k)`` with ``per_bounce``): the rung's image
+        from :class:`LadderInputs`. None with ``technique``.
+    follows
+        How it follows the page's light sliders: one of :data:`FOLLOWS`.
+    page
+        How the live page recomposes it from its layers (``live.js``): ``base`` (one of
+        the page's images: ``unshadowed``, ``shadowed``, ``direct``, ``global``), and
+        optionally ``add`` (a layer: ``ka``, ``ka_ao``, ``occlusion_weight``, or
+        ``beyond``: global - the rung at the rendered lights) times ``times`` (``ambient``:
+        the Ia sliders; ``fit``: the least-squares Ia of base + add Ia against global;
+        ``-uniform``: minus the common light scale). None: the page cannot recompose it.
+    per_bounce
+        One rung for each bounce channel k = 2 .. bounces - 1.
+    technique
+        The rung is this technique's render (``inputs.renders``), with its time per frame.
+    """
+
+    id: str
+    label: str
+    image: Callable[..., np.ndarray] | None = None
+    follows: str = "each"
+    page: Mapping[str, str] | None = None
+    per_bounce: bool = False
+    technique: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.follows not in FOLLOWS:
+            raise ValueError(f"rung {self.id!r}: follows must be one of {FOLLOWS}")
+        if (self.image is None) == (self.technique is None):
+            raise ValueError(f"rung {self.id!r}: give an image or a technique, exactly one")
+
+    def expand(self, bounces: int) -> list[RungSpec]:
+        """The concrete rungs of this entry (one, or one per bounce channel)."""
+        if not self.per_bounce:
+            return [self]
+        return [dataclasses.replace(self, id=self.id.format(k=k),
+                                    label=self.label.format(k=k, indirect=k - 1),
+                                    image=_bound(self.image, k), per_bounce=False)
+                for k in range(2, bounces)]
+
+    def make(self, inputs: LadderInputs) -> Rung:
+        """The rung's image (errors not yet measured)."""
+        if self.technique is not None:
+            render = inputs.renders[self.technique]
+            return Rung(self.id, self.label, render.rgb, spec=self,  # type: ignore[attr-defined]
+                        time_ms=1000.0 * float(render.time_s))  # type: ignore[attr-defined]
+        return Rung(self.id, self.label, self.image(inputs), spec=self)
+
+
+def _bound(image: Callable[..., np.ndarray], k: int) -> Callable[[LadderInputs], np.ndarray]:
+    return lambda inputs: image(inputs, k)
+
+
+def _paths(inputs: LadderInputs, k: int) -> np.ndarray:
+    """emission + bounce.1 + ... + bounce.k (float64, added in that order)."""
+    total = np.asarray(inputs.channels["emission"], dtype=np.float64)
+    for j in range(1, k + 1):
+        total = total + inputs.channels[f"bounce.{j}"]
+    return total
+
+
+def _f64(x: np.ndarray) -> np.ndarray:
+    return np.asarray(x, dtype=np.float64)
+
+
+#: The ladder from the local model up. Adding a rung is one entry (or one :func:`register`).
+RUNGS: list[RungSpec] = [
+    RungSpec("local", "local (Phong, constant ambient)", lambda r: r.local,
+             page={"base": "unshadowed", "add": "ka", "times": "ambient"}),
+    RungSpec("shadows", "+ shadows", lambda r: _f64(r.shadowed) + r.ambient,
+             page={"base": "shadowed", "add": "ka", "times": "ambient"}),
+    RungSpec("ambient_occlusion", "+ ambient occlusion", lambda r: r.ambient_occlusion,
+             page={"base": "shadowed", "add": "occlusion_weight", "times": "ambient"}),
+    RungSpec("best_ambient", "+ best-fit ambient",
+             lambda r: _f64(r.shadowed) + _f64(r.ka) * r.fits.constant.Ia,
+             page={"base": "shadowed", "add": "ka", "times": "fit"}),
+    RungSpec("best_ambient_occlusion", "+ best-fit ambient with occlusion",
+             lambda r: _f64(r.shadowed) + _f64(r.ka) * r.ao * r.fits.occlusion.Ia,
+             page={"base": "shadowed", "add": "ka_ao", "times": "fit"}),
+    RungSpec("whitted", "ray tracing (Whitted)",
+             lambda r: _f64(r.channels["emission"]) + r.channels["whitted"], follows="uniform",
+             page={"base": "global", "add": "beyond", "times": "-uniform"}),
+    RungSpec("bounce_1", "path traced, 1 bounce (direct light)", lambda r: _paths(r, 1),
+             page={"base": "direct"}),
+    RungSpec("bounce_{k}", "path traced, up to {k} bounces (+{indirect} indirect)", _paths,
+             follows="uniform", per_bounce=True,
+             page={"base": "global", "add": "beyond", "times": "-uniform"}),
+    RungSpec("global", "global (the rendering equation)", lambda r: r.global_,
+             page={"base": "global"}),
+]
+
+
+def register(spec: RungSpec, before: str = "global") -> RungSpec:
+    """Add a rung to :data:`RUNGS`, just below the rung ``before`` (default: the top)."""
+    if any(s.id == spec.id for s in RUNGS):
+        raise ValueError(f"rung {spec.id!r} is registered already")
+    RUNGS.insert(next(i for i, s in enumerate(RUNGS) if s.id == before), spec)
+    return spec
+
+
+def unregister(rung_id: str) -> None:
+    """Remove a rung (tests that register one of their own)."""
+    RUNGS[:] = [s for s in RUNGS if s.id != rung_id]
+
+
+def rung_specs(bounces: int, renders: Mapping[str, object] | None = None) -> list[RungSpec]:
+    """The concrete rungs from the bottom of the ladder to the top, with ``bounces``
+    channels; with ``renders``, only the rungs whose technique was rendered."""
+    specs = [c for spec in RUNGS for c in spec.expand(bounces)]
+    if renders is None:
+        return specs
+    return [s for s in specs if s.technique is None or s.technique in renders]
+
 
 def rung_ids(bounces: int) -> list[str]:
     """The rung ids from the bottom of the ladder to the top, with ``bounces`` channels."""
-    return (["local", "shadows", "ambient_occlusion", "best_ambient", "best_ambient_occlusion",
-             "whitted"] + [f"bounce_{k}" for k in range(1, bounces)] + ["global"])
+    return [spec.id for spec in rung_specs(bounces)]
 
 
 @dataclass
 class Rung:
-    """One step of the ladder: its id, a label for people, its image and its errors."""
+    """One step of the ladder: its id, a label for people, its image and its errors
+    (and, for a rung that is a render of its own, that render's time per frame)."""
 
     id: str
     label: str
@@ -44,11 +205,14 @@ class Rung:
     flip: float = 0.0
     mae: float = 0.0
     missing_fraction: float | None = 0.0
+    spec: RungSpec | None = field(default=None, repr=False, compare=False)
+    time_ms: float | None = None
 
     def as_dict(self) -> dict[str, object]:
-        return {"rung": self.id, "label": self.label, "image": f"ladder/{self.id}.exr",
-                "relmse": self.relmse, "flip": self.flip, "mae": self.mae,
-                "missing_fraction": self.missing_fraction}
+        row = {"rung": self.id, "label": self.label, "image": f"ladder/{self.id}.exr",
+               "relmse": self.relmse, "flip": self.flip, "mae": self.mae,
+               "missing_fraction": self.missing_fraction}
+        return row if self.time_ms is None else {**row, "time_ms": self.time_ms}
 
 
 @dataclass
@@ -67,30 +231,12 @@ def fit_ambients(shadowed: np.ndarray, ka: np.ndarray, ao: np.ndarray,
                       occlusion=best_ambient(shadowed, zero, ka * ao, global_))
 
 
-def rungs(*, local: np.ndarray, ambient: np.ndarray, ka: np.ndarray, shadowed: np.ndarray,
-          ambient_occlusion: np.ndarray, ao: np.ndarray, global_: np.ndarray,
-          channels: dict[str, np.ndarray], bounces: int, fits: LadderFits) -> list[Rung]:
-    """The rung images, from the local model to the global render (errors not yet set)."""
-    shadowed64 = np.asarray(shadowed, dtype=np.float64)
-    ka64 = np.asarray(ka, dtype=np.float64)
-    emission = np.asarray(channels["emission"], dtype=np.float64)
-    ladder = [
-        Rung("local", "local (Phong, constant ambient)", local),
-        Rung("shadows", "+ shadows", shadowed64 + ambient),
-        Rung("ambient_occlusion", "+ ambient occlusion", ambient_occlusion),
-        Rung("best_ambient", "+ best-fit ambient", shadowed64 + ka64 * fits.constant.Ia),
-        Rung("best_ambient_occlusion", "+ best-fit ambient with occlusion",
-             shadowed64 + ka64 * ao * fits.occlusion.Ia),
-        Rung("whitted", "ray tracing (Whitted)", emission + channels["whitted"]),
-    ]
-    paths = emission.copy()
-    for k in range(1, bounces):
-        paths = paths + channels[f"bounce.{k}"]
-        label = ("path traced, 1 bounce (direct light)" if k == 1 else
-                 f"path traced, up to {k} bounces (+{k - 1} indirect)")
-        ladder.append(Rung(f"bounce_{k}", label, paths.copy()))
-    ladder.append(Rung("global", "global (the rendering equation)", global_))
-    return ladder
+def rungs(*, renders: Mapping[str, object] | None = None, **inputs: object) -> list[Rung]:
+    """The rung images, from the local model to the global render (errors not yet set):
+    every rung of :data:`RUNGS` made from ``inputs`` (the fields of
+    :class:`LadderInputs`)."""
+    made = LadderInputs(renders=dict(renders or {}), **inputs)  # type: ignore[arg-type]
+    return [spec.make(made) for spec in rung_specs(made.bounces, made.renders)]
 
 
 def measure(ladder: list[Rung], global_: np.ndarray,
@@ -110,7 +256,7 @@ def measure(ladder: list[Rung], global_: np.ndarray,
     flips = dict(known_flip or {})
     previous: Rung | None = None
     for rung in ladder:
-        if rung.id == "global":
+        if rung.image is global_:  # the top rung: the global image itself
             rung.missing_fraction = 0.0 if fractions.defined else None
             continue
         rung.relmse = metrics.relmse(rung.image, global_)

@@ -124,12 +124,6 @@
     return out;
   }
 
-  // out = base + scale * layer
-  function addScaled(out, base, layer, scale) {
-    for (let i = 0; i < base.length; i++) out[i] = base[i] + scale * layer[i];
-    return out;
-  }
-
   // ================================================================ the model
 
   function buildModel(meta, layers) {
@@ -141,24 +135,21 @@
       localEmission: layers["local.emission"], globalEmission: layers["global.emission"],
       direct: perLight("direct"), indirect: perLight("indirect"),
       residual: perLight("model"), leak: perLight("leak"),
-      // what the path rungs leave out of global: every path but Whitted's, bounces > k
-      beyondWhitted: layers["beyond.whitted"], beyondBounces: [],
-      occlusionWeight: layers.occlusion_weight,  // of Ia in the ambient-occlusion rung
-      kaAo: image(),                             // of Ia in its best fit (phongkit/ladder.py)
+      // the layers the rung recipes add (meta.ladder[].page.add): ka, ka AO (of Ia in the
+      // best fit with occlusion, phongkit/ladder.py), the weight of Ia in the
+      // ambient-occlusion rung, and beyond.ID: what a path rung leaves out of global
+      layers: { ka: layers.ka, ka_ao: image(), occlusion_weight: layers.occlusion_weight },
       // the images of the current settings, overwritten by every update
       images: {}, rungs: {},
     };
-    for (let k = 2; k < meta.bounces; k++) model.beyondBounces.push(layers[`beyond.bounce_${k}`]);
-    for (let i = 0; i < size; i++) model.kaAo[i] = model.ka[i] * model.ao[(i / 3) | 0];
-    for (const name of ["local", "global", "localBase", "shadowed", "direct", "ambient",
-                        "shadow", "interreflection", "model", "error"]) {
+    for (const name in layers) if (name.startsWith("beyond.")) model.layers[name] = layers[name];
+    const kaAo = model.layers.ka_ao;
+    for (let i = 0; i < size; i++) kaAo[i] = model.ka[i] * model.ao[(i / 3) | 0];
+    for (const name of ["local", "global", "localBase", "unshadowed", "shadowed", "direct",
+                        "ambient", "shadow", "interreflection", "model", "error"]) {
       model.images[name] = image();
     }
-    for (const id of ["local", "shadows", "ambient_occlusion", "best_ambient",
-                      "best_ambient_occlusion", "whitted"]) {
-      model.rungs[id] = image();
-    }
-    model.beyondBounces.forEach((_, j) => { model.rungs[`bounce_${j + 2}`] = image(); });
+    for (const row of meta.ladder) if (row.page && row.page.add) model.rungs[row.id] = image();
     // luminance of each per-light layer: the per-light shares are these times s_k
     const weights = meta.luminance;
     model.luminance = {
@@ -181,9 +172,7 @@
     const { ka, localEmission, globalEmission, images } = model;
     const { local, global, localBase, shadowed, direct, ambient, shadow, interreflection,
             error } = images;
-    const modelTerm = images.model;
-    const unshadowedRung = model.rungs.local, shadowsRung = model.rungs.shadows;
-    const aoRung = model.rungs.ambient_occlusion, occlusionWeight = model.occlusionWeight;
+    const modelTerm = images.model, unshadowed = images.unshadowed;
     const lights = scales.length, Ia = settings.ambient, shadows = settings.shadows;
     const directLayers = model.direct, indirectLayers = model.indirect;
     const residualLayers = model.residual, leakLayers = model.leak;
@@ -214,32 +203,32 @@
       interreflection[i] = lightIndirect;                  // R = global - direct
       modelTerm[i] = M;
       error[i] = S + A - lightIndirect + M;                // E = local - global = S + A - R + M
-      unshadowedRung[i] = unshadowedImage + A;
-      shadowsRung[i] = shadowedImage + A;
-      aoRung[i] = shadowedImage + occlusionWeight[i] * Ia[c];
+      unshadowed[i] = unshadowedImage;
       if (++c === 3) c = 0;
     }
     return images;
   }
 
-  // The ladder's rung images (phongkit/ladder.py rungs): null where a rung cannot follow.
-  function rungImages(model, images, uniform) {
-    const rungs = model.rungs;
-    const constant = fitAmbient(images.shadowed, model.ka, images.global);
-    const occlusion = fitAmbient(images.shadowed, model.kaAo, images.global);
-    const result = {
-      local: rungs.local, shadows: rungs.shadows, ambient_occlusion: rungs.ambient_occlusion,
-      best_ambient: addWeighted(rungs.best_ambient, images.shadowed, model.ka, constant),
-      best_ambient_occlusion: addWeighted(rungs.best_ambient_occlusion, images.shadowed,
-                                          model.kaAo, occlusion),
-      bounce_1: images.direct, global: images.global, whitted: null,
-    };
-    if (uniform !== null) {  // rung = global - what it leaves out, all scaled by u
-      result.whitted = addScaled(rungs.whitted, images.global, model.beyondWhitted, -uniform);
-      model.beyondBounces.forEach((layer, j) => {
-        const id = `bounce_${j + 2}`;
-        result[id] = addScaled(rungs[id], images.global, layer, -uniform);
-      });
+  // The ladder's rung images from their recipes (phongkit/ladder.py RUNGS, embedded as
+  // meta.ladder[].page): base, or base + add * times; null where a rung cannot follow.
+  function rungImages(model, images, settings, uniform) {
+    const result = {};
+    for (const row of model.meta.ladder) {
+      const recipe = row.page;
+      if (!recipe || row.lights === "fixed" || (row.lights === "uniform" && uniform === null)) {
+        result[row.id] = null;
+        continue;
+      }
+      const base = images[recipe.base];
+      if (!recipe.add) {
+        result[row.id] = base;
+        continue;
+      }
+      const layer = model.layers[recipe.add === "beyond" ? `beyond.${row.id}` : recipe.add];
+      const coefficient = recipe.times === "ambient" ? settings.ambient
+        : recipe.times === "fit" ? fitAmbient(base, layer, images.global)
+        : [-uniform, -uniform, -uniform];  // "-uniform": global - u * beyond
+      result[row.id] = addWeighted(model.rungs[row.id], base, layer, coefficient);
     }
     return result;
   }
@@ -264,7 +253,7 @@
     };
     const best = fitAmbient(images.localBase, model.ka, images.global);
 
-    const rungs = rungImages(model, images, uniform);
+    const rungs = rungImages(model, images, settings, uniform);
     const ladder = meta.ladder.map((row) => {
       const image = rungs[row.id];
       const follows = Boolean(image);

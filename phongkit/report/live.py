@@ -17,7 +17,9 @@ own per-pixel mean of ka AO (its ``ambient`` AOV / Ia); the best fit with occlus
 ka AO of the means, as :mod:`phongkit.ladder` does. Path-traced channels without a
 per-light split (whitted, bounce.2 ..., the lobes) follow only when every light has the
 same scale ``u`` (they scale by ``u``; always for a scene with one light); otherwise the
-page shows them at the rendered settings. Emitters seen directly keep their rendered
+page shows them at the rendered settings. Which rungs are which, and how the page
+recomposes each, is the rung table's (:data:`phongkit.ladder.RUNGS`): the page reads it
+from its embedded metadata. Emitters seen directly keep their rendered
 radiance.
 
 :class:`LiveModel` evaluates this model with numpy (:meth:`LiveModel.evaluate`): it is
@@ -42,7 +44,7 @@ from markupsafe import Markup
 
 from .. import metrics as mx
 from ..decompose import LOBES, Fractions, best_ambient, decompose, fractions, path_fractions
-from ..ladder import fit_ambients, rungs
+from ..ladder import LadderInputs, RungSpec, fit_ambients, rung_specs, rungs
 from . import images as im
 
 if TYPE_CHECKING:  # the report only reads finished comparisons
@@ -239,8 +241,8 @@ class LiveModel:
         for rung in ladder:  # the errors of phongkit.ladder.measure but HDR-FLIP (the
             # page cannot afford it, so neither does its reference)
             row = {"id": rung.id, "label": rung.label, "relmse": None, "mae": None,
-                   "missing_fraction": None,
-                   "follows": uniform is not None or not rung_needs_uniform_lights(rung.id)}
+                   "missing_fraction": None, "lights": rung.spec.follows,
+                   "page": rung.spec.page, "follows": follows(rung.spec, uniform)}
             if row["follows"]:
                 row.update(relmse=mx.relmse(rung.image, global_), mae=mx.mae(rung.image, global_),
                            missing_fraction=total.of(global_ - rung.image))
@@ -281,10 +283,11 @@ def occlusion_weight(occluded_ambient: np.ndarray, ka: np.ndarray, ao: np.ndarra
     return weight.astype(np.float32)
 
 
-def rung_needs_uniform_lights(rung_id: str) -> bool:
-    """Whether a rung is made of path channels without a per-light split (whitted and
-    bounce_k for k >= 2): it follows the lights only when they all share one scale."""
-    return rung_id == "whitted" or (rung_id.startswith("bounce_") and rung_id != "bounce_1")
+def follows(spec: RungSpec, uniform: float | None) -> bool:
+    """Whether a rung follows the current lights: per-light rungs always, those made of
+    path channels without a per-light split (whitted, bounce_k for k >= 2) only when
+    every light has one scale, rungs that are renders of their own never."""
+    return spec.follows == "each" or (spec.follows == "uniform" and uniform is not None)
 
 
 def _uniform_scale(scales: dict[str, float]) -> float | None:
@@ -330,10 +333,15 @@ def page_layers(model: LiveModel) -> list[tuple[str, np.ndarray]]:
         layers += [(f"direct.{key}", direct), (f"indirect.{key}", model.indirect[key]),
                    (f"model.{key}", shadowed - direct),
                    (f"leak.{key}", model.local[key] - shadowed)]
-    bounces = [model.paths[f"bounce.{k}"].astype(np.float64)
-               for k in range(1, model.bounces + 1)]
-    layers.append(("beyond.whitted", sum(bounces) - model.paths["whitted"]))
-    layers += [(f"beyond.bounce_{k}", sum(bounces[k:])) for k in range(2, model.bounces)]
+    # global - rung at the rendered lights, for the rungs the page recomposes so
+    # (rungs of path channels: global = emission + the bounce channels)
+    channels = {**model.paths, "emission": model.global_emission}
+    global_ = sum((model.paths[f"bounce.{k}"].astype(np.float64)
+                   for k in range(1, model.bounces + 1)), model.global_emission.astype(np.float64))
+    inputs = LadderInputs(channels=channels, bounces=model.bounces)
+    layers += [(f"beyond.{spec.id}", global_ - spec.make(inputs).image)
+               for spec in rung_specs(model.bounces)
+               if spec.page and spec.page.get("add") == "beyond"]
     return layers
 
 
@@ -387,7 +395,8 @@ def panel(comparison: Comparison, exposure: im.Exposure) -> dict | None:
         # luminance sums of the path channels at the rendered lights (per lobe, per bounce)
         "pathLuminance": {name: float(mx.luminance(layer).sum())
                           for name, layer in model.paths.items()},
-        "ladder": [{"id": row["id"], "label": row["label"],
+        "ladder": [{"id": row["id"], "label": row["label"], "lights": row["lights"],
+                    "page": row["page"],
                     "rendered": {key: rendered_ladder.get(row["id"], row)[key]
                                  for key in ("relmse", "mae", "missing_fraction")}}
                    for row in state.ladder],
