@@ -1,6 +1,6 @@
 """The physics checks of a comparison: phongkit's renders against Mitsuba's own.
 
-Two identities hold sample by sample (docs/design.md 3.5):
+Two identities hold sample by sample (docs/design.md 3.5, 3.9):
 
 * ``light_paths`` is Mitsuba's ``path`` operation for operation, so at the same seed and
   spp its image is bitwise ``path``'s;
