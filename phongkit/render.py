@@ -76,7 +76,10 @@ def integrator_dict(scene: Scene, technique: str, light: int | None = None,
     """
     entry = techniques.get(technique)
     _check_light_restriction(entry, light)
-    config = entry.integrator_dict(scene.local_config, options)
+    # -t global renders the scene's own <integrator type="light_paths"> if it has one:
+    # its settings, under the caller's options (compare's reference overrides them all).
+    own = scene.global_config if technique == "global" else {}
+    config = entry.integrator_dict(scene.local_config, {**own, **dict(options or {})})
     return config if light is None else {**config, "light": light}
 
 
@@ -122,12 +125,13 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
                                  channels=3 + len(integrator.aov_names()),
                                  what=f"rendering {technique}")
     start = time.perf_counter()
-    tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed)
+    tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed,
+                       sensor=scene.mi_sensor)
     backend.after_render()
     pixels = np.asarray(tensor, dtype=np.float32)
     elapsed = time.perf_counter() - start
 
-    names = film_channel_names(scene.mi_scene.sensors()[0].film(), returned_aovs(integrator))
+    names = film_channel_names(scene.mi_sensor.film(), returned_aovs(integrator))
     rgb, aovs = split_channels(pixels, names)
     m2 = aovs.get("m2.image", aovs.get("m2"))
     variance = None if m2 is None or spp < 2 else moment_variance(rgb, m2, spp)
