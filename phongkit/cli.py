@@ -205,10 +205,10 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     seed and spp.
     """
     from . import backend, techniques
+    from .arguments import check_seed, check_spp
     from .files import check_output_tree
     from .render import render
     from .scenes import load_scene
-    from .validate import check_seed, check_spp
 
     options = {}
     if max_depth is not None:
@@ -285,7 +285,7 @@ PAGE_FILES = ("index.html", "images/global.png", "images/histogram.svg")
 
 def check_comparison_options(options: dict) -> None:
     """Every comparison option, before anything is loaded or rendered."""
-    from .validate import CLI_NAMES, check_comparison, check_seed
+    from .arguments import CLI_NAMES, check_comparison, check_seed
 
     check_comparison(spp=options["spp"], global_spp=options["global_spp"],
                      noise=options["noise"], names=CLI_NAMES)

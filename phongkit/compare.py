@@ -24,7 +24,7 @@ from pathlib import Path
 import mitsuba as mi
 import numpy as np
 
-from . import __version__, files, metrics, validate
+from . import __version__, arguments, files, metrics
 from .cache import PhongkitWarning, ReferenceCache
 from .decompose import (
     TERM_NAMES,
@@ -263,10 +263,10 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     """
     progress = progress or _silent
     require_jit_variant("compare")
-    validate.check_comparison(spp=spp, global_spp=global_spp, noise=noise)
-    validate.check_cache(cache)
-    seed = validate.check_seed(seed)
-    spp = scene.spp if spp is None else validate.check_spp(spp)
+    arguments.check_comparison(spp=spp, global_spp=global_spp, noise=noise)
+    arguments.check_cache(cache)
+    seed = arguments.check_seed(seed)
+    spp = scene.spp if spp is None else arguments.check_spp(spp)
     if not scene.mi_scene.emitters():
         raise PhongkitError(f"scene {scene.name} has no lights: there is nothing to compare; "
                             "add an emitter")

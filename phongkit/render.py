@@ -11,9 +11,9 @@ from pathlib import Path
 import mitsuba as mi
 import numpy as np
 
-from . import backend, techniques, validate
+from . import arguments, backend, techniques
 from .errors import PhongkitError
-from .scenes import Scene
+from .scenes import Scene, check_scene
 
 #: name -> Technique: what renders each (the registry, docs/design.md 3.3, 3.5).
 TECHNIQUES = techniques.TECHNIQUES
@@ -101,14 +101,14 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     back with their ``variance``.
     """
     backend.ensure_ready()
-    validate.check_scene(scene, "render")
+    check_scene(scene, "render")
     if scene.variant != mi.variant():
         raise PhongkitError(f"scene was loaded in variant {scene.variant} but "
                             f"{mi.variant()} is active; load it again after switching")
-    light = validate.check_light(light, len(scene.mi_scene.emitters()))
+    light = arguments.check_light(light, len(scene.mi_scene.emitters()))
     entry = techniques.get(technique)
-    spp = scene.spp if spp is None else validate.check_spp(spp)
-    seed = validate.check_seed(seed)
+    spp = scene.spp if spp is None else arguments.check_spp(spp)
+    seed = arguments.check_seed(seed)
     if entry.renderer is not None:  # a technique rendered by a Python function
         _check_light_restriction(entry, light)
         return entry.render_function()(scene, entry, spp=spp, seed=seed, light=light,
@@ -118,7 +118,7 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
         require_jit_variant(f"the {technique} technique")
 
     integrator = mi.load_dict(config)
-    validate.check_render_budget(scene.resolution, spp,
+    arguments.check_render_budget(scene.resolution, spp,
                                  channels=3 + len(integrator.aov_names()),
                                  what=f"rendering {technique}")
     start = time.perf_counter()

@@ -34,13 +34,13 @@ import mitsuba as mi
 import numpy as np
 
 from . import backend
-from .errors import PhongkitError
+from .arguments import check_spp
+from .errors import InvalidTypeError, InvalidValueError, PhongkitError
 from .files import file_sha256
 from .materials import MATERIAL_MODES, replace_materials
-from .validate import check_spp
 
 __all__ = ["DEFAULT_SCENE", "SCENES_DIR", "Scene", "bundled_scenes", "bundled_scenes_dir",
-           "check_spp", "load_scene", "parse_resolution", "resolve_scene_path",
+           "check_scene", "check_spp", "load_scene", "parse_resolution", "resolve_scene_path",
            "scene_description"]
 
 #: The package the bundled scenes are installed as (pyproject.toml maps the repository's
@@ -91,6 +91,19 @@ class Scene:
     def has_single_delta_light(self) -> bool:
         emitters = self.mi_scene.emitters()
         return len(emitters) == 1 and mi.has_flag(emitters[0].flags(), mi.EmitterFlags.Delta)
+
+
+
+def check_scene(scene: object, function: str = "render") -> Scene:
+    """A loaded :class:`Scene` (not a name or a path), for ``function``'s message."""
+    if isinstance(scene, Scene):
+        return scene
+    if isinstance(scene, (str, os.PathLike)):
+        raise InvalidTypeError(f"{function}() needs a loaded Scene, got the "
+                               f"{type(scene).__name__} {str(scene)!r}; load it first: "
+                               f"pk.{function}(pk.load_scene({str(scene)!r}), ...)")
+    raise InvalidTypeError(f"{function}() needs a Scene from pk.load_scene(), got "
+                           f"{type(scene).__name__}")
 
 
 # ----------------------------------------------------------------------
@@ -198,7 +211,12 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
 
 
 def parse_resolution(res: int | str | tuple[int, int]) -> tuple[int, int]:
-    """N, (W, H) or 'WxH' -> (W, H), both positive."""
+    """N, (W, H) or 'WxH' -> (W, H), both positive.
+
+    A bad value (``0``, ``"big"``) raises :class:`~phongkit.errors.InvalidValueError`, a
+    bad type (``1.5``) :class:`~phongkit.errors.InvalidTypeError`, as the other argument
+    checks do (:mod:`phongkit.arguments`).
+    """
     try:
         if isinstance(res, str):
             parts = res.lower().split("x")
@@ -207,11 +225,14 @@ def parse_resolution(res: int | str | tuple[int, int]) -> tuple[int, int]:
             w = h = res
         else:
             w, h = (int(v) for v in res)
-    except (TypeError, ValueError):
-        raise PhongkitError(f"resolution {res!r} is not N or WxH; give e.g. 64 or 128x96") \
-            from None
+    except ValueError:
+        raise InvalidValueError(f"resolution {res!r} is not N or WxH; give e.g. 64 or "
+                                "128x96") from None
+    except TypeError:
+        raise InvalidTypeError(f"resolution {res!r} is not N or WxH; give e.g. 64 or "
+                               "128x96") from None
     if w <= 0 or h <= 0 or w > 16384 or h > 16384:
-        raise PhongkitError(f"resolution {w}x{h} is out of range; give 1..16384 per side")
+        raise InvalidValueError(f"resolution {w}x{h} is out of range; give 1..16384 per side")
     return w, h
 
 

@@ -27,7 +27,7 @@ import pytest
 from conftest import FLOOR_AND_BOX, POINT, scene_xml
 
 import phongkit as pk
-from phongkit import files, validate
+from phongkit import arguments, files, scenes
 from phongkit.cache import PhongkitWarning, ReferenceCache
 from phongkit.cli import main
 from phongkit.errors import InvalidTypeError, InvalidValueError, PhongkitError
@@ -482,7 +482,7 @@ def test_case08_huge_resolution_is_refused_with_the_memory_it_needs(make_scene, 
     assert code == 2
     assert_one_line_error(err, "16384x16384", "GiB of memory", "--res")
     # With few samples the memory alone decides: here, as on a machine with 8 GiB free.
-    monkeypatch.setattr(validate, "available_memory", lambda: 8 * 2**30)
+    monkeypatch.setattr(arguments, "available_memory", lambda: 8 * 2**30)
     code, _, err = run_cli(["render", "cornell_box", "-t", "local", "--res", "16384x16384",
                             "--spp", "1", "-o", tmp_path / "x.exr"], capsys)
     assert code == 2
@@ -491,10 +491,10 @@ def test_case08_huge_resolution_is_refused_with_the_memory_it_needs(make_scene, 
 
 
 def test_case08_render_budget_counts_memory_and_samples():
-    validate.check_render_budget((256, 256), 64, channels=20)
+    arguments.check_render_budget((256, 256), 64, channels=20)
     with pytest.raises(InvalidValueError, match="samples"):
-        validate.check_render_budget((16384, 16384), 64, channels=3)
-    assert validate.render_memory((16384, 16384), 18) > 64 * 2**30  # local's channels
+        arguments.check_render_budget((16384, 16384), 64, channels=3)
+    assert arguments.render_memory((16384, 16384), 18) > 64 * 2**30  # local's channels
 
 
 @pytest.fixture(scope="module")
@@ -505,7 +505,7 @@ def small_scene():
 def test_case08_numpy_integers_are_accepted(small_scene):
     image = pk.render(small_scene, "local", spp=np.int64(4), seed=np.int32(1))
     assert image.spp == 4 and type(image.spp) is int
-    assert validate.check_spp(np.uint16(3)) == 3 and validate.check_seed(np.int64(7)) == 7
+    assert arguments.check_spp(np.uint16(3)) == 3 and arguments.check_seed(np.int64(7)) == 7
 
 
 @pytest.mark.parametrize(("call", "needle"), [
@@ -532,22 +532,47 @@ def test_case08_python_arguments_checked_in_render_and_compare(small_scene, call
 
 
 @pytest.mark.parametrize(("check", "error", "needle"), [
-    (lambda: validate.check_seed(2**32), InvalidValueError, "from 0 to 1073741823"),
-    (lambda: validate.check_seed("1"), InvalidTypeError, "must be an integer"),
-    (lambda: validate.check_spp(True), InvalidTypeError, "must be an integer"),
-    (lambda: validate.check_light(5, 1), InvalidValueError, "indices 0 to 0"),
-    (lambda: validate.check_light(0, 0), InvalidValueError, "no emitters"),
-    (lambda: validate.check_cache("dir"), InvalidTypeError, "ReferenceCache('dir')"),
-    (lambda: validate.check_scene("cornell_box"), InvalidTypeError,
+    (lambda: arguments.check_seed(2**32), InvalidValueError, "from 0 to 1073741823"),
+    (lambda: arguments.check_seed("1"), InvalidTypeError, "must be an integer"),
+    (lambda: arguments.check_spp(True), InvalidTypeError, "must be an integer"),
+    (lambda: arguments.check_light(5, 1), InvalidValueError, "indices 0 to 0"),
+    (lambda: arguments.check_light(0, 0), InvalidValueError, "no emitters"),
+    (lambda: arguments.check_cache("dir"), InvalidTypeError, "ReferenceCache('dir')"),
+    (lambda: scenes.check_scene("cornell_box"), InvalidTypeError,
      "pk.render(pk.load_scene('cornell_box'), ...)"),
-    (lambda: validate.check_comparison(global_spp=4, noise=0.1), InvalidValueError,
+    (lambda: arguments.check_comparison(global_spp=4, noise=0.1), InvalidValueError,
      "not both"),
-    (lambda: validate.check_noise(1.5), InvalidValueError, "(0, 1)"),
+    (lambda: arguments.check_noise(1.5), InvalidValueError, "(0, 1)"),
 ])
 def test_case08_validators_name_the_fix(check, error, needle):
     with pytest.raises(error) as info:
         check()
     assert needle in str(info.value) and "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(("call", "error"), [
+    (lambda: scenes.parse_resolution(0), InvalidValueError),
+    (lambda: scenes.parse_resolution("0x10"), InvalidValueError),
+    (lambda: scenes.parse_resolution("big"), InvalidValueError),
+    (lambda: scenes.parse_resolution(1.5), InvalidTypeError),
+    (lambda: pk.load_scene("cornell_box", res=0), InvalidValueError),
+    (lambda: pk.load_scene("cornell_box", spp=0), InvalidValueError),
+])
+def test_case08_one_exception_type_per_kind_of_bad_value(call, error):
+    # `except ValueError` catches res=0 as it catches spp=0 (issue 19)
+    with pytest.raises(error):
+        call()
+
+
+def test_case08_argument_checks_import_no_module_that_uses_them():
+    """arguments.py sits below scenes, render and compare: the scenes <-> arguments
+    import circle (check_scene) is gone."""
+    import ast
+
+    tree = ast.parse(Path(arguments.__file__).read_text(encoding="utf-8"))
+    imported = {node.module for node in ast.walk(tree)
+                if isinstance(node, ast.ImportFrom) and node.level}
+    assert imported <= {"errors", "cache"}, imported
 
 
 # ======================================================================

@@ -1,4 +1,5 @@
-"""What phongkit accepts: one check per kind of argument, for the CLI and the Python API.
+"""Argument checks: what phongkit accepts, one check per kind of argument, for the CLI and
+the Python API. (Not the physics checks of a comparison, "validation" in metrics.json.)
 
 Each check returns the value normalised (numpy integers become ``int``) or raises
 :class:`~phongkit.errors.InvalidValueError` / :class:`~phongkit.errors.InvalidTypeError`
@@ -26,7 +27,6 @@ __all__ = [
     "check_light",
     "check_noise",
     "check_render_budget",
-    "check_scene",
     "check_seed",
     "check_spp",
     "render_memory",
@@ -118,20 +118,6 @@ def check_light(light: object, n_emitters: int) -> int | None:
         raise InvalidValueError(f"light {value} is not an emitter of the scene: {have}; give "
                                 "one of those indices, or light=None for all of them")
     return value
-
-
-def check_scene(scene: object, function: str = "render") -> object:
-    """A loaded :class:`~phongkit.scenes.Scene` (not a name or a path)."""
-    from .scenes import Scene
-
-    if isinstance(scene, Scene):
-        return scene
-    if isinstance(scene, (str, os.PathLike)):
-        raise InvalidTypeError(f"{function}() needs a loaded Scene, got the "
-                               f"{type(scene).__name__} {str(scene)!r}; load it first: "
-                               f"pk.{function}(pk.load_scene({str(scene)!r}), ...)")
-    raise InvalidTypeError(f"{function}() needs a Scene from pk.load_scene(), got "
-                           f"{type(scene).__name__}")
 
 
 def check_cache(cache: object) -> object:
