@@ -272,15 +272,16 @@ def comparison_options(command):  # noqa: ANN001, ANN201 - a click decorator
 _DISPLAY_OPTIONS = ("output", "quiet", "as_json")
 
 
-def comparison_files() -> list[str]:
-    """What :meth:`Comparison.save` writes into a comparison's folder."""
-    from .compare import output_files
+def comparison_files(page: bool = False) -> list[str]:
+    """What :meth:`Comparison.save` writes into a comparison's folder, and with ``page``
+    what its report page adds (the report's own list)."""
+    from .compare import BOUNCES, output_files
 
-    return output_files()
+    if not page:
+        return output_files()
+    from .report import page_files
 
-
-#: What a report page adds beside the comparison's files.
-PAGE_FILES = ("index.html", "images/global.png", "images/histogram.svg")
+    return output_files() + page_files(BOUNCES)
 
 
 def check_comparison_options(options: dict) -> None:
@@ -434,7 +435,7 @@ def report_command(scenes: tuple[str, ...], output: str, **options: object) -> N
     progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
     out = Path(output)
     check_comparison_options(options)
-    files = comparison_files() + list(PAGE_FILES)
+    files = comparison_files(page=True)
     _prepare_output(out, ["index.html", *(f"{Path(s).stem}/{f}" for s in scenes
                                           for f in files)])
     _route_messages(progress)

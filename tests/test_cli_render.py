@@ -225,3 +225,21 @@ def test_render_budget_is_checked_by_render_itself(make_scene, tmp_path, capsys)
                             "64", "-o", str(tmp_path / "x.exr")], capsys)
     assert_one_line_error(code, err, "too big", "2^32")
     assert not (tmp_path / "x.exr").exists()
+
+
+def test_report_checks_every_page_file_before_rendering(make_scene, tmp_path, capsys,
+                                                        monkeypatch):
+    """The CLI checked 3 of the page's ~30 files; now the report's own list (issue 19)."""
+    import importlib
+
+    compare_module = importlib.import_module("phongkit.compare")  # not pk.compare
+    scene = make_scene(FLOOR_AND_BOX + LIGHT, res=8)
+    out = tmp_path / "report"
+    (out / Path(scene).stem / "images" / "ladder_whitted.png").mkdir(parents=True)
+
+    def no_render(*args, **kwargs):
+        raise AssertionError("rendered before the output was checked")
+
+    monkeypatch.setattr(compare_module, "compare", no_render)
+    code, _, err = run_cli(["report", str(scene), "-o", str(out), "--spp", "1"], capsys)
+    assert_one_line_error(code, err, "ladder_whitted.png")

@@ -185,3 +185,14 @@ def test_the_page_recomposes_a_registered_rung_from_its_metadata(browser, with_t
         assert page.errors == []
     finally:
         page.close()
+
+
+def test_the_page_writes_only_files_the_cli_checks_first(with_test_rung):
+    from phongkit.compare import BOUNCES
+    from phongkit.report import page_files
+
+    folder = with_test_rung["page"].parent
+    written = {p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file()}
+    listed = set(output_files()) | set(page_files(BOUNCES))
+    assert written <= listed, written - listed
+    assert "images/ladder_test_no_ambient.png" in written

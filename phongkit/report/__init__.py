@@ -38,8 +38,8 @@ from . import live
 if TYPE_CHECKING:  # the report only reads finished comparisons
     from ..compare import Comparison
 
-__all__ = ["ReportWriter", "comparison_command", "regenerate_command", "write_index",
-           "write_report", "write_scene_page"]
+__all__ = ["ReportWriter", "comparison_command", "page_files", "regenerate_command",
+           "write_index", "write_report", "write_scene_page"]
 
 Progress = Callable[[str, int, int], None]
 TEMPLATES = Path(__file__).resolve().parent / "templates"
@@ -87,6 +87,26 @@ FILE_NOTES = {
     "terms/ambient": "term A", "terms/shadow": "term S", "terms/interreflection": "term R",
     "terms/error": "term E = local \u2212 global", "terms/model": "term M",
 }
+
+
+#: The difference maps of a scene page, ``images/diff_KEY.png`` (see _difference_pictures).
+DIFFERENCE_KEYS = ("abs", "signed", "flip", "de2000")
+
+
+def page_files(bounces: int) -> list[str]:
+    """Every file :func:`write_scene_page` may write into a scene's folder beside the
+    comparison's own (:func:`phongkit.compare.output_files`), relative to it: what the
+    CLI checks before the first render. ``bounces``: the comparison's bounce channels."""
+    from ..ladder import rung_ids
+    from ..techniques import TECHNIQUES
+
+    pictures = ([t.name for t in TECHNIQUES.values() if t.file is not None]
+                + [f"diff_{key}" for key in DIFFERENCE_KEYS]
+                + [f"term_{row[0]}" for row in (*TERM_ROWS, MODEL_ROW)]
+                + [f"phong_{aov}" for aov in PHONG_FORMULAS]
+                + [f"ladder_{rung}" for rung in rung_ids(bounces)])
+    return (["index.html", "images/histogram.svg", "images/ladder.svg"]
+            + [f"images/{name}.png" for name in pictures])
 
 
 # ======================================================================
