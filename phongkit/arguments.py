@@ -13,7 +13,8 @@ from __future__ import annotations
 import math
 import numbers
 import os
-from collections.abc import Mapping
+import shlex
+from collections.abc import Mapping, Sequence
 
 from .errors import InvalidTypeError, InvalidValueError
 
@@ -29,6 +30,7 @@ __all__ = [
     "check_render_budget",
     "check_seed",
     "check_spp",
+    "command_line",
     "render_memory",
 ]
 
@@ -183,3 +185,26 @@ def check_render_budget(resolution: tuple[int, int], spp: int, channels: int,
     raise InvalidValueError(f"{what} at {width}x{height} and {spp} spp is too big: "
                             f"{' and '.join(problems)}; lower the resolution (--res) or the "
                             "samples (--spp)")
+
+
+# ------------------------------------------------------------------ the command line
+
+
+def command_line(command: str, positional: Sequence[object],
+                 options: Mapping[str, object]) -> str:
+    """THE builder of the ``phongkit`` command lines that the pages show (the command
+    that regenerates a report, runs or resumes a sweep), quoted for a POSIX shell.
+
+    ``options`` maps option names as the CLI spells them without the dashes
+    (``global_spp`` for ``--global-spp``, ``o`` for ``-o``) to values: ``None`` and
+    ``False`` are left out, ``True`` is a bare flag, a list repeats the option per item.
+    """
+    args = ["phongkit", command, *(str(p) for p in positional)]
+    for name, value in options.items():
+        if value is None or value is False:
+            continue
+        flag = f"-{name}" if len(name) == 1 else "--" + name.replace("_", "-")
+        values = value if isinstance(value, (list, tuple)) else [value]
+        for item in values:
+            args += [flag] if item is True else [flag, str(item)]
+    return shlex.join(args)

@@ -319,14 +319,6 @@ def run_comparison(scene: str, options: dict, progress: TerminalProgress):  # no
     return comparison
 
 
-def _json(metrics: object) -> str:
-    """metrics.json's text: strict JSON, an undefined number is null with its reason."""
-    from .decompose import UNDEFINED_REASON
-    from .metrics import to_json
-
-    return to_json(metrics, {"decomposition": UNDEFINED_REASON}).rstrip("\n")
-
-
 @cli.command("compare")
 @click.argument("scene")
 @click.option("-o", "--output", default=None, type=click.Path(file_okay=False),
@@ -342,7 +334,7 @@ def compare_command(scene: str, output: str | None, **options: object) -> None:
     comparison = run_comparison(scene, options, progress)
     comparison.save(out)
     if options["as_json"]:
-        click.echo(_json(comparison.metrics))
+        click.echo(comparison.to_json().rstrip("\n"))
     elif not options["quiet"]:
         _print_summary(comparison.metrics, out)
     if comparison.validation_passed is False:
@@ -428,7 +420,8 @@ def report_command(scenes: tuple[str, ...], output: str, **options: object) -> N
     folder, or a scene that failed to load or compare (the other scenes still get their
     pages; the index lists it).
     """
-    from .report import ReportWriter, regenerate_command
+    from .arguments import command_line
+    from .report import ReportWriter
     from .scenes import DEFAULT_SCENE
 
     scenes = scenes or (DEFAULT_SCENE,)
@@ -439,8 +432,8 @@ def report_command(scenes: tuple[str, ...], output: str, **options: object) -> N
     _prepare_output(out, ["index.html", *(f"{Path(s).stem}/{f}" for s in scenes
                                           for f in files)])
     _route_messages(progress)
-    writer = ReportWriter(out, n_scenes=len(scenes), command=regenerate_command(
-        scenes, output, _changed_options(click.get_current_context())))
+    writer = ReportWriter(out, n_scenes=len(scenes), command=command_line(
+        "report", scenes, {"o": output, **_changed_options(click.get_current_context())}))
     for scene in scenes:
         progress.scene = Path(scene).stem if len(scenes) > 1 else ""
         try:
@@ -471,8 +464,10 @@ def _finish_report(writer: object, scenes: tuple[str, ...], options: dict, out: 
         raise PhongkitError(messages.pop() if len(messages) == 1 else "no scene could be "
                             "compared: " + "; ".join(f"{s}: {e}" for s, e in failures.items()))
     if options["as_json"]:
+        from .compare import metrics_json
+
         metrics = [c.metrics for c in comparisons]
-        click.echo(_json(metrics[0] if len(scenes) == 1 else metrics))
+        click.echo(metrics_json(metrics[0] if len(scenes) == 1 else metrics).rstrip("\n"))
     else:
         if not options["quiet"]:
             for comparison, page in zip(comparisons, writer.pages):

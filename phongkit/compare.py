@@ -40,12 +40,10 @@ from .errors import PhongkitError
 from .exr import write_exr
 from .ladder import Rung, fit_ambients, measure, rung_ids, rungs
 from .plugins import light_keys
+from .progress import Progress, silent
 from .render import Image, combine, moment_variance, render, require_jit_variant
 from .scenes import Scene
 from .techniques import TECHNIQUES
-
-#: progress(stage, done, total): called as work advances; the CLI draws it.
-Progress = Callable[[str, int, int], None]
 
 DEFAULT_GLOBAL_SPP_FACTOR = 16
 MAX_GLOBAL_SPP = 65536
@@ -75,10 +73,6 @@ LOCAL_AOVS = {"local": "terms, ka, lights", "local_shadowed": "terms, lights, mo
 AO_RAYS_PER_PIXEL = 64
 #: The formula of every number metrics.json holds (one table, in phongkit.metrics).
 FORMULAS = metrics.FORMULAS
-
-
-def _silent(stage: str, done: int, total: int) -> None:
-    pass
 
 
 @dataclass
@@ -130,9 +124,18 @@ class Comparison:
                           attributes={"rung": rung.id, "label": rung.label, **provenance})
                 self.files[f"ladder/{rung.id}"] = f"ladder/{rung.id}.exr"
             self.metrics["files"] = dict(self.files)
-            files.atomic_write(staging / "metrics.json", metrics.to_json(
-                self.metrics, {"decomposition": UNDEFINED_REASON}))
+            files.atomic_write(staging / "metrics.json", self.to_json())
         return out
+
+    def to_json(self) -> str:
+        """metrics.json's text (see :func:`metrics_json`)."""
+        return metrics_json(self.metrics)
+
+
+def metrics_json(tree: object) -> str:
+    """The text of metrics.json, of one comparison's metrics or a list of them: strict
+    JSON, an undefined number null with its reason."""
+    return metrics.to_json(tree, {"decomposition": UNDEFINED_REASON})
 
 
 def output_files(bounces: int = BOUNCES) -> list[str]:
@@ -157,7 +160,7 @@ def _chunks(total: int, pixels: int) -> list[int]:
 def render_reference(scene: Scene, *, spp: int | None = None, noise: float | None = None,
                      seed: int = GLOBAL_SEED_OFFSET, max_spp: int = MAX_GLOBAL_SPP,
                      cache: ReferenceCache | None = None,
-                     progress: Progress = _silent) -> Image:
+                     progress: Progress = silent) -> Image:
     """The global reference: light_paths with all its channels, from the cache if possible.
 
     Exactly ``spp`` samples per pixel, or with ``noise`` as many as it takes for the
@@ -261,7 +264,7 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     the reference's (default 16x spp, at most 65536), or ``noise`` the mean relative
     standard error the reference must reach. Both are honoured exactly.
     """
-    progress = progress or _silent
+    progress = progress or silent
     require_jit_variant("compare")
     arguments.check_comparison(spp=spp, global_spp=global_spp, noise=noise)
     arguments.check_cache(cache)

@@ -36,13 +36,12 @@ import logging
 import math
 import os
 import re
-import shlex
 import shutil
 import threading
 import time
 import uuid
 import warnings
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -51,8 +50,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import __version__, files
+from .arguments import command_line
 from .cache import PhongkitWarning, ReferenceCache
 from .errors import PhongkitError
+from .progress import Progress, silent
 from .scenes import SCENES_DIR, check_spp, load_scene, parse_resolution, resolve_scene_path
 
 if TYPE_CHECKING:
@@ -73,9 +74,6 @@ NOT_IN_ROWS = ("formulas", "files")
 REQUIRED_METRICS = ("scene", "decomposition", "local_vs_global", "best_ambient")
 POINT_FILE = "point.json"
 STAGING = ".staging"
-
-#: progress(stage, done, total), the convention of compare() and the CLI.
-Progress = Callable[[str, int, int], None]
 
 
 class SweepInterrupted(KeyboardInterrupt):
@@ -486,10 +484,6 @@ def _duration(seconds: float) -> str:
     return f"{seconds // 3600} h {seconds % 3600 // 60:02d} min"
 
 
-def _silent(stage: str, done: int, total: int) -> None:
-    pass
-
-
 # ======================================================================
 #  The Dask cluster
 # ======================================================================
@@ -596,7 +590,7 @@ def sweep(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
     scalar of the point's metrics.json (or ``error``). Ctrl-C raises
     :class:`SweepInterrupted` after closing the cluster, with the finished rows kept.
     """
-    progress = progress or _silent
+    progress = progress or silent
     settings = Settings(spp=spp, global_spp=global_spp, noise=noise, seed=seed,
                         res=None if res is None else parse_resolution(res), variant=variant,
                         materials=materials)
@@ -771,19 +765,11 @@ def _sweep_command(points: Sequence[Point], names: Sequence[str], settings: Sett
                    out: Path) -> str:
     """The ``phongkit sweep`` command line that runs (or resumes) this sweep."""
     scenes = list(dict.fromkeys(p.scene for p in points))
-    args = ["phongkit", "sweep", *scenes]
-    for name in names:
-        values = list(dict.fromkeys(p.params[name] for p in points))
-        args += ["--param", f"{name}={','.join(map(str, values))}"]
-    args += ["-o", str(out)]
-    if settings.res is not None:
-        args += ["--res", "{}x{}".format(*settings.res)]
-    for option in ("spp", "global_spp", "noise", "variant"):
-        value = getattr(settings, option)
-        if value is not None:
-            args += [f"--{option.replace('_', '-')}", str(value)]
-    if settings.seed:
-        args += ["--seed", str(settings.seed)]
-    if settings.materials != "original":
-        args += ["--materials", settings.materials]
-    return shlex.join(args)
+    grid = [f"{name}={','.join(map(str, dict.fromkeys(p.params[name] for p in points)))}"
+            for name in names]
+    return command_line("sweep", scenes, {
+        "param": grid, "o": out,
+        "res": None if settings.res is None else "{}x{}".format(*settings.res),
+        "spp": settings.spp, "global_spp": settings.global_spp, "noise": settings.noise,
+        "variant": settings.variant, "seed": settings.seed or None,
+        "materials": None if settings.materials == "original" else settings.materials})

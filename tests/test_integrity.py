@@ -564,6 +564,14 @@ def test_case08_one_exception_type_per_kind_of_bad_value(call, error):
         call()
 
 
+def test_case08_one_builder_for_every_command_line_a_page_shows():
+    line = arguments.command_line("sweep", ["a b.xml"], {
+        "param": ["rho=0.2,0.5", "spp=4"], "o": "out", "res": "8x8", "seed": None,
+        "no_cache": True, "quiet": False, "global_spp": 64})
+    assert line == ("phongkit sweep 'a b.xml' --param rho=0.2,0.5 --param spp=4 -o out "
+                    "--res 8x8 --no-cache --global-spp 64")
+
+
 def test_case08_argument_checks_import_no_module_that_uses_them():
     """arguments.py sits below scenes, render and compare: the scenes <-> arguments
     import circle (check_scene) is gone."""

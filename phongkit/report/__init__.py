@@ -20,8 +20,7 @@ from __future__ import annotations
 
 import json
 import os
-import shlex
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -30,18 +29,19 @@ from markupsafe import Markup, escape
 
 from .. import __version__
 from .. import metrics as mx
+from ..arguments import command_line
 from ..errors import PhongkitError
 from ..files import atomic_write, check_output_tree, staged_folder
+from ..progress import Progress
 from . import images as im
 from . import live
 
 if TYPE_CHECKING:  # the report only reads finished comparisons
     from ..compare import Comparison
 
-__all__ = ["ReportWriter", "comparison_command", "page_files", "regenerate_command",
-           "write_index", "write_report", "write_scene_page"]
+__all__ = ["ReportWriter", "comparison_command", "page_files", "write_index", "write_report",
+           "write_scene_page"]
 
-Progress = Callable[[str, int, int], None]
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 CSS = Path(__file__).resolve().parent / "report.css"
 
@@ -233,25 +233,9 @@ def write_index(comparisons: Sequence[Comparison], out_dir: str | os.PathLike, *
 #  The command that regenerates a report
 # ======================================================================
 
-def regenerate_command(scenes: Sequence[str], out_dir: str | os.PathLike,
-                       options: Mapping[str, object]) -> str:
-    """THE builder of the ``phongkit report`` command line shown on every page.
-
-    ``options`` maps option names as the CLI spells them without the dashes
-    (``global_spp`` for ``--global-spp``) to values; ``None`` and ``False`` are left
-    out, ``True`` is a bare flag.
-    """
-    args = ["phongkit", "report", *(str(s) for s in scenes), "-o", str(out_dir)]
-    for name, value in options.items():
-        if value is None or value is False:
-            continue
-        flag = "--" + name.replace("_", "-")
-        args += [flag] if value is True else [flag, str(value)]
-    return shlex.join(args)
-
-
 def comparison_command(comparisons: Sequence[Comparison], out_dir: str | os.PathLike) -> str:
-    """The command line that renders these comparisons again, from their settings."""
+    """The ``phongkit report`` command line that renders these comparisons again, from
+    their settings (built by :func:`phongkit.arguments.command_line`)."""
     scenes = [c.metrics.get("scene_path") or c.scene.path for c in comparisons]
     options: dict[str, object] = {}
     if comparisons:
@@ -263,7 +247,7 @@ def comparison_command(comparisons: Sequence[Comparison], out_dir: str | os.Path
                    "seed": m["seed"], "variant": m["variant"]}
         materials = getattr(comparisons[0].scene, "materials", "original")
         options["materials"] = materials if materials != "original" else None
-    return regenerate_command(scenes, out_dir, options)
+    return command_line("report", scenes, {"o": out_dir, **options})
 
 
 # ======================================================================
