@@ -322,13 +322,13 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     terms = decompose(local.rgb, local.aovs["ambient"], shadowed.rgb, direct.rgb, global_.rgb,
                       interreflection=interreflection_of(global_))
     pair = metrics.ImagePair(local.rgb, global_.rgb)
-    report = _metrics(scene, form, images, terms, validation, noise, pair)
+    numbers = _metrics(scene, form, images, terms, validation, noise, pair)
     timings["metrics"] = time.perf_counter() - start
-    ladder = timed("ladder", lambda: _ladder(images, report, pair))
-    report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
+    ladder = timed("ladder", lambda: _ladder(images, numbers, pair))
+    numbers["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
     if cache is not None:
-        report["cache"] = {"dir": str(cache.root), "hits": cache.hits, "misses": cache.misses}
-    return Comparison(scene=scene, images=images, terms=terms, metrics=report, ladder=ladder,
+        numbers["cache"] = {"dir": str(cache.root), "hits": cache.hits, "misses": cache.misses}
+    return Comparison(scene=scene, images=images, terms=terms, metrics=numbers, ladder=ladder,
                       pair=pair)
 
 
@@ -377,9 +377,9 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
     }
 
 
-def _ladder(images: dict[str, Image], report: dict, pair: metrics.ImagePair) -> list[Rung]:
-    """The ladder of DESIGN.md 3.6, measured; its rows and fits go into ``report``. Its
-    HDR-FLIP scores share ``pair``'s preprocessed global image."""
+def _ladder(images: dict[str, Image], numbers: dict, pair: metrics.ImagePair) -> list[Rung]:
+    """The ladder of DESIGN.md 3.6, measured; its rows and fits go into ``numbers`` (what
+    metrics.json holds). Its HDR-FLIP scores share ``pair``'s preprocessed global image."""
     local, shadowed, occluded, global_ = (images[t] for t in
                                           ("local", "local_shadowed", "local_ao", "global"))
     ao = occluded.aovs["ao"]
@@ -388,15 +388,15 @@ def _ladder(images: dict[str, Image], report: dict, pair: metrics.ImagePair) -> 
                            shadowed=shadowed.rgb, ambient_occlusion=occluded.rgb, ao=ao,
                            global_=global_.rgb, channels=global_.aovs, bounces=BOUNCES,
                            fits=fits), global_.rgb,
-                    known_flip={"local": report["local_vs_global"]["flip"]},
+                    known_flip={"local": numbers["local_vs_global"]["flip"]},
                     flip_reference=pair.flip_reference)
-    report["ladder"] = [rung.as_dict() for rung in ladder]
-    report["ladder_fits"] = {
+    numbers["ladder"] = [rung.as_dict() for rung in ladder]
+    numbers["ladder_fits"] = {
         name: {"Ia": fit.Ia, "rmse_before": fit.rmse_before, "rmse_after": fit.rmse_after,
                "clamped": fit.clamped}
         for name, fit in (("best_ambient", fits.constant),
                           ("best_ambient_occlusion", fits.occlusion))}
-    report["best_ambient_occlusion"] = fits.occlusion.Ia
+    numbers["best_ambient_occlusion"] = fits.occlusion.Ia
     return ladder
 
 

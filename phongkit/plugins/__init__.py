@@ -20,7 +20,9 @@ from collections.abc import Iterator
 AOV_TERMS = ("ambient", "diffuse", "specular", "emission")
 FORMS = ("physical", "classic", "flat")
 AREA_LIGHT_MODES = ("sample", "point")
-LOBES = ("phong", "blinn")
+#: The phong BSDF's specular lobes (its ``lobe`` parameter); not the light-path lobe kinds
+#: of :data:`phongkit.decompose.LOBES`.
+SPECULAR_LOBES = ("phong", "blinn")
 
 def blinn_lobe_max_albedo(alpha: float) -> float:
     """Largest directional albedo of the Blinn lobe ``(alpha+8)/(8 pi) (n.h)^alpha``.

@@ -7,7 +7,7 @@ import math
 import drjit as dr
 import mitsuba as mi
 
-from . import LOBES, blinn_lobe_max_albedo, rgb_values
+from . import SPECULAR_LOBES, blinn_lobe_max_albedo, rgb_values
 
 
 class PhongBSDF(mi.BSDF):
@@ -92,8 +92,8 @@ class PhongBSDF(mi.BSDF):
         if not (self.alpha > 0 and math.isfinite(self.alpha)):
             _reject(name, f"exponent must be a finite number > 0, got {self.alpha}",
                     "set <float name=\"exponent\" value=\"30\"/>")
-        if self.lobe not in LOBES:
-            _reject(name, f"lobe must be one of {', '.join(LOBES)}, got {self.lobe!r}",
+        if self.lobe not in SPECULAR_LOBES:
+            _reject(name, f"lobe must be one of {', '.join(SPECULAR_LOBES)}, got {self.lobe!r}",
                     "use lobe=\"phong\" or lobe=\"blinn\"")
         self._check_energy(name)
 
