@@ -379,7 +379,9 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
 
 def _ladder(images: dict[str, Image], numbers: dict, pair: metrics.ImagePair) -> list[Rung]:
     """The ladder of DESIGN.md 3.6, measured; its rows and fits go into ``numbers`` (what
-    metrics.json holds). Its HDR-FLIP scores share ``pair``'s preprocessed global image."""
+    metrics.json holds). Its HDR-FLIP scores share ``pair``'s preprocessed global image.
+    A rung that is a technique's render (``RungSpec.technique``) is on it when ``images``
+    holds that render."""
     local, shadowed, occluded, global_ = (images[t] for t in
                                           ("local", "local_shadowed", "local_ao", "global"))
     ao = occluded.aovs["ao"]
@@ -387,7 +389,7 @@ def _ladder(images: dict[str, Image], numbers: dict, pair: metrics.ImagePair) ->
     ladder = measure(rungs(local=local.rgb, ambient=local.aovs["ambient"], ka=local.aovs["ka"],
                            shadowed=shadowed.rgb, ambient_occlusion=occluded.rgb, ao=ao,
                            global_=global_.rgb, channels=global_.aovs, bounces=BOUNCES,
-                           fits=fits), global_.rgb,
+                           fits=fits, renders=images), global_.rgb,
                     known_flip={"local": numbers["local_vs_global"]["flip"]},
                     flip_reference=pair.flip_reference)
     numbers["ladder"] = [rung.as_dict() for rung in ladder]

@@ -119,11 +119,17 @@ TEST_RUNG = ladder.RungSpec("test_no_ambient", "TEST ONLY: shadows, no ambient",
                             lambda r: np.asarray(r.shadowed, dtype=np.float64),
                             page={"base": "shadowed"})
 
+#: A test-only rung that is a render of its own (as the raster rungs are): the local_ao
+#: render as it is, with its time per frame; the page cannot recompose it.
+TEST_RENDER_RUNG = ladder.RungSpec("test_ao_render", "TEST ONLY: the local_ao render",
+                                   technique="local_ao", follows="fixed")
+
 
 @pytest.fixture(scope="module")
 def with_test_rung(tmp_path_factory):
-    """A 32x32 two-light comparison made and shown with the test rung registered."""
+    """A 32x32 two-light comparison made and shown with the test rungs registered."""
     ladder.register(TEST_RUNG, before="ambient_occlusion")
+    ladder.register(TEST_RENDER_RUNG)
     try:
         folder = tmp_path_factory.mktemp("registries")
         comparison = pk.compare(pk.load_scene(two_lights_scene(folder, 32)), spp=4,
@@ -134,6 +140,7 @@ def with_test_rung(tmp_path_factory):
                "model": LiveModel.from_comparison(comparison)}
     finally:
         ladder.unregister(TEST_RUNG.id)
+        ladder.unregister(TEST_RENDER_RUNG.id)
 
 
 def test_a_registered_rung_is_in_metrics_json_and_its_files(with_test_rung):
@@ -150,6 +157,16 @@ def test_a_registered_rung_is_in_metrics_json_and_its_files(with_test_rung):
     assert "ladder/test_no_ambient.exr" in output_files()
 
 
+def test_a_registered_rung_that_is_a_render_has_its_time_per_frame(with_test_rung):
+    comparison = with_test_rung["comparison"]
+    rows = {row["rung"]: row for row in comparison.metrics["ladder"]}
+    row = rows["test_ao_render"]
+    assert row["time_ms"] == pytest.approx(1000 * comparison.images["local_ao"].time_s)
+    assert row["time_ms"] > 0 and "time_ms" not in rows["ambient_occlusion"]
+    assert row["relmse"] == rows["ambient_occlusion"]["relmse"]  # the same image
+    assert list(rows)[-2:] == ["test_ao_render", "global"]
+
+
 def test_a_registered_rung_is_on_the_page_and_in_its_live_panel(with_test_rung):
     html = with_test_rung["page"].read_text(encoding="utf-8")
     assert 'data-rung="test_no_ambient"' in html  # the static ladder and the live table
@@ -158,6 +175,9 @@ def test_a_registered_rung_is_on_the_page_and_in_its_live_panel(with_test_rung):
                                 r"</script>", html, re.S).group(1))
     row = next(r for r in meta["ladder"] if r["id"] == "test_no_ambient")
     assert row["page"] == {"base": "shadowed"} and row["lights"] == "each"
+    # a rung that is a render of its own is on the static ladder, not in the live panel
+    assert 'data-rung="test_ao_render"' in html
+    assert "test_ao_render" not in [r["id"] for r in meta["ladder"]]
 
 
 def test_registering_a_rung_twice_is_refused_and_unregistering_restores_the_table():
