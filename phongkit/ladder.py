@@ -1,7 +1,8 @@
 """The ladder: how far each classic fix closes the gap to the rendering equation.
 
-Numpy only: every rung is made from renders a comparison already has (DESIGN.md 3.6), and
-each is measured against the global render. From the local model up:
+Numpy only: every rung is made from renders a comparison already has (docs/design.md 3.6),
+and each is measured against the global render. The rungs are one table, :data:`RUNGS`
+(adding one is one entry, or one :func:`register`); from the local model up:
 
     local                    local (Phong, constant ambient A = ka Ia)
     shadows                  local_shadowed + A
