@@ -232,10 +232,10 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     seed and spp.
     """
     from . import backend, techniques
+    from .arguments import check_seed, check_spp
     from .files import check_output_tree
     from .render import render
     from .scenes import load_scene
-    from .validate import check_seed, check_spp
 
     options = {}
     if max_depth is not None:
@@ -302,20 +302,21 @@ def comparison_options(command):  # noqa: ANN001, ANN201 - a click decorator
 _DISPLAY_OPTIONS = ("output", "quiet", "as_json")
 
 
-def comparison_files() -> list[str]:
-    """What :meth:`Comparison.save` writes into a comparison's folder."""
-    from .compare import output_files
+def comparison_files(page: bool = False) -> list[str]:
+    """What :meth:`Comparison.save` writes into a comparison's folder, and with ``page``
+    what its report page adds (the report's own list)."""
+    from .compare import BOUNCES, output_files
 
-    return output_files()
+    if not page:
+        return output_files()
+    from .report import page_files
 
-
-#: What a report page adds beside the comparison's files.
-PAGE_FILES = ("index.html", "images/global.png", "images/histogram.svg")
+    return output_files() + page_files(BOUNCES)
 
 
 def check_comparison_options(options: dict) -> None:
     """Every comparison option, before anything is loaded or rendered."""
-    from .validate import CLI_NAMES, check_comparison, check_seed
+    from .arguments import CLI_NAMES, check_comparison, check_seed
 
     check_comparison(spp=options["spp"], global_spp=options["global_spp"],
                      noise=options["noise"], names=CLI_NAMES)
@@ -350,14 +351,6 @@ def run_comparison(scene: str, options: dict, progress: TerminalProgress):  # no
     return comparison
 
 
-def _json(metrics: object) -> str:
-    """metrics.json's text: strict JSON, an undefined number is null with its reason."""
-    from .decompose import UNDEFINED_REASON
-    from .metrics import to_json
-
-    return to_json(metrics, {"decomposition": UNDEFINED_REASON}).rstrip("\n")
-
-
 @cli.command("compare")
 @click.argument("scene")
 @click.option("-o", "--output", default=None, type=click.Path(file_okay=False),
@@ -373,7 +366,7 @@ def compare_command(scene: str, output: str | None, **options: object) -> None:
     comparison = run_comparison(scene, options, progress)
     comparison.save(out)
     if options["as_json"]:
-        click.echo(_json(comparison.metrics))
+        click.echo(comparison.to_json().rstrip("\n"))
     elif not options["quiet"]:
         _print_summary(comparison.metrics, out)
     if comparison.validation_passed is False:
@@ -459,19 +452,20 @@ def report_command(scenes: tuple[str, ...], output: str, **options: object) -> N
     folder, or a scene that failed to load or compare (the other scenes still get their
     pages; the index lists it).
     """
-    from .report import ReportWriter, regenerate_command
+    from .arguments import command_line
+    from .report import ReportWriter
     from .scenes import DEFAULT_SCENE
 
     scenes = scenes or (DEFAULT_SCENE,)
     progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
     out = Path(output)
     check_comparison_options(options)
-    files = comparison_files() + list(PAGE_FILES)
+    files = comparison_files(page=True)
     _prepare_output(out, ["index.html", *(f"{Path(s).stem}/{f}" for s in scenes
                                           for f in files)])
     _route_messages(progress)
-    writer = ReportWriter(out, n_scenes=len(scenes), command=regenerate_command(
-        scenes, output, _changed_options(click.get_current_context())))
+    writer = ReportWriter(out, n_scenes=len(scenes), command=command_line(
+        "report", scenes, {"o": output, **_changed_options(click.get_current_context())}))
     for scene in scenes:
         progress.scene = Path(scene).stem if len(scenes) > 1 else ""
         try:
@@ -502,8 +496,10 @@ def _finish_report(writer: object, scenes: tuple[str, ...], options: dict, out: 
         raise PhongkitError(messages.pop() if len(messages) == 1 else "no scene could be "
                             "compared: " + "; ".join(f"{s}: {e}" for s, e in failures.items()))
     if options["as_json"]:
+        from .compare import metrics_json
+
         metrics = [c.metrics for c in comparisons]
-        click.echo(_json(metrics[0] if len(scenes) == 1 else metrics))
+        click.echo(metrics_json(metrics[0] if len(scenes) == 1 else metrics).rstrip("\n"))
     else:
         if not options["quiet"]:
             for comparison, page in zip(comparisons, writer.pages):

@@ -25,7 +25,7 @@ from pathlib import Path
 import mitsuba as mi
 import numpy as np
 
-from . import __version__, files, metrics, validate
+from . import __version__, arguments, files, metrics
 from .cache import PhongkitWarning, ReferenceCache
 from .decompose import (
     TERM_NAMES,
@@ -41,13 +41,11 @@ from .errors import PhongkitError
 from .exr import write_exr
 from .ladder import Rung, fit_ambients, measure, rung_ids, rungs
 from .plugins import light_keys
+from .progress import Progress, silent
 from .render import Image, combine, moment_variance, render, require_jit_variant
 from .scenes import Scene
 from .techniques import TECHNIQUES
 from .validation import validate_light_paths, validate_local
-
-#: progress(stage, done, total): called as work advances; the CLI draws it.
-Progress = Callable[[str, int, int], None]
 
 DEFAULT_GLOBAL_SPP_FACTOR = 16
 MAX_GLOBAL_SPP = 65536
@@ -81,10 +79,6 @@ LOCAL_AOVS = {"local": "terms, ka, lights", "local_shadowed": "terms, lights, mo
 AO_RAYS_PER_PIXEL = 64
 #: The formula of every number metrics.json holds (one table, in phongkit.metrics).
 FORMULAS = metrics.FORMULAS
-
-
-def _silent(stage: str, done: int, total: int) -> None:
-    pass
 
 
 @dataclass
@@ -136,9 +130,18 @@ class Comparison:
                           attributes={"rung": rung.id, "label": rung.label, **provenance})
                 self.files[f"ladder/{rung.id}"] = f"ladder/{rung.id}.exr"
             self.metrics["files"] = dict(self.files)
-            files.atomic_write(staging / "metrics.json", metrics.to_json(
-                self.metrics, {"decomposition": UNDEFINED_REASON}))
+            files.atomic_write(staging / "metrics.json", self.to_json())
         return out
+
+    def to_json(self) -> str:
+        """metrics.json's text (see :func:`metrics_json`)."""
+        return metrics_json(self.metrics)
+
+
+def metrics_json(tree: object) -> str:
+    """The text of metrics.json, of one comparison's metrics or a list of them: strict
+    JSON, an undefined number null with its reason."""
+    return metrics.to_json(tree, {"decomposition": UNDEFINED_REASON})
 
 
 def output_files(bounces: int = BOUNCES) -> list[str]:
@@ -163,7 +166,7 @@ def _chunks(total: int, pixels: int) -> list[int]:
 def render_reference(scene: Scene, *, spp: int | None = None, noise: float | None = None,
                      seed: int = GLOBAL_SEED_OFFSET, max_spp: int = MAX_GLOBAL_SPP,
                      cache: ReferenceCache | None = None,
-                     progress: Progress = _silent) -> Image:
+                     progress: Progress = silent) -> Image:
     """The global reference: light_paths with all its channels, from the cache if possible.
 
     Exactly ``spp`` samples per pixel, or with ``noise`` as many as it takes for the
@@ -284,12 +287,12 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     the reference's (default 16x spp, at most 65536), or ``noise`` the mean relative
     standard error the reference must reach. Both are honoured exactly.
     """
-    progress = progress or _silent
+    progress = progress or silent
     require_jit_variant("compare")
-    validate.check_comparison(spp=spp, global_spp=global_spp, noise=noise)
-    validate.check_cache(cache)
-    seed = validate.check_seed(seed)
-    spp = scene.spp if spp is None else validate.check_spp(spp)
+    arguments.check_comparison(spp=spp, global_spp=global_spp, noise=noise)
+    arguments.check_cache(cache)
+    seed = arguments.check_seed(seed)
+    spp = scene.spp if spp is None else arguments.check_spp(spp)
     if not scene.mi_scene.emitters():
         raise PhongkitError(f"scene {scene.name} has no lights: there is nothing to compare; "
                             "add an emitter")
@@ -348,13 +351,13 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     terms = decompose(local.rgb, local.aovs["ambient"], shadowed.rgb, direct.rgb, global_.rgb,
                       interreflection=interreflection_of(global_))
     pair = metrics.ImagePair(local.rgb, global_.rgb)
-    report = _metrics(scene, form, images, terms, validation, noise, pair)
+    numbers = _metrics(scene, form, images, terms, validation, noise, pair)
     timings["metrics"] = time.perf_counter() - start
-    ladder = timed("ladder", lambda: _ladder(images, report, pair))
-    report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
+    ladder = timed("ladder", lambda: _ladder(images, numbers, pair))
+    numbers["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
     if cache is not None:
-        report["cache"] = {"dir": str(cache.root), "hits": cache.hits, "misses": cache.misses}
-    return Comparison(scene=scene, images=images, terms=terms, metrics=report, ladder=ladder,
+        numbers["cache"] = {"dir": str(cache.root), "hits": cache.hits, "misses": cache.misses}
+    return Comparison(scene=scene, images=images, terms=terms, metrics=numbers, ladder=ladder,
                       pair=pair)
 
 
@@ -406,9 +409,11 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
     }
 
 
-def _ladder(images: dict[str, Image], report: dict, pair: metrics.ImagePair) -> list[Rung]:
-    """The ladder of DESIGN.md 3.6, measured; its rows and fits go into ``report``. Its
-    HDR-FLIP scores share ``pair``'s preprocessed global image."""
+def _ladder(images: dict[str, Image], numbers: dict, pair: metrics.ImagePair) -> list[Rung]:
+    """The ladder of DESIGN.md 3.6, measured; its rows and fits go into ``numbers`` (what
+    metrics.json holds). Its HDR-FLIP scores share ``pair``'s preprocessed global image.
+    A rung that is a technique's render (``RungSpec.technique``) is on it when ``images``
+    holds that render."""
     local, shadowed, occluded, global_ = (images[t] for t in
                                           ("local", "local_shadowed", "local_ao", "global"))
     ao = occluded.aovs["ao"]
@@ -416,16 +421,16 @@ def _ladder(images: dict[str, Image], report: dict, pair: metrics.ImagePair) -> 
     ladder = measure(rungs(local=local.rgb, ambient=local.aovs["ambient"], ka=local.aovs["ka"],
                            shadowed=shadowed.rgb, ambient_occlusion=occluded.rgb, ao=ao,
                            global_=global_.rgb, channels=global_.aovs, bounces=BOUNCES,
-                           fits=fits), global_.rgb,
-                    known_flip={"local": report["local_vs_global"]["flip"]},
+                           fits=fits, renders=images), global_.rgb,
+                    known_flip={"local": numbers["local_vs_global"]["flip"]},
                     flip_reference=pair.flip_reference)
-    report["ladder"] = [rung.as_dict() for rung in ladder]
-    report["ladder_fits"] = {
+    numbers["ladder"] = [rung.as_dict() for rung in ladder]
+    numbers["ladder_fits"] = {
         name: {"Ia": fit.Ia, "rmse_before": fit.rmse_before, "rmse_after": fit.rmse_after,
                "clamped": fit.clamped}
         for name, fit in (("best_ambient", fits.constant),
                           ("best_ambient_occlusion", fits.occlusion))}
-    report["best_ambient_occlusion"] = fits.occlusion.Ia
+    numbers["best_ambient_occlusion"] = fits.occlusion.Ia
     return ladder
 
 

@@ -358,7 +358,8 @@ def test_a_thin_lens_cameras_box_copy_keeps_its_lens_samples(tmp_path):
 
 
 def test_the_report_command_repeats_defines_and_the_sensor():
-    from phongkit.report import regenerate_command
+    from phongkit.arguments import command_line
 
-    assert regenerate_command(["s.xml"], "out", {"define": ("a=1", "b=x y"), "sensor": 1}) == \
+    assert command_line("report", ["s.xml"], {"o": "out", "define": ("a=1", "b=x y"),
+                                              "sensor": 1}) == \
         "phongkit report s.xml -o out --define a=1 --define 'b=x y' --sensor 1"
