@@ -39,7 +39,7 @@ from .decompose import (
 from .errors import PhongkitError
 from .exr import write_exr
 from .ladder import Rung, fit_ambients, measure, rung_ids, rungs
-from .plugins import light_keys
+from .plugins import light_group_keys
 from .render import Image, combine, moment_variance, render, require_jit_variant
 from .scenes import Scene
 
@@ -339,8 +339,7 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
     decomposition = fractions(terms, local.rgb, global_.rgb)
     decomposition.update(path_fractions(global_.aovs, global_.rgb, BOUNCES))
     emitters = list(scene.mi_scene.emitters())
-    keys = light_keys(emitters)[:LIGHT_GROUPS] + (["other"] if len(emitters) > LIGHT_GROUPS
-                                                  else [])
+    keys = light_group_keys(emitters, LIGHT_GROUPS)
     decomposition["per_light"] = per_light(global_.aovs, keys, local.aovs, shadowed.aovs,
                                            global_.rgb)
     if len(emitters) > LIGHT_GROUPS:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -120,6 +121,10 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     ``options``: further integrator properties (see :func:`integrator_dict`). Renders
     that write second moments (light_paths, local_phong with the ``moments`` AOVs) come
     back with their ``variance``.
+
+    Thread-safe: renders of one scene from several threads run one after the other
+    (Mitsuba aborts the process, or hangs, when one scene is rendered from two threads
+    at once, its own ``path`` integrator too); renders of different scenes are not held.
     """
     backend.ensure_ready()
     validate.check_scene(scene, "render")
@@ -137,11 +142,12 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     validate.check_render_budget(scene.resolution, spp,
                                  channels=3 + len(integrator.aov_names()),
                                  what=f"rendering {technique}")
-    start = time.perf_counter()
-    tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed)
-    backend.after_render()
-    pixels = np.asarray(tensor, dtype=np.float32)
-    elapsed = time.perf_counter() - start
+    with _scene_lock(scene.mi_scene):
+        start = time.perf_counter()
+        tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed)
+        backend.after_render()
+        pixels = np.asarray(tensor, dtype=np.float32)
+        elapsed = time.perf_counter() - start
 
     names = film_channel_names(scene.mi_scene.sensors()[0].film(), returned_aovs(integrator))
     rgb, aovs = split_channels(pixels, names)
@@ -150,6 +156,18 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     return Image(rgb=rgb, technique=technique, spp=spp, seed=seed, variant=mi.variant(),
                  scene_name=scene.name, scene_hash=scene.content_hash, aovs=aovs,
                  time_s=elapsed, variance=variance)
+
+
+#: A lock per loaded scene (by the mi.Scene's id; mi.Scene takes no weak references): an
+#: id reused after a scene is freed shares its lock, which costs nothing but a wait.
+_SCENE_LOCKS: dict[int, threading.Lock] = {}
+_SCENE_LOCKS_GUARD = threading.Lock()
+
+
+def _scene_lock(mi_scene: mi.Scene) -> threading.Lock:
+    """The lock that keeps two threads from rendering ``mi_scene`` at once."""
+    with _SCENE_LOCKS_GUARD:
+        return _SCENE_LOCKS.setdefault(id(mi_scene), threading.Lock())
 
 
 def require_jit_variant(what: str) -> None:

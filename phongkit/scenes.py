@@ -188,6 +188,7 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
     integrator = mi_scene.integrator()
     local_config = dict(integrator.config) if hasattr(integrator, "config") else {}
     _check_local_intensities(local_config, path)
+    _check_light_overrides(integrator, mi_scene, path)
     return Scene(
         name=path.stem, path=path, mi_scene=mi_scene,
         resolution=(int(size[0]), int(size[1])),
@@ -410,6 +411,15 @@ def _check_local_intensities(config: dict, path: Path) -> None:
             raise PhongkitError(f"local_phong's {key} in {path.name} is {problem} "
                                 f"({raw}); intensities must be >= 0: fix the scene or its "
                                 "parameter")
+
+
+def _check_light_overrides(integrator: mi.Integrator, mi_scene: mi.Scene, path: Path) -> None:
+    """local_phong's Ia_/Id_/Is_KEY must each name an emitter (a typo is not ignored)."""
+    if hasattr(integrator, "bind_overrides"):
+        try:
+            integrator.bind_overrides(list(mi_scene.emitters()))
+        except ValueError as e:
+            raise PhongkitError(f"{path.name}: {e}; fix the name in the scene") from None
 
 
 # ----------------------------------------------------------------------

@@ -64,17 +64,61 @@ def parse_groups(text: object, groups: tuple[str, ...], what: str) -> set[str]:
     return words
 
 
-def light_keys(emitters: list) -> list[str]:
-    """The channel key of each emitter: its id, else its index in ``scene.emitters()``.
+#: The key of the lights past ``light_groups``: they share one group of channels.
+OTHER_KEY = "other"
+#: Characters an emitter id cannot keep in a key: a dot splits a channel name into
+#: layers, and ``%`` starts an escape.
+KEY_ESCAPED = ".%"
 
-    Dots would split a channel name into layers, so they become underscores; a key that
-    is taken already gets its index appended.
+
+def light_key(emitter_id: str, index: int) -> str:
+    """The channel key of the emitter with id ``emitter_id`` at ``index`` in
+    ``scene.emitters()``.
+
+    * an emitter without an id: its index (``"3"``);
+    * an id without ``.`` or ``%`` that is neither ``other`` nor a number: the id itself;
+    * any other id: ``.`` becomes ``%2E`` and ``%`` becomes ``%25``; if the result is still
+      ``other`` or a number, its first character is escaped too (``%6Fther``, ``%37``).
+
+    Exact ids keep their key; every escaped key contains ``%``, which no exact id does,
+    and undoing the escapes gives the id back, so no two emitters share a key.
     """
-    keys: list[str] = []
-    for index, emitter in enumerate(emitters):
-        key = (emitter.id() or str(index)).replace(".", "_")
-        keys.append(key if key not in keys else f"{key}_{index}")
-    return keys
+    if not emitter_id:
+        return str(index)
+    key = "".join(f"%{ord(c):02X}" if c in KEY_ESCAPED else c for c in emitter_id)
+    if key == OTHER_KEY or key.isdigit():
+        key = f"%{ord(key[0]):02X}{key[1:]}"
+    return key
+
+
+def light_keys(emitters: list) -> list[str]:
+    """The channel key of each emitter (:func:`light_key`): its id where the id can be one."""
+    return [light_key(emitter.id(), index) for index, emitter in enumerate(emitters)]
+
+
+def light_group_keys(emitters: list, light_groups: int) -> list[str]:
+    """The keys of the light groups: the first ``light_groups`` emitters, then
+    :data:`OTHER_KEY` for the rest, if any."""
+    keys = light_keys(emitters)
+    return keys[:light_groups] + ([OTHER_KEY] if len(keys) > light_groups else [])
+
+
+def resolve_light_names(names: list[str], emitters: list, what: str) -> dict[str, int]:
+    """Light names (keys, or ids with an id of their own) -> index in ``emitters``.
+
+    A name is an emitter's key first (what phongkit writes), else an emitter's id (what a
+    scene may write: ``Is_a.b`` for the light ``a.b``, whose key is ``a%2Eb``). A name of
+    no emitter is an error naming the ones there are.
+    """
+    keys = light_keys(emitters)
+    by_name = {emitter.id(): i for i, emitter in enumerate(emitters) if emitter.id()}
+    by_name.update({key: i for i, key in enumerate(keys)})
+    unknown = [name for name in names if name not in by_name]
+    if unknown:
+        named = ", ".join(repr(e.id()) for e in emitters if e.id()) or "none"
+        raise ValueError(f"{what} {', '.join(repr(n) for n in unknown)} names no emitter of "
+                         f"the scene; its emitter ids: {named}")
+    return {name: by_name[name] for name in names}
 
 
 def padded_aov_names(rgb_names: list[str], film_channels: int) -> list[str]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from . import film_scatter_as_without_aovs, light_keys, padded_aov_names, parse_groups
+from . import OTHER_KEY, film_scatter_as_without_aovs, light_keys, padded_aov_names, parse_groups
 
 #: The channel groups, in the order their AOVs are written (DESIGN.md 3.5).
 GROUPS = ("emission", "lobes", "bounces", "lights", "whitted", "moments")
@@ -177,7 +177,7 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         return names
 
     def light_group_keys(self) -> list[str]:
-        return self.keys + (["other"] if self.has_other else [])
+        return self.keys + ([OTHER_KEY] if self.has_other else [])
 
     def tallied_names(self) -> list[str]:
         """The channels accumulated per sample (in the film): all but the derived ones."""

@@ -11,10 +11,13 @@ from . import (
     AOV_TERMS,
     AREA_LIGHT_MODES,
     FORMS,
+    OTHER_KEY,
     film_scatter_as_without_aovs,
+    light_key,
     light_keys,
     padded_aov_names,
     parse_groups,
+    resolve_light_names,
     rgb_values,
 )
 from .phong_bsdf import PhongBSDF
@@ -24,7 +27,7 @@ from .phong_bsdf import PhongBSDF
 AOV_GROUPS = ("terms", "ka", "lights", "moments")
 
 #: Per-light overrides of the classic model: ``<rgb name="Id_KEY" .../>`` for the
-#: emitter whose id is KEY (the slides' nine light coefficients).
+#: emitter whose key (or id) is KEY (the slides' nine light coefficients).
 OVERRIDE_PREFIXES = ("Ia_", "Id_", "Is_")
 
 
@@ -64,12 +67,15 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
          attenuated). (Default: 0, 0, 1)
      * - Ia_KEY, Id_KEY, Is_KEY
        - |spectrum|
-       - Per-light coefficients for the emitter with ``id="KEY"``: ``Ia_KEY`` adds to
+       - Per-light coefficients for the emitter whose channel key is KEY (its id, unless the
+         id has a ``.`` or ``%`` or is ``other`` or a number: see ``light_key``; an id
+         with a dot may also be written as it is, ``Is_a.b``): ``Ia_KEY`` adds to
          :math:`I_a` (unattenuated, unshadowed: ambient stands for light that has already
          bounced around); ``Id_KEY`` and ``Is_KEY`` replace the light's intensity in the
          diffuse and specular terms of the ``classic`` form (in the units of the emitter's
          own ``intensity``/``irradiance``/``radiance``; a spot light keeps its cone).
-         Unset, :math:`I_{d,l} = I_{s,l}` = the light's intensity.
+         Unset, :math:`I_{d,l} = I_{s,l}` = the light's intensity. A KEY that names no
+         emitter of the scene is an error.
      * - hide_emitters
        - |bool|
        - Hide directly visible emitters. (Default: |false|)
@@ -82,8 +88,9 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
        - The AOV groups to write, comma-separated: ``terms`` (``ambient``, ``diffuse``,
          ``specular``, ``emission``, summing to the image), ``ka`` (the ambient
          reflectance, for fitting :math:`I_a`), ``lights`` (``diffuse.KEY`` and
-         ``specular.KEY`` per light, KEY the emitter's id, else its index, lights past
-         ``light_groups`` in ``other``: the image is then an exact linear combination of
+         ``specular.KEY`` per light, KEY the emitter's channel key (its id where the id can
+         be one, else an escaped form, ``%2E`` for a dot; its index if it has none), lights
+         past ``light_groups`` in ``other``: the image is then an exact linear combination of
          the light intensities), ``moments`` (``m2``, the per-sample second moment of the
          image: with a box filter the variance of a pixel mean is (m2 - mean^2) /
          (spp - 1)); ``all`` or ``none``. (Default: ``terms``)
@@ -156,11 +163,16 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         for key in props.keys():
             for prefix in OVERRIDE_PREFIXES:
                 if key.startswith(prefix) and len(key) > len(prefix):
-                    self.overrides[prefix][key[len(prefix):]] = _color(props.get(key), key)
+                    # A dotted name is an id (keys have no dots): stored as its key, which
+                    # load_dict accepts (it reads dots as paths into nested dicts).
+                    name = key[len(prefix):]
+                    name = light_key(name, -1) if "." in name else name
+                    self.overrides[prefix][name] = _color(props.get(key), key)
         self._validate()
         # Bound to a scene by render(): the per-light AOV keys and the film's channels.
         self.keys: list[str] = []
         self.has_other = False
+        self.override_lights: dict[str, dict[int, list[float]]] = {}
         self.film_channels = 4
         self.ao_reach = 1.0
 
@@ -208,6 +220,7 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         """Bind the scene's lights (per-light AOVs) and film, then render as usual."""
         film = (sensor if isinstance(sensor, mi.Sensor) else scene.sensors()[sensor]).film()
         emitters = list(scene.emitters())
+        self.bind_overrides(emitters)
         self.keys = light_keys(emitters)[: self.light_groups]
         self.has_other = len(emitters) > self.light_groups
         self.film_channels = film.base_channels_count() + 1
@@ -215,6 +228,15 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
                          else float(scene.bbox().bounding_sphere().radius))
         with film_scatter_as_without_aovs(film, len(self.aov_names())):
             return super().render(scene, sensor, seed, spp, develop, evaluate)
+
+    def bind_overrides(self, emitters: list[mi.Emitter]) -> None:
+        """Resolve the Ia_/Id_/Is_ names to the scene's emitters; a name of none is an
+        error naming the ids there are."""
+        self.override_lights = {}
+        for prefix, per_light in self.overrides.items():
+            index = resolve_light_names(list(per_light), emitters,
+                                        f"local_phong integrator: {prefix}KEY override")
+            self.override_lights[prefix] = {index[n]: v for n, v in per_light.items()}
 
     def channel_names(self) -> list[str]:
         """The RGB AOVs written, without padding."""
@@ -224,7 +246,7 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         if self.ambient_occlusion:
             names.append("ao")
         if "lights" in self.aovs:
-            keys = self.keys + (["other"] if self.has_other else [])
+            keys = self.keys + ([OTHER_KEY] if self.has_other else [])
             names += [f"{term}.{key}" for key in keys for term in ("diffuse", "specular")]
         if "moments" in self.aovs:
             names.append("m2")
@@ -250,8 +272,10 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         emitter_hit = si.emitter(scene)
         if not self.hide_emitters and emitter_hit is not None:  # None: a scalar-variant miss
             Le = emitter_hit.eval(si, active)
-        if isinstance(hit, bool) and not hit:  # a scalar-variant miss (si.bsdf would crash)
-            return Le, valid, [0.0] * len(self.aov_names())
+        # Nothing to shade: a scene without shapes (its BSDF pointers are all null) or a
+        # scalar-variant miss (si.bsdf would crash). Only the emitters seen directly remain.
+        if not scene.shapes() or (isinstance(hit, bool) and not hit):
+            return Le, valid, [mi.Float(0)] * len(self.aov_names())
         n_groups = len(self.keys) + self.has_other if "lights" in self.aovs else 0
         per_light = [mi.Color3f(0) for _ in range(2 * n_groups)]
         bsdf = si.bsdf(ray)
@@ -283,7 +307,8 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
                 if self.form == "physical":
                     d_l, s_l, direct_l = self._physical_terms(bsdf, si, wo, E_l, hit)
                 else:
-                    d_l, s_l, direct_l = self._classic_terms(emitter, bsdf, si, wo, ds, E_l, hit)
+                    d_l, s_l, direct_l = self._classic_terms(index, emitter, bsdf, si, wo, ds,
+                                                             E_l, hit)
                 diffuse += d_l
                 specular += s_l
                 direct += direct_l
@@ -351,7 +376,7 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         diffuse_l = f_cos_diffuse * E_l
         return diffuse_l, direct_l - diffuse_l, direct_l
 
-    def _classic_terms(self, emitter: mi.Emitter, bsdf: mi.BSDFPtr,
+    def _classic_terms(self, index: int, emitter: mi.Emitter, bsdf: mi.BSDFPtr,
                        si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
                        ds: mi.DirectionSample3f, E_l: mi.Color3f, active: mi.Bool
                        ) -> tuple[mi.Color3f, mi.Color3f, mi.Color3f]:
@@ -362,16 +387,16 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         else:
             d2 = ds.dist * ds.dist
             aI_l = E_l * (d2 / (self.kc + self.kl * ds.dist + self.kq * d2))
-        Id_l = aI_l * self._override_scale("Id_", emitter)
-        Is_l = aI_l * self._override_scale("Is_", emitter)
+        Id_l = aI_l * self._override_scale("Id_", index, emitter)
+        Is_l = aI_l * self._override_scale("Is_", index, emitter)
         kd_cos, ks_spec = _dispatch(bsdf, _classic_reflectance, si, wo, active)
         diffuse_l = kd_cos * Id_l * dr.inv_pi
         specular_l = ks_spec * Is_l * dr.inv_pi
         return diffuse_l, specular_l, diffuse_l + specular_l
 
-    def _override_scale(self, prefix: str, emitter: mi.Emitter) -> mi.Color3f:
+    def _override_scale(self, prefix: str, index: int, emitter: mi.Emitter) -> mi.Color3f:
         """Id_l / I_l: scales the light's own intensity to the override, keeping falloff."""
-        override = self.overrides[prefix].get(emitter.id())
+        override = self.override_lights.get(prefix, {}).get(index)
         if override is None:
             return mi.Color3f(1)
         own = _emitter_intensity(emitter)
