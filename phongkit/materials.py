@@ -3,7 +3,8 @@
 Replacing every BSDF of a scene by a ``phong`` BSDF, for the local *and* the
 global renders, makes the comparison isolate what the local model leaves out
 (shadows, interreflection) from what Phong cannot represent. The mapping works
-on the scene's XML before Mitsuba loads it:
+on the scene's XML before Mitsuba loads it, ``<include>``d files included (they are
+read, converted and put in place of their ``<include>``):
 
 ============================  ==========================================================
 Mitsuba BSDF                  phong stand-in
@@ -16,9 +17,15 @@ plastic, roughplastic         kd = diffuse_reflectance (scaled by 1 - F0 if cons
 conductor, roughconductor     kd = 0, ks = the BSDF's own reflectance at normal incidence
                               (Mitsuba evaluates it: the Fresnel term of its eta, k),
                               exponent from the roughness
-twosided                      the stand-in of the BSDF inside, with twosided=true
+twosided (one BSDF inside)    the stand-in of the BSDF inside, with twosided=true (when
+                              that is a phong; else the wrapper, around its stand-in)
+twosided (two), bumpmap,      the wrapper itself, around the stand-ins of the BSDFs it
+normalmap, mask, blendbsdf    wraps (a normal-mapped plastic: a normal-mapped phong)
+phong, null                   itself
 (shape without a BSDF)        kd = 0.5, ks = 0 (Mitsuba's implicit diffuse)
-anything else                 an error naming the BSDF: it has no sensible stand-in
+anything else                 itself, in both renders (dielectrics, hair, polarizers,
+                              measured data, ...): listed in ``Conversion.kept`` with why,
+                              and one warning line for the scene
 ============================  ==========================================================
 
 Roughness alpha (Beckmann/GGX ``alpha``; smooth BSDFs count as alpha = 0.01)
@@ -27,9 +34,13 @@ becomes the Phong exponent 2/alpha^2 - 2 (Walter et al. 2007), clamped to [1, 10
 
 from __future__ import annotations
 
+import re
+import warnings
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
 
-from .errors import PhongkitError
+from .errors import PhongkitError, PhongkitWarning
 
 MATERIAL_MODES = ("original", "phong")
 SMOOTH_ALPHA = 0.01
@@ -39,6 +50,25 @@ DEFAULT_INT_IOR, DEFAULT_EXT_IOR = 1.49, 1.000277
 #: Named IORs Mitsuba accepts for int_ior/ext_ior that scenes commonly use.
 NAMED_IOR = {"vacuum": 1.0, "air": 1.000277, "water": 1.333, "bk7": 1.5046,
              "polypropylene": 1.49, "acrylic glass": 1.49, "diamond": 2.419}
+#: BSDFs that wrap others: they stay, around the stand-ins of what they wrap.
+WRAPPERS = ("twosided", "bumpmap", "normalmap", "mask", "blendbsdf")
+#: BSDFs that are their own stand-in.
+UNCHANGED = ("phong", "null")
+#: Why a BSDF without a stand-in has none (others: "no Phong stand-in is defined for it").
+NO_STAND_IN = {
+    "dielectric": "it refracts (delta transmission); Phong only reflects",
+    "roughdielectric": "it refracts (rough transmission); Phong only reflects",
+    "thindielectric": "it transmits (a thin sheet); Phong only reflects",
+    "pplastic": "it polarizes what it reflects; phong is unpolarized",
+    "polarizer": "it is a polarizing filter; Phong only reflects",
+    "hair": "it scatters around a fibre, not off a surface",
+    "measured": "it is measured data (a tabulated BRDF), with no kd, ks or roughness",
+    "measured_polarized": "it is measured polarized data, with no kd, ks or roughness",
+    "principled": "its sheen, clearcoat and transmission have no Phong terms",
+    "principledthin": "its sheen and transmission have no Phong terms",
+}
+#: Nested includes deeper than this are a cycle.
+MAX_INCLUDE_DEPTH = 16
 
 
 def exponent_from_roughness(alpha: float) -> float:
@@ -46,30 +76,95 @@ def exponent_from_roughness(alpha: float) -> float:
     return float(min(max(2.0 / (alpha * alpha) - 2.0, 1.0), MAX_EXPONENT))
 
 
-def replace_materials(root: ET.Element, scene_name: str) -> None:
-    """Replace every BSDF element under ``root`` by its phong stand-in, in place."""
-    for parent in root.iter():
-        for index, child in enumerate(list(parent)):
-            if child.tag == "bsdf":
-                parent[index] = _stand_in(child, scene_name)
-        if parent.tag == "shape" and not any(c.tag in ("bsdf", "ref") for c in parent):
-            parent.append(_phong(None, {"diffuse_reflectance": _float(0.5),
-                                        "specular_reflectance": _float(0.0)}))
+@dataclass
+class Conversion:
+    """What :func:`replace_materials` did: the BSDFs it kept as they are (``{"id", "type",
+    "why"}`` each) and the included files it read and inlined."""
+
+    kept: list[dict[str, str | None]] = field(default_factory=list)
+    included: list[Path] = field(default_factory=list)
 
 
-def _stand_in(bsdf: ET.Element, scene_name: str) -> ET.Element:
+def replace_materials(root: ET.Element, scene_name: str,
+                      params: dict[str, str] | None = None) -> Conversion:
+    """Replace every BSDF element under ``root`` by its phong stand-in, in place.
+
+    ``<include>``s are inlined first (their file names resolved through Mitsuba's file
+    resolver, ``$name`` from ``params`` and the file's ``<default>``s), so that their BSDFs
+    are converted too. BSDFs without a stand-in stay, and one warning line names them.
+    """
+    conversion = Conversion()
+    values = {d.get("name"): d.get("value", "") for d in root.iter("default")}
+    values.update(params or {})
+    _inline_includes(root, values, conversion, depth=0)
+    _convert_children(root, conversion)
+    if conversion.kept:
+        listed = ", ".join((f"'{k['id']}' ({k['type']})" if k["id"] else str(k["type"]))
+                           for k in conversion.kept)
+        warnings.warn(f"--materials phong: {scene_name} keeps {len(conversion.kept)} "
+                      f"BSDF{'s' if len(conversion.kept) > 1 else ''} without a Phong "
+                      f"stand-in as {'they are' if len(conversion.kept) > 1 else 'it is'}, "
+                      f"in both renders: {listed} (metrics.json: materials.kept)",
+                      PhongkitWarning, stacklevel=2)
+    return conversion
+
+
+# ----------------------------------------------------------------------
+#  Includes
+# ----------------------------------------------------------------------
+
+def _inline_includes(element: ET.Element, values: dict[str, str], conversion: Conversion,
+                     depth: int) -> None:
+    """Put each ``<include>``'s scene children in its place (recursively). An include that
+    cannot be found is left for Mitsuba's loader to report."""
+    import mitsuba as mi
+
+    for index, child in reversed(list(enumerate(element))):
+        if child.tag != "include":
+            _inline_includes(child, values, conversion, depth)
+            continue
+        if depth >= MAX_INCLUDE_DEPTH:
+            raise PhongkitError(f"--materials phong: includes nested deeper than "
+                                f"{MAX_INCLUDE_DEPTH} (a cycle?) at {child.get('filename')}")
+        name = re.sub(r"\$(\w+)", lambda m: values.get(m.group(1), m.group(0)),
+                      child.get("filename", ""))
+        path = Path(str(mi.file_resolver().resolve(name)))
+        if not path.is_file():
+            continue
+        try:
+            included = ET.fromstring(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ET.ParseError) as e:
+            raise PhongkitError(f"--materials phong: cannot read included file {path}: "
+                                f"{e}") from None
+        conversion.included.append(path)
+        _inline_includes(included, values, conversion, depth + 1)
+        parts = list(included) if included.tag == "scene" else [included]
+        element[index:index + 1] = parts
+
+
+# ----------------------------------------------------------------------
+#  BSDFs
+# ----------------------------------------------------------------------
+
+def _convert_children(element: ET.Element, conversion: Conversion) -> None:
+    """Replace the BSDFs below ``element``; shapes without one get Mitsuba's implicit
+    diffuse as a phong."""
+    for index, child in enumerate(list(element)):
+        if child.tag == "bsdf":
+            element[index] = _stand_in(child, conversion)
+        else:
+            _convert_children(child, conversion)
+    if element.tag == "shape" and not any(c.tag in ("bsdf", "ref") for c in element):
+        element.append(_phong(None, {"diffuse_reflectance": _float(0.5),
+                                     "specular_reflectance": _float(0.0)}))
+
+
+def _stand_in(bsdf: ET.Element, conversion: Conversion) -> ET.Element:
     kind = bsdf.get("type", "")
-    if kind == "phong":
+    if kind in UNCHANGED:
         return bsdf
-    if kind == "twosided":
-        inner = [c for c in bsdf if c.tag == "bsdf"]
-        if len(inner) != 1:
-            _unmappable(bsdf, scene_name, "a twosided BSDF with two different sides")
-        mapped = _stand_in(inner[0], scene_name)
-        if bsdf.get("id"):
-            mapped.set("id", bsdf.get("id"))
-        mapped.append(ET.Element("boolean", {"name": "twosided", "value": "true"}))
-        return mapped
+    if kind in WRAPPERS:
+        return _wrapper(bsdf, conversion)
     if kind == "diffuse":
         return _phong(bsdf, {"diffuse_reflectance": _renamed(bsdf, "reflectance",
                                                             "diffuse_reflectance", 0.5),
@@ -87,19 +182,35 @@ def _stand_in(bsdf: ET.Element, scene_name: str) -> ET.Element:
     if kind in ("conductor", "roughconductor"):
         alpha = SMOOTH_ALPHA if kind == "conductor" else _float_value(bsdf, "alpha",
                                                                       DEFAULT_ROUGH_ALPHA)
-        ks = _normal_incidence_reflectance(bsdf, scene_name)
+        ks = _normal_incidence_reflectance(bsdf)
         return _phong(bsdf, {"diffuse_reflectance": _float(0.0),
                              "specular_reflectance": ET.Element(
                                  "rgb", {"value": ", ".join(f"{v:.6g}" for v in ks)}),
                              "exponent": _float(exponent_from_roughness(alpha))})
-    _unmappable(bsdf, scene_name, f"a {kind} BSDF")
-    raise AssertionError  # unreachable
+    conversion.kept.append({"id": bsdf.get("id"), "type": kind,
+                            "why": NO_STAND_IN.get(kind, "no Phong stand-in is defined "
+                                                         "for it")})
+    return bsdf
 
 
-def _unmappable(bsdf: ET.Element, scene_name: str, what: str) -> None:
-    name = f" '{bsdf.get('id')}'" if bsdf.get("id") else ""
-    raise PhongkitError(f"--materials phong: BSDF{name} in {scene_name} is {what}, which has "
-                        "no Phong stand-in; use --materials original or change that material")
+def _wrapper(bsdf: ET.Element, conversion: Conversion) -> ET.Element:
+    """A wrapper around the stand-ins of what it wraps; a twosided around one BSDF whose
+    stand-in is a phong becomes that phong with twosided=true (the classic form's
+    highlight then needs no wrapper)."""
+    inner = [_stand_in(c, conversion) if c.tag == "bsdf" else c for c in bsdf]
+    nested = [c for c in inner if c.tag in ("bsdf", "ref")]
+    if (bsdf.get("type") == "twosided" and len(nested) == 1
+            and nested[0].get("type") == "phong"):
+        phong = nested[0]
+        for old in [c for c in phong if c.get("name") == "twosided"]:
+            phong.remove(old)
+        if bsdf.get("id"):
+            phong.set("id", bsdf.get("id"))
+        phong.append(ET.Element("boolean", {"name": "twosided", "value": "true"}))
+        return phong
+    wrapper = ET.Element("bsdf", dict(bsdf.attrib))
+    wrapper.extend(inner)
+    return wrapper
 
 
 def _phong(original: ET.Element | None, values: dict[str, ET.Element]) -> ET.Element:
@@ -167,7 +278,7 @@ def _scale_constant(element: ET.Element, factor: float) -> None:
     element.set("value", ", ".join(f"{v * factor:.6g}" for v in values))
 
 
-def _normal_incidence_reflectance(bsdf: ET.Element, scene_name: str) -> list[float]:
+def _normal_incidence_reflectance(bsdf: ET.Element) -> list[float]:
     """Mitsuba's own conductor, sampled at normal incidence: its reflectance per channel."""
     import drjit as dr
     import mitsuba as mi
@@ -176,8 +287,8 @@ def _normal_incidence_reflectance(bsdf: ET.Element, scene_name: str) -> list[flo
     try:
         plugin = mi.load_string(xml.replace("<bsdf", '<bsdf version="3.0.0"', 1))
     except Exception as e:  # noqa: BLE001 - Mitsuba's own message says what is wrong
-        raise PhongkitError(f"--materials phong: cannot read {bsdf.get('type')} BSDF in "
-                            f"{scene_name}: {str(e).splitlines()[0]}") from None
+        raise PhongkitError(f"--materials phong: cannot read {bsdf.get('type')} BSDF "
+                            f"'{bsdf.get('id') or ''}': {str(e).splitlines()[0]}") from None
     n = 4096
     si = dr.zeros(mi.SurfaceInteraction3f, n)
     si.wi = mi.Vector3f(0, 0, 1)

@@ -86,6 +86,8 @@ class Scene:
     content_hash: str = ""
     variant: str = ""
     materials: str = "original"
+    #: ``--materials phong``: the BSDFs kept as they are, ``{"id", "type", "why"}`` each.
+    materials_kept: list = field(default_factory=list)
 
     @property
     def has_single_delta_light(self) -> bool:
@@ -176,10 +178,12 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
     params = _loader_parameters(text, path, overrides)
 
     with _resolving_relative_to(path.parent):
-        state = _parse(path, text, params, materials)
+        state, conversion = _parse(path, text, params, materials)
         chosen_filter = _configure_sensor(state, path, resolution, spp, rfilter)
         mi_scene = _instantiate(state, path)
         settings = {"parameters": params, "rfilter": chosen_filter, "materials": materials}
+        if conversion is not None and conversion.included:  # inlined: not in state.files
+            settings["included"] = [file_sha256(f) for f in conversion.included]
         content_hash = _content_hash(state, path, mi_scene, settings)
 
     _check_light_intensities(mi_scene, path)
@@ -195,6 +199,7 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
         spp=int(sensor.sampler().sample_count()),
         rfilter=chosen_filter, local_config=local_config, params=params,
         content_hash=content_hash, variant=mi.variant(), materials=materials,
+        materials_kept=conversion.kept if conversion is not None else [],
     )
 
 
@@ -281,12 +286,15 @@ def _parser_config() -> mi.parser.ParserConfig:
 
 def _parse(path: Path, text: str, params: dict[str, str], materials: str):  # noqa: ANN202
     """Parse the file and its includes with the loader parameters; Mitsuba's transforms
-    (upgrade, references, merges) applied."""
+    (upgrade, references, merges) applied; with ``materials="phong"`` also what
+    :func:`replace_materials` did (else None)."""
     config = _parser_config()
+    conversion = root = None
+    if materials == "phong":
+        root = ET.fromstring(text)
+        conversion = replace_materials(root, path.name, params)
     try:
-        if materials == "phong":
-            root = ET.fromstring(text)
-            replace_materials(root, path.name)
+        if root is not None:
             state = mi.parser.parse_string(config, ET.tostring(root, encoding="unicode"),
                                            **params)
         else:
@@ -295,7 +303,7 @@ def _parse(path: Path, text: str, params: dict[str, str], materials: str):  # no
     except Exception as e:  # noqa: BLE001 - Mitsuba raises RuntimeError/ValueError with context
         raise PhongkitError(f"cannot load scene {path}: {clean_mitsuba_error(e, path)}") \
             from None
-    return state
+    return state, conversion
 
 
 def _instantiate(state, path: Path) -> mi.Scene:  # noqa: ANN001 - a mitsuba.parser.ParserState

@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import json
+import xml.etree.ElementTree as ET
+
 import numpy as np
 import pytest
+from conftest import FLOOR_AND_BOX, POINT, scene_xml
 
 import phongkit as pk
 from phongkit.cli import main
+from phongkit.errors import PhongkitWarning
 from phongkit.exr import write_exr
-from phongkit.materials import exponent_from_roughness
+from phongkit.materials import NO_STAND_IN, Conversion, exponent_from_roughness, replace_materials
 
 OBJ_QUAD = """# a unit quad in the xz plane, facing +y
 v -1 0 -1
@@ -100,14 +105,188 @@ def test_environment_map_scene(independent_scene, tmp_path):
         assert pk.render(scene, technique, spp=4).rgb.mean() > 0.1
 
 
-def test_unmappable_bsdf_is_a_clear_error(independent_scene, capsys):
-    path = independent_scene('<shape type="sphere"><bsdf type="dielectric" id="glass"/></shape>')
-    pk.load_scene(path)  # fine with its own materials
+def test_a_bsdf_without_stand_in_is_kept_with_one_warning(independent_scene, tmp_path, capsys):
+    """A scene with one glass object still runs: the glass is glass in both renders."""
+    path = independent_scene('<shape type="sphere"><point name="center" value="0, 0.3, 1"/>'
+                             '<float name="radius" value="0.3"/>'
+                             '<bsdf type="dielectric" id="glass"/></shape>')
     with pytest.raises(SystemExit) as info:
-        main(["compare", str(path), "--materials", "phong", "--spp", "1", "-q"])
+        main(["compare", str(path), "--materials", "phong", "--res", "16x12", "--spp", "1",
+              "--global-spp", "4", "-q", "-o", str(tmp_path / "out")])
     err = capsys.readouterr().err.strip()
-    assert info.value.code == 2 and len(err.splitlines()) == 1
-    assert "BSDF 'glass'" in err and "dielectric" in err and "--materials original" in err
+    assert info.value.code == 0, err
+    assert len(err.splitlines()) == 1 and "warning" in err
+    assert "'glass' (dielectric)" in err and "materials.kept" in err
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["materials"]["mode"] == "phong"
+    assert metrics["materials"]["kept"] == [
+        {"id": "glass", "type": "dielectric", "why": NO_STAND_IN["dielectric"]}]
+    with pytest.warns(PhongkitWarning):
+        scene = pk.load_scene(path, materials="phong")
+    kinds = sorted(type(shape.bsdf()).__name__ for shape in scene.mi_scene.shapes())
+    assert kinds == ["BSDF"] + ["PhongBSDF"] * 4  # the glass (Mitsuba's own), the rest phong
+
+
+# ----------------------------------------------------------------------
+#  Wrappers keep themselves around the stand-ins of what they wrap
+# ----------------------------------------------------------------------
+
+PLASTIC = '<bsdf type="plastic"><rgb name="diffuse_reflectance" value="0.2, 0.4, 0.6"/></bsdf>'
+NORMALMAP = ('<bsdf type="normalmap"><texture name="normalmap" type="bitmap">'
+             '<string name="filename" value="flat.exr"/><boolean name="raw" value="true"/>'
+             '</texture>{}</bsdf>')
+
+
+def convert(body: str) -> tuple[ET.Element, Conversion]:
+    root = ET.fromstring(f'<scene version="3.0.0">{body}</scene>')
+    return root, replace_materials(root, "test.xml")
+
+
+def shape_of(element: ET.Element) -> object:
+    """A BSDF element as (type, [nested ...]): what the conversion made of it."""
+    nested = [shape_of(c) for c in element if c.tag == "bsdf"]
+    return (element.get("type"), nested) if nested else element.get("type")
+
+
+@pytest.mark.parametrize(("body", "expected"), [
+    (NORMALMAP.format(PLASTIC), ("normalmap", ["phong"])),
+    ('<bsdf type="bumpmap"><texture type="checkerboard"/>' + PLASTIC + "</bsdf>",
+     ("bumpmap", ["phong"])),
+    ('<bsdf type="mask"><float name="opacity" value="0.5"/><bsdf type="diffuse"/></bsdf>',
+     ("mask", ["phong"])),
+    ('<bsdf type="blendbsdf"><float name="weight" value="0.3"/><bsdf type="diffuse"/>'
+     '<bsdf type="roughconductor"/></bsdf>', ("blendbsdf", ["phong", "phong"])),
+    ('<bsdf type="twosided"><bsdf type="diffuse"/><bsdf type="roughplastic"/></bsdf>',
+     ("twosided", ["phong", "phong"])),
+    ('<bsdf type="twosided">' + NORMALMAP.format(PLASTIC) + "</bsdf>",
+     ("twosided", [("normalmap", ["phong"])])),
+    # two deep, with a BSDF without stand-in inside
+    ('<bsdf type="twosided"><bsdf type="blendbsdf"><float name="weight" value="0.5"/>'
+     + NORMALMAP.format(PLASTIC) + '<bsdf type="roughdielectric" id="frost"/></bsdf></bsdf>',
+     ("twosided", [("blendbsdf", [("normalmap", ["phong"]), "roughdielectric"])])),
+])
+def test_wrappers_wrap_the_stand_ins(body, expected):
+    root, conversion = convert(f'<shape type="sphere">{body}</shape>')
+    assert shape_of(root.find("shape/bsdf")) == expected
+    assert conversion.kept == ([{"id": "frost", "type": "roughdielectric",
+                                 "why": NO_STAND_IN["roughdielectric"]}]
+                               if "frost" in body else [])
+
+
+def test_twosided_around_one_bsdf_is_a_twosided_phong():
+    root, _ = convert('<bsdf type="twosided" id="floor">' + PLASTIC + "</bsdf>")
+    bsdf = root.find("bsdf")
+    assert bsdf.get("type") == "phong" and bsdf.get("id") == "floor"
+    assert [c.get("value") for c in bsdf if c.get("name") == "twosided"] == ["true"]
+
+
+def test_included_bsdfs_are_converted(tmp_path):
+    (tmp_path / "materials.xml").write_text(
+        '<scene version="3.0.0"><bsdf type="roughplastic" id="shiny"/>'
+        '<bsdf type="dielectric" id="glass"/></scene>')
+    path = tmp_path / "scene.xml"
+    path.write_text(scene_xml(FLOOR_AND_BOX.replace(
+        '<bsdf type="diffuse"><rgb name="reflectance" value="0.7, 0.7, 0.7"/></bsdf>',
+        '<ref id="shiny"/>') + '<include filename="$lib"/><default name="lib" '
+        'value="materials.xml"/><shape type="sphere"><ref id="glass"/></shape>'
+        + POINT.format(id="key", pos="1, 2, 1", I=5), res=8, spp=1))
+    with pytest.warns(PhongkitWarning, match="'glass' \\(dielectric\\)"):
+        scene = pk.load_scene(path, materials="phong")
+    names = sorted(type(shape.bsdf()).__name__ for shape in scene.mi_scene.shapes())
+    assert names.count("PhongBSDF") == 2 and len(names) == 3
+    assert [k["id"] for k in scene.materials_kept] == ["glass"]
+    # the included file is part of the content hash
+    before = scene.content_hash
+    (tmp_path / "materials.xml").write_text(
+        '<scene version="3.0.0"><bsdf type="roughplastic" id="shiny">'
+        '<float name="alpha" value="0.3"/></bsdf><bsdf type="dielectric" id="glass"/></scene>')
+    with pytest.warns(PhongkitWarning):
+        assert pk.load_scene(path, materials="phong").content_hash != before
+
+
+# ----------------------------------------------------------------------
+#  local_phong through wrappers: the terms of the phong BSDFs inside
+# ----------------------------------------------------------------------
+
+def phong(kd: float, ks: float, exponent: float = 20, ka: float | None = None) -> str:
+    ambient = "" if ka is None else f'<rgb name="ambient_reflectance" value="{ka}"/>'
+    return (f'<bsdf type="phong"><rgb name="diffuse_reflectance" value="{kd}"/>'
+            f'<rgb name="specular_reflectance" value="{ks}"/>'
+            f'<float name="exponent" value="{exponent}"/>{ambient}</bsdf>')
+
+
+def floor_scene(tmp_path, bsdf: str, name: str, form: str = "classic") -> pk.Scene:
+    """A floor of ``bsdf`` under a point light, seen from above at an angle."""
+    write_exr(tmp_path / "flat.exr", np.broadcast_to(np.float32([0.5, 0.5, 1]), (4, 4, 3)))
+    body = ('<shape type="rectangle"><transform name="to_world"><scale value="2"/>'
+            f'<rotate x="1" angle="-90"/></transform>{bsdf}</shape>'
+            + POINT.format(id="key", pos="0.3, 1, -0.4", I=3))
+    integrator = ('<integrator type="local_phong"><string name="form" value="' + form
+                  + '"/><rgb name="ambient" value="0.1"/></integrator>')
+    path = tmp_path / f"{name}.xml"
+    path.write_text(scene_xml(body, res=16, spp=1, integrator=integrator,
+                              origin="0, 1.5, 1.5", target="0, 0, 0"))
+    return pk.load_scene(path)
+
+
+LOCAL_AOVS = {"aovs": "terms"}
+
+
+def local_terms(scene: pk.Scene) -> dict[str, np.ndarray]:
+    image = pk.render(scene, "local", options=LOCAL_AOVS)
+    return {"image": image.rgb, **{k: image.aovs[k] for k in ("ambient", "diffuse",
+                                                               "specular")}}
+
+
+def test_classic_terms_through_a_blend_are_the_blend_of_the_terms(tmp_path):
+    a, b, w = phong(0.5, 0.3, 10, ka=0.2), phong(0.1, 0.6, 50, ka=0.9), 0.3
+    blend = (f'<bsdf type="blendbsdf"><float name="weight" value="{w}"/>{a}{b}</bsdf>')
+    terms_a, terms_b, mixed = (local_terms(floor_scene(tmp_path, bsdf, name)) for bsdf, name
+                               in ((a, "a"), (b, "b"), (blend, "blend")))
+    assert terms_a["specular"].max() > 0.01 and terms_b["specular"].max() > 0.01
+    for key in mixed:
+        np.testing.assert_allclose(mixed[key], (1 - w) * terms_a[key] + w * terms_b[key],
+                                   rtol=1e-5, atol=1e-7, err_msg=key)
+
+
+@pytest.mark.parametrize("wrapper", [NORMALMAP, '<bsdf type="twosided">{}</bsdf>',
+                                     '<bsdf type="bumpmap"><texture type="bitmap">'
+                                     '<string name="filename" value="flat.exr"/></texture>'
+                                     '{}</bsdf>'])
+@pytest.mark.parametrize("form", ["classic", "physical", "flat"])
+def test_a_wrapper_that_changes_nothing_changes_no_term(tmp_path, wrapper, form):
+    """A flat normal map, a constant bump map, a twosided seen from the front: the terms of
+    the phong inside, its highlight and ambient reflectance included."""
+    inner = phong(0.4, 0.5, 30, ka=0.8)
+    bare = local_terms(floor_scene(tmp_path, inner, "bare", form))
+    wrapped = local_terms(floor_scene(tmp_path, wrapper.format(inner), "wrapped", form))
+    if form != "flat":
+        assert bare["specular"].max() > 0.01
+    for key in bare:
+        np.testing.assert_allclose(wrapped[key], bare[key], rtol=1e-5, atol=1e-7,
+                                   err_msg=key)
+
+
+def test_mask_scales_the_terms_by_its_opacity(tmp_path):
+    inner = phong(0.4, 0.5, 30)
+    bare = local_terms(floor_scene(tmp_path, inner, "bare"))
+    masked = local_terms(floor_scene(
+        tmp_path, f'<bsdf type="mask"><float name="opacity" value="0.25"/>{inner}</bsdf>',
+        "masked"))
+    for key in ("diffuse", "specular"):
+        np.testing.assert_allclose(masked[key], 0.25 * bare[key], rtol=1e-5, atol=1e-7)
+
+
+def test_local_shadowed_through_wrappers_is_still_path_at_depth_2(tmp_path):
+    """The physical form evaluates the wrapper as Mitsuba does: bitwise path at
+    max_depth=2 for one point light, nested two deep."""
+    bsdf = ('<bsdf type="twosided"><bsdf type="blendbsdf"><float name="weight" value="0.4"/>'
+            + NORMALMAP.format(phong(0.4, 0.5, 30)) + phong(0.7, 0.1) + "</bsdf></bsdf>")
+    scene = floor_scene(tmp_path, bsdf, "nested", form="physical")
+    shadowed = pk.render(scene, "local_shadowed", spp=2).rgb
+    path = pk.render(scene, "path", spp=2, options={"max_depth": 2}).rgb
+    assert shadowed.max() > 0.01
+    np.testing.assert_array_equal(shadowed, path)
 
 
 def test_roughness_mapping():

@@ -20,7 +20,7 @@ from . import (
     resolve_light_names,
     rgb_values,
 )
-from .phong_bsdf import PhongBSDF
+from .phong_bsdf import PhongBSDF, local_query
 
 #: The AOV groups: the Phong terms, the ambient reflectance ka, the per-light terms and
 #: the second moment (``ao`` comes with ambient_occlusion).
@@ -421,10 +421,10 @@ def _dispatch(bsdf: mi.BSDFPtr | mi.BSDF, function, *args):  # noqa: ANN001, ANN
 
 def _ambient_reflectance(bsdf: mi.BSDF, si: mi.SurfaceInteraction3f,
                          active: mi.Bool) -> mi.Color3f:
-    """k_a: the phong BSDF's ambient reflectance, else the diffuse reflectance."""
-    if isinstance(bsdf, PhongBSDF):
-        return bsdf.ka.eval(si, active)
-    return bsdf.eval_diffuse_reflectance(si, active)
+    """k_a: a phong BSDF's ambient reflectance (inside a wrapper too), else the diffuse
+    reflectance."""
+    with local_query("ambient"):
+        return bsdf.eval_diffuse_reflectance(si, active)
 
 
 def _diffuse_reflectance(bsdf: mi.BSDF, si: mi.SurfaceInteraction3f,
@@ -434,13 +434,30 @@ def _diffuse_reflectance(bsdf: mi.BSDF, si: mi.SurfaceInteraction3f,
 
 def _classic_reflectance(bsdf: mi.BSDF, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
                          active: mi.Bool) -> tuple[mi.Color3f, mi.Color3f]:
-    """(kd max(0, n.l), ks max(0, r.v)^alpha); no highlight for non-phong BSDFs."""
+    """(kd max(0, n.l), ks max(0, r.v)^alpha); no highlight for BSDFs without a phong.
+
+    A wrapper that holds phong BSDFs is asked through its own ``eval`` (a ``classic``
+    query): it perturbs the normal, blends or masks the slides' terms as it would f_r cos.
+    Other BSDFs inside such a wrapper contribute their f_r cos (times pi: kd max(0, n.l)
+    for a diffuse one).
+    """
     if isinstance(bsdf, PhongBSDF):
         return bsdf.classic_terms(si, wo, active)
+    with local_query("classic") as query:
+        kd_cos = bsdf.eval(_components(mi.BSDFFlags.Diffuse), si, wo, active)
+        ks_spec = bsdf.eval(_components(mi.BSDFFlags.Glossy), si, wo, active)
+    if query.answered:
+        return kd_cos * dr.pi, ks_spec * dr.pi
     cos_o = mi.Frame3f.cos_theta(wo)
     front = active & (mi.Frame3f.cos_theta(si.wi) > 0) & (cos_o > 0)
     kd_cos = bsdf.eval_diffuse_reflectance(si, front) * cos_o
     return dr.select(front, kd_cos, 0), mi.Color3f(0)
+
+
+def _components(flags: mi.BSDFFlags) -> mi.BSDFContext:
+    ctx = mi.BSDFContext()
+    ctx.type_mask = +flags
+    return ctx
 
 
 # ----------------------------------------------------------------------

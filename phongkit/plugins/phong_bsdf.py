@@ -2,12 +2,59 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
+import threading
+from collections.abc import Iterator
 
 import drjit as dr
 import mitsuba as mi
 
 from . import LOBES, blinn_lobe_max_albedo, rgb_values
+
+# ----------------------------------------------------------------------
+#  What the local integrator asks of a phong BSDF inside a wrapper
+# ----------------------------------------------------------------------
+
+class LocalQuery:
+    r"""A question of the ``local_phong`` integrator, put to the phong BSDFs that Mitsuba's
+    wrappers (twosided, normalmap, bumpmap, mask, blendbsdf) hold: those pass on only
+    ``eval`` and ``eval_diffuse_reflectance``. While a query is open (in this thread:
+    Dr.Jit traces the calls where they are made), phong answers
+
+    * ``classic``: ``eval`` returns the slides' terms in the units of ``f_r cos``,
+      :math:`(k_d \max(0, n.l) + k_s \max(0, r.v)^\alpha) / \pi`, diffuse and specular
+      parts selected by the context's component mask as for the physical model;
+    * ``ambient``: ``eval_diffuse_reflectance`` returns :math:`k_a`;
+
+    and sets ``answered``, so the integrator knows a phong was reached.
+    """
+
+    def __init__(self, kind: str) -> None:
+        self.kind = kind
+        self.answered = False
+
+
+_OPEN = threading.local()
+
+
+@contextlib.contextmanager
+def local_query(kind: str) -> Iterator[LocalQuery]:
+    """Open a :class:`LocalQuery` (``classic`` or ``ambient``) for the calls in the block."""
+    query, outer = LocalQuery(kind), getattr(_OPEN, "query", None)
+    _OPEN.query = query
+    try:
+        yield query
+    finally:
+        _OPEN.query = outer
+
+
+def _asked(kind: str) -> bool:
+    query = getattr(_OPEN, "query", None)
+    if query is None or query.kind != kind:
+        return False
+    query.answered = True
+    return True
 
 
 class PhongBSDF(mi.BSDF):
@@ -177,8 +224,22 @@ class PhongBSDF(mi.BSDF):
         cos_r = dr.maximum(dr.dot(mi.reflect(wi), wo), 0)
         return (alpha + 1) / (2 * dr.pi) * dr.power(cos_r, alpha)
 
+    def classic_eval(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f,
+                     wo: mi.Vector3f, active: mi.Bool) -> mi.Color3f:
+        """The classic terms as ``eval`` returns them under a ``classic`` query:
+        (kd max(0, n.l) + ks max(0, r.v)^alpha) / pi, the parts the context enables."""
+        kd_cos, ks_spec = self.classic_terms(si, wo, active)
+        value = mi.Color3f(0)
+        if ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 0):
+            value += kd_cos
+        if ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 1):
+            value += ks_spec
+        return value * dr.inv_pi
+
     def eval(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
              active: bool = True) -> mi.Color3f:
+        if _asked("classic"):
+            return self.classic_eval(ctx, si, wo, active)
         value, _ = self.eval_pdf(ctx, si, wo, active)
         return value
 
@@ -246,6 +307,8 @@ class PhongBSDF(mi.BSDF):
 
     def eval_diffuse_reflectance(self, si: mi.SurfaceInteraction3f,
                                  active: bool = True) -> mi.Color3f:
+        if _asked("ambient"):
+            return self.ka.eval(si, active)
         return self.kd.eval(si, active)
 
     def traverse(self, callback: mi.TraversalCallback) -> None:
