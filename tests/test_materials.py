@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -166,7 +167,10 @@ def shape_of(element: ET.Element) -> object:
      ("twosided", [("blendbsdf", [("normalmap", ["phong"]), "roughdielectric"])])),
 ])
 def test_wrappers_wrap_the_stand_ins(body, expected):
-    root, conversion = convert(f'<shape type="sphere">{body}</shape>')
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        root, conversion = convert(f'<shape type="sphere">{body}</shape>')
+    assert len(caught) == ("frost" in body)  # one line for the kept BSDF
     assert shape_of(root.find("shape/bsdf")) == expected
     assert conversion.kept == ([{"id": "frost", "type": "roughdielectric",
                                  "why": NO_STAND_IN["roughdielectric"]}]

@@ -118,10 +118,14 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
     The ``physical`` form evaluates any Mitsuba BSDF through ``bsdf.eval``, so with
     ``shadows=true`` it computes the same integral as Mitsuba's ``path`` at
     ``max_depth=2`` (bitwise for one delta light). The ``classic`` form reads
-    :math:`k_d, k_s, \alpha` from ``phong`` BSDFs and uses the diffuse reflectance of any
-    other BSDF (no highlight). The :math:`1/\pi` keeps it in the same radiometric units:
-    with :math:`k_q = 1` its diffuse term equals the physical one. :math:`k_a` is the
-    ``phong`` BSDF's ``ambient_reflectance`` or the diffuse reflectance of other BSDFs.
+    :math:`k_d, k_s, \alpha` from ``phong`` BSDFs, also inside Mitsuba's wrappers
+    (``twosided``, ``normalmap``, ``bumpmap``, ``mask``, ``blendbsdf``: through the
+    wrapper's ``eval``, so a blend blends the terms and a normal map perturbs them), and
+    uses the diffuse reflectance of any other BSDF (no highlight). The :math:`1/\pi` keeps
+    it in the same radiometric units: with :math:`k_q = 1` its diffuse term equals the
+    physical one. :math:`k_a` is the
+    ``phong`` BSDF's ``ambient_reflectance`` (inside wrappers too) or the diffuse reflectance
+    of other BSDFs. A scene without shapes renders its directly seen emitters only.
 
     In the ``physical`` form the ``diffuse`` AOV is the BSDF's diffuse component and
     ``specular`` everything else it reflects. The AOV list is padded with zero channels to a
