@@ -123,9 +123,9 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
     wrapper's ``eval``, so a blend blends the terms and a normal map perturbs them), and
     uses the diffuse reflectance of any other BSDF (no highlight). The :math:`1/\pi` keeps
     it in the same radiometric units: with :math:`k_q = 1` its diffuse term equals the
-    physical one. :math:`k_a` is the
-    ``phong`` BSDF's ``ambient_reflectance`` (inside wrappers too) or the diffuse reflectance
-    of other BSDFs. A scene without shapes renders its directly seen emitters only.
+    physical one. :math:`k_a` is the ``phong`` BSDF's ``ambient_reflectance`` (inside
+    wrappers too) or the diffuse reflectance of other BSDFs. A scene without shapes renders
+    its directly seen emitters only.
 
     In the ``physical`` form the ``diffuse`` AOV is the BSDF's diffuse component and
     ``specular`` everything else it reflects. The AOV list is padded with zero channels to a
