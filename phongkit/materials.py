@@ -136,10 +136,24 @@ def _inline_includes(element: ET.Element, values: dict[str, str], conversion: Co
         except (OSError, UnicodeDecodeError, ET.ParseError) as e:
             raise PhongkitError(f"--materials phong: cannot read included file {path}: "
                                 f"{e}") from None
+        if _major(included) < 3 <= _major(element):
+            # Inlined, it would skip the upgrade Mitsuba applies to an older file.
+            raise PhongkitError(f"--materials phong: included file {path.name} is a Mitsuba "
+                                f"{included.get('version')} file inside a 3.x scene, which "
+                                "phongkit cannot convert; upgrade it to version 3 or use "
+                                "--materials original")
         conversion.included.append(path)
         _inline_includes(included, values, conversion, depth + 1)
         parts = list(included) if included.tag == "scene" else [included]
         element[index:index + 1] = parts
+
+
+def _major(element: ET.Element) -> int:
+    """The major Mitsuba version a ``<scene>`` declares (3 when it declares none)."""
+    try:
+        return int(str(element.get("version", "3")).split(".")[0])
+    except ValueError:
+        return 3
 
 
 # ----------------------------------------------------------------------

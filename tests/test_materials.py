@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import warnings
 import xml.etree.ElementTree as ET
@@ -12,7 +13,7 @@ from conftest import FLOOR_AND_BOX, POINT, scene_xml
 
 import phongkit as pk
 from phongkit.cli import main
-from phongkit.errors import PhongkitWarning
+from phongkit.errors import PhongkitError, PhongkitWarning
 from phongkit.exr import write_exr
 from phongkit.materials import NO_STAND_IN, Conversion, exponent_from_roughness, replace_materials
 
@@ -206,6 +207,29 @@ def test_included_bsdfs_are_converted(tmp_path):
         '<float name="alpha" value="0.3"/></bsdf><bsdf type="dielectric" id="glass"/></scene>')
     with pytest.warns(PhongkitWarning):
         assert pk.load_scene(path, materials="phong").content_hash != before
+
+
+def test_an_included_file_of_an_older_version_is_refused(tmp_path):
+    (tmp_path / "old.xml").write_text('<scene version="2.1.0"><bsdf type="diffuse" '
+                                      'id="white"/></scene>')
+    root = ET.fromstring('<scene version="3.0.0"><include filename="old.xml"/></scene>')
+    with mi_resolving(tmp_path), pytest.raises(PhongkitError, match="old.xml is a Mitsuba "
+                                               "2.1.0 file.*--materials original"):
+        replace_materials(root, "scene.xml")
+
+
+@contextlib.contextmanager
+def mi_resolving(folder):
+    import mitsuba as mi
+
+    original = mi.file_resolver()
+    resolver = mi.FileResolver(original)
+    resolver.prepend(str(folder))
+    mi.set_file_resolver(resolver)
+    try:
+        yield
+    finally:
+        mi.set_file_resolver(original)
 
 
 # ----------------------------------------------------------------------
