@@ -65,7 +65,8 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
     ``indirect.{...}``               k >= 2, split the same way at the first vertex
     ``bounce.1`` ... ``bounce.N``    by k; the last holds every k >= N
     ``light.KEY.direct/indirect``    k = 1 / k >= 2 by the emitter that ends the path (KEY:
-                                     the emitter's id, else its index; ``light.other.*``
+                                     the emitter's id, escaped where it cannot be one,
+                                     else its index: ``light_key``; ``light.other.*``
                                      past ``light_groups``)
     ``whitted``                      k >= 1 paths whose vertices before the last are all
                                      delta (mirror, glass): what Whitted ray tracing renders
