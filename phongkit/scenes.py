@@ -123,6 +123,8 @@ class Scene:
         if self.rfilter == "box" or self.box_camera is None:
             return self
         return dataclasses.replace(self, camera=self.box_camera, rfilter="box")
+    #: ``--materials phong``: the BSDFs kept as they are, ``{"id", "type", "why"}`` each.
+    materials_kept: list = field(default_factory=list)
 
     @property
     def has_single_delta_light(self) -> bool:
@@ -232,7 +234,7 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
 
     with _resolving_relative_to(path.parent):
         _check_parameters_used(path, text, params)
-        state = _parse(path, text, params, materials)
+        state, conversion = _parse(path, text, params, materials)
         _check_media(state, path)
         sensors = _sensor_nodes(state, path)
         index = _check_sensor(sensor, len(sensors), path)
@@ -244,6 +246,8 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
         mi_scene = _instantiate(state, path)
         settings = {"parameters": params, "rfilter": chosen_filter, "materials": materials,
                     "sensor": index}
+        if conversion is not None and conversion.included:  # inlined: not in state.files
+            settings["included"] = [file_sha256(f) for f in conversion.included]
         content_hash = _content_hash(state, path, mi_scene, settings)
 
     _check_light_intensities(mi_scene, path)
@@ -252,6 +256,7 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
     integrator = mi_scene.integrator()
     local_config = dict(integrator.config) if hasattr(integrator, "config") else {}
     _check_local_intensities(local_config, path)
+    _check_light_overrides(integrator, mi_scene, path)
     return Scene(
         name=path.stem, path=path, mi_scene=mi_scene,
         resolution=(int(size[0]), int(size[1])),
@@ -259,6 +264,7 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
         rfilter=chosen_filter, local_config=local_config, params=params,
         content_hash=content_hash, variant=mi.variant(), materials=materials,
         sensor=index, camera=camera, box_camera=box_camera, global_config=global_config,
+        materials_kept=conversion.kept if conversion is not None else [],
     )
 
 
@@ -398,12 +404,15 @@ def _parser_config() -> mi.parser.ParserConfig:
 
 def _parse(path: Path, text: str, params: dict[str, str], materials: str):  # noqa: ANN202
     """Parse the file and its includes with the loader parameters; Mitsuba's transforms
-    (upgrade, references, merges) applied."""
+    (upgrade, references, merges) applied; with ``materials="phong"`` also what
+    :func:`replace_materials` did (else None)."""
     config = _parser_config()
+    conversion = root = None
+    if materials == "phong":
+        root = ET.fromstring(text)
+        conversion = replace_materials(root, path.name, params)
     try:
-        if materials == "phong":
-            root = ET.fromstring(text)
-            replace_materials(root, path.name)
+        if root is not None:
             state = mi.parser.parse_string(config, ET.tostring(root, encoding="unicode"),
                                            **params)
         else:
@@ -417,7 +426,7 @@ def _parse(path: Path, text: str, params: dict[str, str], materials: str):  # no
                                 f"{_parameter_hint(name)}") from None
         raise PhongkitError(f"cannot load scene {path}: {clean_mitsuba_error(e, path)}") \
             from None
-    return state
+    return state, conversion
 
 
 def _instantiate(state, path: Path) -> mi.Scene:  # noqa: ANN001 - a mitsuba.parser.ParserState
@@ -634,6 +643,15 @@ def _check_local_intensities(config: dict, path: Path) -> None:
             raise PhongkitError(f"local_phong's {key} in {path.name} is {problem} "
                                 f"({raw}); intensities must be >= 0: fix the scene or its "
                                 "parameter")
+
+
+def _check_light_overrides(integrator: mi.Integrator, mi_scene: mi.Scene, path: Path) -> None:
+    """local_phong's Ia_/Id_/Is_KEY must each name an emitter (a typo is not ignored)."""
+    if hasattr(integrator, "bind_overrides"):
+        try:
+            integrator.bind_overrides(list(mi_scene.emitters()))
+        except ValueError as e:
+            raise PhongkitError(f"{path.name}: {e}; fix the name in the scene") from None
 
 
 # ----------------------------------------------------------------------
