@@ -1,0 +1,322 @@
+"""phongkit's own corpus of Mitsuba features, held to issue 17's promise (docs/design.md 4.1).
+
+Every scene under tests/corpus/ is a tiny (16x16) Mitsuba scene that exercises one feature:
+each BSDF the llvm_ad_rgb variant has, wrappers nested two deep, each emitter, sensor, shape,
+texture, reconstruction filter and sampler, media, polarization, scene parameters, several
+sensors, a scene with lights and nothing else. For each, ``compare`` must either
+
+* run, with both validations passing (``metrics["validation"][*]["passed"] is True``), or
+* be refused by one line (a :class:`PhongkitError`) that names what is missing,
+
+never a traceback, never a false "validation failed". ``EXPECTED`` states the behaviour
+issue 17 asks for; where phongkit does not deliver it yet, the case is an ``xfail`` naming
+the item of issue 17 that fixes it.
+
+The comparisons run in two worker processes (spawned once per session, one per core): each
+scene is a new Embree scene, so each compare compiles its own kernels, and compiling is
+single-threaded. A worker that dies (an abort inside Mitsuba) fails the cases it held, not
+the session.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as futures
+import json
+import multiprocessing
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+CORPUS = Path(__file__).resolve().parent / "corpus"
+#: compare's settings for the corpus: the smallest that still gives every check its data
+#: (2 spp: a variance for the z-test; 8 global spp: 7 degrees of freedom).
+SPP, GLOBAL_SPP = 2, 8
+#: Longest a whole corpus run may take before the unfinished cases count as hung.
+TIMEOUT_S = 900
+
+
+# ----------------------------------------------------------------------
+#  What each scene must do (issue 17)
+# ----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Want:
+    """The desired outcome: may it run (validations passing), may it be refused (and the
+    refusal must then contain ``refused``), and what a run must record (a substring of
+    metrics.json, or of a warning, e.g. the integrator a medium was rendered with)."""
+
+    ran: bool = True
+    refused: str | None = None
+    records: str | None = None
+    warns: str | None = None
+
+    def __str__(self) -> str:
+        ways = (["ran" + (f" recording {self.records!r}" if self.records else "")
+                 + (f" warning {self.warns!r}" if self.warns else "")] if self.ran else [])
+        ways += [f"refused: {self.refused}"] if self.refused else []
+        return " or ".join(ways)
+
+
+RAN = Want()
+
+
+def refused(reason: str) -> Want:
+    return Want(ran=False, refused=reason)
+
+
+#: (scene, materials) -> (desired outcome, the issue-17 item that delivers it where it is
+#: not delivered today, else None).
+EXPECTED: dict[tuple[str, str], tuple[Want, str | None]] = {
+    # ---------------- BSDFs ----------------
+    **{(f"bsdf_{name}", "original"): (RAN, None) for name in (
+        "diffuse", "dielectric", "thindielectric", "roughdielectric", "conductor",
+        "roughconductor", "plastic", "roughplastic", "pplastic", "principled",
+        "principledthin", "phong")},
+    ("bsdf_hair", "original"): (RAN, "not in issue 17: hair's sigma_a is None in mi.traverse "
+                                     "and scenes._content_hash raises TypeError"),
+    # In an RGB variant Mitsuba's polarizer is a plain attenuator: running is honest too.
+    ("bsdf_polarizer", "original"): (Want(refused="_polarized"), None),
+    # ---------------- wrappers, two deep ----------------
+    ("wrap_twosided_bumpmap", "original"): (RAN, None),
+    ("wrap_normalmap_twosided", "original"): (RAN, None),
+    ("wrap_mask_twosided", "original"): (RAN, "not in issue 17: local_shadowed differs from "
+                                              "path max_depth=2 under a mask BSDF"),
+    ("wrap_blendbsdf_twosided", "original"): (RAN, None),
+    ("wrap_twosided_two_sides", "original"): (RAN, None),
+    ("include_bsdf", "original"): (RAN, None),
+    # ---------------- --materials phong: wrappers convert, the rest is kept ----------------
+    **{(f"wrap_{name}", "phong"): (RAN, "issue 17 item 5") for name in (
+        "twosided_bumpmap", "normalmap_twosided", "mask_twosided", "blendbsdf_twosided",
+        "twosided_two_sides")},
+    ("include_bsdf", "phong"): (RAN, None),
+    ("bsdf_plastic", "phong"): (RAN, None),
+    ("bsdf_conductor", "phong"): (RAN, None),
+    **{(f"bsdf_{name}", "phong"): (Want(records='"kept"'), "issue 17 item 5") for name in (
+        "dielectric", "roughdielectric", "thindielectric", "pplastic", "principled", "hair")},
+    ("shape_instance", "phong"): (RAN, "not in issue 17: --materials phong gives the "
+                                       "shapegroup itself a BSDF, which Mitsuba rejects"),
+    # ---------------- emitters ----------------
+    **{(f"emitter_{name}", "original"): (RAN, None) for name in (
+        "point", "spot", "directional", "area", "constant", "envmap", "projector",
+        "directionalarea", "only_constant")},
+    ("emitter_only_point", "original"): (Want(refused="no shapes"), "issue 17 item 8"),
+    ("lights_nine_with_other", "original"): (RAN, "issue 17 item 9"),
+    ("lights_dotted_ids", "original"): (Want(records='"light_keys": ["a.b", "a_b", "a b"]'),
+                                        "issue 17 item 9"),
+    ("light_very_bright", "original"): (Want(refused="overflow"), "issue 17 item 11"),
+    # ---------------- sensors ----------------
+    ("sensor_orthographic", "original"): (RAN, None),
+    ("sensor_thinlens", "original"): (RAN, None),
+    ("sensors_several", "original"): (RAN, None),
+    # ---------------- shapes ----------------
+    **{(f"shape_{name}", "original"): (RAN, None) for name in (
+        "obj", "ply", "sphere", "disk", "cylinder", "rectangle", "cube", "bsplinecurve",
+        "linearcurve", "sdfgrid", "instance")},
+    # ---------------- textures ----------------
+    **{(f"texture_{name}", "original"): (RAN, None) for name in (
+        "bitmap", "checkerboard", "mesh_attribute")},
+    # ---------------- filters: the validations must not depend on them ----------------
+    ("filter_box", "original"): (RAN, None),
+    **{(f"filter_{name}", "original"): (RAN, "issue 17 item 1 (passes by luck at 16x16; "
+                                              "gaussian splats race at 2 threads)")
+       for name in ("gaussian", "tent", "lanczos", "mitchell", "catmullrom")},
+    # ---------------- samplers ----------------
+    **{(f"sampler_{name}", "original"): (RAN, None) for name in (
+        "independent", "stratified", "multijitter", "orthogonal", "ldsampler")},
+    # ---------------- media: refused naming the medium, or rendered with volpath -------------
+    ("medium_in_dielectric", "original"): (Want(refused="medium", records="volpath"),
+                                           "issue 17 item 3"),
+    ("medium_sensor", "original"): (Want(refused="medium", records="volpath"),
+                                    "issue 17 item 3"),
+    # ---------------- variants: name the one that loads the scene ----------------
+    ("polarized_stokes", "original"): (refused("_polarized"), "issue 17 item 4"),
+    # ---------------- parameters and the scene's own integrator ----------------
+    ("param_spp_no_default", "original"): (refused("-D spp="), "issue 17 item 2"),
+    ("integrator_path", "original"): (RAN, None),
+    ("integrator_local_phong", "original"): (RAN, None),
+    ("integrator_light_paths", "original"): (Want(warns="max_depth"), "issue 17 item 10"),
+}
+
+
+def _case_id(scene: str, materials: str) -> str:
+    return scene if materials == "original" else f"{scene}[phong]"
+
+
+CASES = [pytest.param(scene, materials, want, id=_case_id(scene, materials),
+                      marks=[pytest.mark.xfail(reason=item, strict=False)] if item else [])
+         for (scene, materials), (want, item) in EXPECTED.items()]
+
+
+# ----------------------------------------------------------------------
+#  Running one case (in a worker process)
+# ----------------------------------------------------------------------
+
+@dataclass
+class Outcome:
+    """What compare did: ``ran`` (validations passed), ``validation failed``, ``refused``
+    (a PhongkitError) or ``traceback`` (any other exception, or a dead worker)."""
+
+    kind: str
+    message: str
+    metrics_json: str = ""
+    warnings: tuple[str, ...] = ()
+    seconds: float = 0.0
+
+    def __str__(self) -> str:
+        return f"{self.kind}: {self.message}"
+
+
+def _init_worker() -> None:
+    import phongkit as pk
+
+    pk.init()
+
+
+def run_case(scene: str, materials: str) -> Outcome:
+    """load_scene + compare + save, classified."""
+    import phongkit as pk
+    from phongkit.errors import PhongkitError
+    from phongkit.metrics import to_json
+
+    start = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught, \
+            tempfile.TemporaryDirectory() as out:
+        warnings.simplefilter("always")
+        try:
+            loaded = pk.load_scene(CORPUS / f"{scene}.xml", materials=materials)
+            comparison = pk.compare(loaded, spp=SPP, global_spp=GLOBAL_SPP)
+            comparison.save(out)  # the EXRs' channel names and metrics.json too
+        except PhongkitError as e:
+            outcome = Outcome("refused", str(e))
+        except Exception as e:  # what the corpus exists to catch
+            outcome = Outcome("traceback", f"{type(e).__name__}: {e}".strip())
+        else:
+            checks = comparison.metrics["validation"]
+            failed = {name: check.get("method") for name, check in checks.items()
+                      if check.get("passed") is not True}
+            outcome = Outcome("validation failed" if failed else "ran",
+                              "; ".join(f"{k} passed={checks[k].get('passed')} ({v})"
+                                        for k, v in failed.items()),
+                              metrics_json=to_json(comparison.metrics, {}))
+    outcome.warnings = tuple(str(w.message) for w in caught)
+    outcome.seconds = time.perf_counter() - start
+    return outcome
+
+
+@pytest.fixture(scope="session")
+def corpus_outcomes(request: pytest.FixtureRequest) -> dict[tuple[str, str], Outcome]:
+    """The outcome of every corpus case this session selected, run on two workers."""
+    wanted = [tuple(item.callspec.params[k] for k in ("scene", "materials"))
+              for item in request.session.items
+              if getattr(item, "originalname", "") == "test_corpus_scene"]
+    outcomes: dict[tuple[str, str], Outcome] = {}
+    context = multiprocessing.get_context("spawn")  # never fork a process that holds Dr.Jit
+    with futures.ProcessPoolExecutor(max_workers=min(2, os.cpu_count() or 1),
+                                     mp_context=context, initializer=_init_worker) as pool:
+        pending = {pool.submit(run_case, *case): case for case in wanted}
+        try:
+            for future in futures.as_completed(pending, timeout=TIMEOUT_S):
+                try:
+                    outcomes[pending[future]] = future.result()
+                except futures.process.BrokenProcessPool as e:
+                    outcomes[pending[future]] = Outcome("traceback", f"worker died: {e}")
+        except futures.TimeoutError:
+            for future, case in pending.items():
+                outcomes.setdefault(case, Outcome("traceback", f"hung: not done in "
+                                                               f"{TIMEOUT_S} s"))
+                future.cancel()
+    table = os.environ.get("PHONGKIT_CORPUS_TABLE")  # where to write today's outcomes
+    if table:
+        Path(table).write_text(json.dumps(
+            {_case_id(*case): {"outcome": o.kind, "message": o.message,
+                               "warnings": list(o.warnings), "seconds": round(o.seconds, 2)}
+             for case, o in outcomes.items()}, indent=1))
+    return outcomes
+
+
+# ----------------------------------------------------------------------
+#  The tests
+# ----------------------------------------------------------------------
+
+def test_every_corpus_scene_has_an_expectation() -> None:
+    scenes = {path.stem for path in CORPUS.glob("*.xml")}
+    assert scenes == {scene for scene, _ in EXPECTED}
+
+
+def test_corpus_is_small() -> None:
+    size = sum(path.stat().st_size for path in CORPUS.rglob("*") if path.is_file())
+    assert size < 1 << 20
+
+
+@pytest.mark.parametrize(("scene", "materials", "want"), CASES)
+def test_corpus_scene(scene: str, materials: str, want: Want,
+                      corpus_outcomes: dict[tuple[str, str], Outcome]) -> None:
+    """compare runs with both validations passing, or refuses by one line naming why."""
+    outcome = corpus_outcomes[scene, materials]
+    assert outcome.kind in ("ran", "refused"), f"{scene}: {outcome}"
+    if outcome.kind == "refused":
+        assert "\n" not in outcome.message, f"{scene}: a refusal must be one line: {outcome}"
+        assert want.refused is not None, f"{scene} must run, but: {outcome}"
+        assert want.refused in outcome.message, (f"{scene}: the refusal must name "
+                                                 f"{want.refused!r}: {outcome}")
+        return
+    assert want.ran, f"{scene} must be refused ({want}), but it ran"
+    if want.records:
+        assert want.records in outcome.metrics_json, (f"{scene}: metrics.json must record "
+                                                      f"{want.records!r}")
+    if want.warns:
+        assert any(want.warns in w for w in outcome.warnings), (
+            f"{scene}: expected a warning naming {want.warns!r}, got {outcome.warnings}")
+
+
+# ----------------------------------------------------------------------
+#  The command line: exit codes, and one `phongkit: error:` line for a refusal
+# ----------------------------------------------------------------------
+
+def _phongkit(*args: str, out: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "phongkit", "compare", *args, "-o", str(out),
+                           "--spp", str(SPP), "--global-spp", str(GLOBAL_SPP), "--no-cache",
+                           "-q"], capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize(("scene", "names"), [
+    pytest.param("param_spp_no_default", "-D spp=",
+                 marks=pytest.mark.xfail(reason="issue 17 item 2", strict=False)),
+    pytest.param("polarized_stokes", "_polarized",
+                 marks=pytest.mark.xfail(reason="issue 17 item 4", strict=False)),
+])
+def test_cli_refuses_in_one_line(scene: str, names: str, tmp_path: Path) -> None:
+    result = _phongkit(str(CORPUS / f"{scene}.xml"), out=tmp_path / "out")
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("phongkit: error: "), result.stderr
+    assert names in lines[0]
+
+
+@pytest.mark.parametrize(("args", "may_refuse"), [
+    pytest.param(("emitter_only_point",), True, id="emitter_only",
+                 marks=pytest.mark.xfail(reason="issue 17 item 8", strict=False)),
+    pytest.param(("param_spp_no_default", "-D", "spp=2"), False, id="define_spp",
+                 marks=pytest.mark.xfail(reason="issue 17 item 2", strict=False)),
+    pytest.param(("sensors_several", "--sensor", "1"), False, id="second_sensor",
+                 marks=pytest.mark.xfail(reason="issue 17 item 7", strict=False)),
+    pytest.param(("filter_gaussian",), False, id="gaussian"),
+])
+def test_cli_runs(args: tuple[str, ...], may_refuse: bool, tmp_path: Path) -> None:
+    """Exit 0 with a metrics.json whose validations passed (or, where refusing is honest,
+    exit 2 with one line)."""
+    result = _phongkit(str(CORPUS / f"{args[0]}.xml"), *args[1:], out=tmp_path / "out")
+    if may_refuse and result.returncode == 2:
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("phongkit: error: "), result.stderr
+        return
+    assert result.returncode == 0, result.stderr
+    checks = json.loads((tmp_path / "out" / "metrics.json").read_text())["validation"]
+    assert all(check["passed"] is True for check in checks.values()), checks
