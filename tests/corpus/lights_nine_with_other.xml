@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="utf-8"?>
-<!-- corpus: nine point lights, one of them with id 'other' (light groups: 8 + 'other'). -->
+<!-- corpus: nine point lights, the first with id 'other' (8 light groups + the shared 'other'). -->
 <scene version="3.0.0">
     <sensor type="perspective">
         <float name="fov" value="45"/>
@@ -18,7 +18,7 @@
         <float name="radius" value="0.45"/>
         <bsdf type="roughplastic"><rgb name="diffuse_reflectance" value="0.1, 0.3, 0.7"/><float name="alpha" value="0.15"/></bsdf>
     </shape>
-    <emitter type="point" id="l0"><point name="position" x="-1.6" y="2" z="1"/><rgb name="intensity" value="0.8"/></emitter>
+    <emitter type="point" id="other"><point name="position" x="-1.6" y="2" z="1"/><rgb name="intensity" value="0.8"/></emitter>
     <emitter type="point" id="l1"><point name="position" x="-1.2" y="2" z="1"/><rgb name="intensity" value="0.8"/></emitter>
     <emitter type="point" id="l2"><point name="position" x="-0.8" y="2" z="1"/><rgb name="intensity" value="0.8"/></emitter>
     <emitter type="point" id="l3"><point name="position" x="-0.4" y="2" z="1"/><rgb name="intensity" value="0.8"/></emitter>
@@ -26,5 +26,5 @@
     <emitter type="point" id="l5"><point name="position" x="0.4" y="2" z="1"/><rgb name="intensity" value="0.8"/></emitter>
     <emitter type="point" id="l6"><point name="position" x="0.8" y="2" z="1"/><rgb name="intensity" value="0.8"/></emitter>
     <emitter type="point" id="l7"><point name="position" x="1.2" y="2" z="1"/><rgb name="intensity" value="0.8"/></emitter>
-    <emitter type="point" id="other"><point name="position" x="1.6" y="2" z="1"/><rgb name="intensity" value="0.8"/></emitter>
+    <emitter type="point" id="l8"><point name="position" x="1.6" y="2" z="1"/><rgb name="intensity" value="0.8"/></emitter>
 </scene>
