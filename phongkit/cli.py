@@ -20,15 +20,13 @@ from pathlib import Path
 
 import click
 
-from . import interrupts
+from . import interrupts, metric_registry
 from .errors import PhongkitError
 
 EXIT_OK, EXIT_OVER_THRESHOLD, EXIT_BAD_INPUT = 0, 1, 2
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
 #: ``phongkit diff``'s codes (OpenImageIO idiff).
 DIFF_EXIT = {"ok": 0, "warning": 1, "failure": 2, "mismatch": 3, "file": 4}
-#: Alpha channels must agree to idiff's default tolerance (the metrics are on R, G, B).
-ALPHA_TOLERANCE = 1e-6
 
 
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> None:
@@ -527,12 +525,30 @@ class DiffError(PhongkitError):
         self.code = code
 
 
+class _MetricChoice(click.Choice):
+    """``--metric``'s choices: the metric registry's names and aliases when asked (a
+    metric registered after this module was imported is one too)."""
+
+    def __init__(self) -> None:
+        super().__init__([], case_sensitive=False)
+
+    choices = property(lambda self: metric_registry.choices(), lambda self, value: None)
+
+
+class _MetricOption(click.Option):
+    """An option whose help lists the registry's metrics when the help is printed."""
+
+    def get_help_record(self, ctx: click.Context) -> tuple[str, str] | None:
+        self.help = (f"{metric_registry.help_text()}; see phongkit.testing (FLIP and "
+                     "CIEDE2000 are computed only when asked for).")
+        return super().get_help_record(ctx)
+
+
 @cli.command("diff")
 @click.argument("reference")
 @click.argument("test")
-@click.option("--metric", default="abs", show_default=True,
-              help="abs | rel | relmse (per pixel) or mean_relmse | mae | rmse | psnr | flip "
-                   "| delta_e (global); see phongkit.testing.")
+@click.option("--metric", cls=_MetricOption, type=_MetricChoice(), default="abs",
+              show_default=True)
 @click.option("--fail", type=float, default=None,
               help="Failure threshold (default: the metric's, 1e-6 for abs as idiff).")
 @click.option("--failpercent", type=float, default=0.0, show_default=True,
@@ -546,38 +562,35 @@ class DiffError(PhongkitError):
               help="Allow this % of pixels over --warn.")
 @click.option("--hardwarn", type=float, default=None,
               help="Warn if any pixel's error exceeds this.")
+@click.option("--ignore-extra-layers", is_flag=True,
+              help="Ignore layers only one file has (else a channel mismatch, exit 3).")
+@click.option("--all-metrics", is_flag=True,
+              help="Also print HDR-FLIP and CIEDE2000 (seconds on large images).")
 @click.option("-o", "--output", type=click.Path(file_okay=False), default=None,
               help="Write actual.exr, reference.exr and difference.exr into this folder.")
-def diff_command(reference: str, test: str, output: str | None, metric: str,
-                 **tolerances: float | None) -> None:
+def diff_command(reference: str, test: str, output: str | None, ignore_extra_layers: bool,
+                 all_metrics: bool, **tolerances: object) -> None:
     """Compare TEST.exr with REFERENCE.exr: print the metrics and a verdict.
 
-    Exit codes as OpenImageIO idiff: 0 pass, 1 warning, 2 failure, 3 size or channel
-    mismatch, 4 file or usage error (missing, truncated, not an EXR, a folder, an
-    unwritable -o, a bad option).
+    Every channel both files have is compared (R, G, B by the metric, the others to
+    1e-6); NaN matches NaN and inf matches inf, as in idiff. Exit codes as OpenImageIO
+    idiff: 0 pass, 1 warning, 2 failure, 3 size or channel mismatch, 4 file or usage
+    error (missing, truncated, not an EXR, a folder, an unwritable -o, a bad option).
     """
     from . import testing
     from .errors import ExrFileError, ImageMismatchError
-    from .exr import check_same_channels, read_exr
     from .files import check_output_tree
 
-    difference_files = ["actual.exr", "reference.exr", "difference.exr"]
     try:
         if output is not None:
-            check_output_tree(output, difference_files)
-        ref_image, test_image = read_exr(reference), read_exr(test)
-        check_same_channels(test_image, ref_image, names=(f"test {test}",
-                                                          f"reference {reference}"))
-        name = testing.resolve_metric(metric)
-        if tolerances["warn"] is None and name in testing.PER_PIXEL_METRICS:
-            tolerances["warn"] = testing.PER_PIXEL_METRICS["abs"][1]
-        result = testing.compare_images(test_image, ref_image, metric=name, **tolerances)
+            check_output_tree(output, ["actual.exr", "reference.exr", "difference.exr"])
+        result = testing.diff_images(reference, test, testing.Tolerances(**tolerances),
+                                     ignore_extra_layers=ignore_extra_layers)
     except ImageMismatchError as e:
         raise DiffError(str(e), DIFF_EXIT["mismatch"]) from None
     except (ExrFileError, PhongkitError) as e:
         raise DiffError(str(e), DIFF_EXIT["file"]) from None
-    verdict = _alpha_verdict(result, ref_image, test_image)
-    for line in _diff_lines(result, reference, test):
+    for line in _diff_lines(result, reference, test, all_metrics):
         click.echo(line)
     if output is not None:
         try:
@@ -585,42 +598,27 @@ def diff_command(reference: str, test: str, output: str | None, metric: str,
         except PhongkitError as e:
             raise DiffError(str(e), DIFF_EXIT["file"]) from None
         click.echo(f"  wrote {', '.join(p.name for p in files.values())} in {output}")
-    click.echo({"ok": "PASS", "warning": "WARNING", "failure": "FAILURE"}[verdict])
-    sys.exit(DIFF_EXIT[verdict])
+    click.echo({"ok": "PASS", "warning": "WARNING", "failure": "FAILURE"}[result.verdict])
+    sys.exit(DIFF_EXIT[result.verdict])
 
 
-def _alpha_verdict(result: object, ref_image: object, test_image: object) -> str:
-    """The verdict, failed when both images have alpha and it differs (idiff compares
-    every channel; phongkit's metrics are on R, G, B)."""
-    import numpy as np
-
-    if "A" in ref_image.aovs and "A" in test_image.aovs:
-        worst = float(np.abs(ref_image.aovs["A"] - test_image.aovs["A"]).max())
-        if worst > ALPHA_TOLERANCE:
-            result.verdict = "failure"
-            result.reasons.append(f"alpha differs: max |a - r| = {worst:.4g}")
-    return result.verdict
-
-
-def _diff_lines(result: object, reference: str, test: str) -> Iterator[str]:
-    """What ``phongkit diff`` prints: the images, every metric once, the verdict's reasons."""
+def _diff_lines(result: object, reference: str, test: str, all_metrics: bool
+                ) -> Iterator[str]:
+    """What ``phongkit diff`` prints: the images, the metrics, the verdict's reasons."""
     import math
 
     import numpy as np
 
-    from .metrics import SUMMARY_METRICS
-
     height, width = result.actual.shape[:2]
     yield f"reference {reference}\ntest      {test}\n{width}x{height} pixels"
+    values = result.values(costly=all_metrics)
     if result.n_nonfinite:
-        yield f"  {result.n_nonfinite} pixels are NaN or infinite: metrics undefined"
+        yield f"  {result.n_nonfinite} pixels are NaN or infinite in one image: metrics undefined"
     else:
-        values = result.pair.summary()  # reuses FLIP/CIEDE2000 if the metric computed them
-        diff = np.abs(result.actual - result.reference).max(axis=2)
+        diff = result.pair.max_abs_map()
         y, x = np.unravel_index(int(np.argmax(diff)), diff.shape)
-        width = max(len(m.label) for m in SUMMARY_METRICS)
-        for metric in SUMMARY_METRICS:
-            value = values[metric.name]
+        width = max(len(m.label) for m, _ in values)
+        for metric, value in values:
             text = "inf (identical)" if value is None else f"{value:.6g}"
             yield f"  {metric.label:<{width}}  {text}   ({metric.formula})"
         yield f"  {'max |a-r|':<{width}}  {float(diff[y, x]):.6g} at (x={x}, y={y})"

@@ -30,7 +30,13 @@ from typing import Union
 import numpy as np
 import OpenEXR
 
-from phongkit.errors import ExrFileError, ImageMismatchError, PhongkitError
+from phongkit.errors import (
+    ExrFileError,
+    ImageMismatchError,
+    PhongkitError,
+    check_same_shape,
+)
+from phongkit.errors import describe_shape as _describe_shape
 from phongkit.files import atomic_write, file_sha256
 
 __all__ = [
@@ -86,30 +92,6 @@ class ExrImage:
 
 
 # --------------------------------------------------------------------------- shapes
-
-
-def _describe_shape(shape: tuple[int, ...]) -> str:
-    """``(48, 64, 3)`` -> ``"64x48 (WxH) x 3 channels"``; other ranks verbatim."""
-    if len(shape) == 3:
-        return f"{shape[1]}x{shape[0]} (WxH) x {shape[2]} channels"
-    if len(shape) == 2:
-        return f"{shape[1]}x{shape[0]} (WxH) x 1 channel"
-    return f"shape {tuple(shape)}"
-
-
-def check_same_shape(
-    a: np.ndarray, b: np.ndarray, names: tuple[str, str] = ("actual", "reference")
-) -> None:
-    """Raise :class:`ImageMismatchError` unless ``a`` and ``b`` have the same shape.
-
-    The message is one line naming both images by ``names`` and their sizes.
-    """
-    shape_a, shape_b = tuple(np.shape(a)), tuple(np.shape(b))
-    if shape_a != shape_b:
-        raise ImageMismatchError(
-            f"image size mismatch: {names[0]} is {_describe_shape(shape_a)} but {names[1]} is "
-            f"{_describe_shape(shape_b)}; compare images of the same resolution and channels"
-        )
 
 
 def check_same_channels(a: ExrImage, b: ExrImage,

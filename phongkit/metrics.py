@@ -18,23 +18,31 @@ from __future__ import annotations
 import functools
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from phongkit import colorimetry
-from phongkit.errors import PhongkitError
-from phongkit.exr import check_same_shape
+from phongkit.errors import PhongkitError, check_same_shape
 from phongkit.flip import FlipReference
+from phongkit.metric_registry import (
+    DEFAULT_FLIP_EXPOSURE,
+    FORMULAS,
+    METRICS,
+    MIN_SAMPLE_VARIANCE,
+    RELMSE_EPS,
+    RSE_EPS,
+    Metric,
+    summary_metrics,
+)
 
 __all__ = [
     "DEFAULT_FLIP_EXPOSURE",
     "FORMULAS",
     "ImagePair",
+    "METRICS",
     "Metric",
-    "PER_PIXEL_FORMULAS",
-    "SUMMARY_METRICS",
     "LUMINANCE_WEIGHTS",
     "MIN_SAMPLE_VARIANCE",
     "RELMSE_EPS",
@@ -53,6 +61,7 @@ __all__ = [
     "signed_error_map",
     "squared_error_map",
     "summary",
+    "summary_metrics",
     "to_json",
     "undefined_to_null",
     "z_test",
@@ -61,75 +70,8 @@ __all__ = [
 #: Rec. 709 / sRGB luminance weights of linear R, G, B.
 LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722])
 
-#: epsilon of relMSE, in squared radiance units (DESIGN.md 3.4).
-RELMSE_EPS = 1e-2
-
-#: Mitsuba's floor on the per-sample variance in its render tests (var of a mean of n
-#: samples: MIN_SAMPLE_VARIANCE / n), so pixels whose samples happen to agree do not fail.
-MIN_SAMPLE_VARIANCE = 1e-4
-
-#: floor on |mean luminance| in the relative standard error.
-RSE_EPS = 1e-3
-
-#: Pinned HDR-FLIP exposure range (start, stop) in stops. FLIP's own choice depends on the
-#: reference (measured with flip-evaluator 1.7: start = 1.08 - log2(max Y), stop = 1.08 -
-#: log2(median Y)), which makes scores incomparable across images. (-3, 4) is what FLIP
-#: would pick for a reference with peak luminance ~17 (covers the Cornell-box light, Y ~ 14,
-#: seen directly) and median luminance ~0.13 (a dim diffuse interior);
-#: ceil(4 - (-3)) = 7 exposures are evaluated.
-DEFAULT_FLIP_EXPOSURE = (-3.0, 4.0)
-
-
-# ------------------------------------------------------------------ the metric table
-
-
-@dataclass(frozen=True)
-class Metric:
-    """One number of :func:`summary`: its key (``local_vs_global.<name>`` in metrics.json),
-    the label pages and ``phongkit diff`` show, its formula, and how pages format it."""
-
-    name: str
-    label: str
-    formula: str
-    fmt: str = "sig4"
-
-
-#: THE table of the image metrics: metrics.json's formulas, the report's rows, ``phongkit
-#: diff``'s lines and the tables of :mod:`phongkit.testing` all come from here.
-SUMMARY_METRICS = (
-    Metric("relmse", "relMSE", f"mean((x - r)^2 / (r^2 + eps)), eps = {RELMSE_EPS:g}"),
-    Metric("mae", "MAE", "mean(|x - r|)"),
-    Metric("rmse", "RMSE", "sqrt(mean((x - r)^2))"),
-    Metric("psnr_db", "PSNR (dB)", "10 log10(1 / mean((srgb(x) - srgb(r))^2)), images "
-           "clamped to [0, 1]", fmt="db"),
-    Metric("flip", "HDR-FLIP mean", "HDR-FLIP mean, exposures pinned to "
-           f"[{DEFAULT_FLIP_EXPOSURE[0]:g}, {DEFAULT_FLIP_EXPOSURE[1]:g}] stops"),
-    Metric("delta_e2000_mean", "CIEDE2000 mean", "CIEDE2000 of linear sRGB -> XYZ -> Lab "
-           "(D65), both scaled by 1/P99(Y_ref)"),
-    Metric("delta_e2000_p95", "CIEDE2000 95th pct",
-           "95th percentile of the same per-pixel CIEDE2000"),
-)
-
-#: Per-pixel error maps of :mod:`phongkit.testing` (``c`` runs over R, G, B).
-PER_PIXEL_FORMULAS = {
-    "abs": "max_c |x - r|",
-    "rel": f"max_c |x - r| / (|r| + {RELMSE_EPS:g})",
-    "relmse": f"mean_c (x - r)^2 / (r^2 + {RELMSE_EPS:g})",
-}
-
-#: metrics.json's ``formulas``: every number a comparison reports, with its definition.
-FORMULAS = {
-    **{m.name: m.formula for m in SUMMARY_METRICS},
-    "delta_e2000": SUMMARY_METRICS[5].formula,  # the key metrics.json files have used
-    "z_test": f"|a - b| / sqrt(max(var_a + var_b, {MIN_SAMPLE_VARIANCE:g} / spp)), variances "
-              "from per-sample second moments, two-sided Student-t with min(spp) - 1 dof, "
-              "alpha 0.01 with Sidak correction, passes if >= 99.75 % of pixel-channels "
-              "pass",
-    "variance": "variance of a pixel mean = (m2 - mean^2) / (spp - 1), m2 the mean of the "
-                "squared samples (box filter: every sample belongs to one pixel)",
-    "global_mrse": f"mean over pixels of sd(Y) / max(Y, {RSE_EPS:g}) of the global reference",
-    "fractions": "sum of luminance Y (Rec. 709) of the term / sum Y(global)",
-}
+# RELMSE_EPS, MIN_SAMPLE_VARIANCE, RSE_EPS, DEFAULT_FLIP_EXPOSURE, the Metric records and
+# FORMULAS live in phongkit.metric_registry (numpy-free: the command line reads them).
 
 
 # ------------------------------------------------------- undefined numbers, in words
@@ -231,9 +173,13 @@ def squared_error_map(x: np.ndarray, r: np.ndarray) -> np.ndarray:
     return np.square(xa - ra).astype(np.float32)
 
 
-def _relmse_terms(xa: np.ndarray, ra: np.ndarray, eps: float) -> np.ndarray:
+def _check_eps(eps: float) -> None:
     if not (math.isfinite(eps) and eps > 0):
         raise PhongkitError(f"relMSE epsilon must be a positive number, got {eps}")
+
+
+def _relmse_terms(xa: np.ndarray, ra: np.ndarray, eps: float) -> np.ndarray:
+    _check_eps(eps)
     return np.square(xa - ra) / (np.square(ra) + eps)
 
 
@@ -249,19 +195,17 @@ def relmse_map(x: np.ndarray, r: np.ndarray, eps: float = RELMSE_EPS) -> np.ndar
 def relmse(x: np.ndarray, r: np.ndarray, eps: float = RELMSE_EPS) -> float:
     """Relative mean squared error ``mean((x - r)^2 / (r^2 + eps))`` over all pixels and
     channels; ``eps = 1e-2`` by default (keeps dark reference pixels from dominating)."""
-    return float(_relmse_terms(*_pair(x, r), eps).mean())
+    return ImagePair(x, r).relmse(eps)
 
 
 def mae(x: np.ndarray, r: np.ndarray) -> float:
     """Mean absolute error ``mean(|x - r|)`` over all pixels and channels."""
-    xa, ra = _pair(x, r)
-    return float(np.abs(xa - ra).mean())
+    return ImagePair(x, r).mae()
 
 
 def rmse(x: np.ndarray, r: np.ndarray) -> float:
     """Root mean squared error ``sqrt(mean((x - r)^2))`` over all pixels and channels."""
-    xa, ra = _pair(x, r)
-    return float(np.sqrt(np.square(xa - ra).mean()))
+    return ImagePair(x, r).rmse()
 
 
 def psnr_db(x: np.ndarray, r: np.ndarray) -> float:
@@ -271,11 +215,7 @@ def psnr_db(x: np.ndarray, r: np.ndarray) -> float:
     (the sRGB transfer function, :func:`phongkit.colorimetry.srgb_encode`) and peak 1; the
     mean runs over all pixels and channels. Identical displayed images give ``math.inf``.
     """
-    xa, ra = _pair(x, r)
-    sx = colorimetry.srgb_encode(np.clip(xa, 0.0, 1.0))
-    sr = colorimetry.srgb_encode(np.clip(ra, 0.0, 1.0))
-    mse = float(np.square(sx - sr).mean())
-    return math.inf if mse == 0.0 else float(-10.0 * math.log10(mse))
+    return ImagePair(x, r).psnr_db()
 
 
 def flip(
@@ -548,13 +488,81 @@ def mean_relative_standard_error(
 
 
 class ImagePair:
-    """An image ``x`` and its reference ``r`` (validated once), with HDR-FLIP and CIEDE2000
-    computed at most once each: the error maps a page shows and the numbers it states
-    come from the same evaluation. :attr:`flip_reference` is ``r`` preprocessed for
-    HDR-FLIP, for scoring other images against the same reference (the ladder)."""
+    """An image ``x`` and its reference ``r`` (validated once), with every metric of
+    :mod:`phongkit.metric_registry` computed on demand and the costly ones (HDR-FLIP,
+    CIEDE2000) at most once: the error maps a page shows and the numbers it states come
+    from the same evaluation. :attr:`flip_reference` is ``r`` preprocessed for HDR-FLIP,
+    for scoring other images against the same reference (the ladder).
+
+    The cheap metrics run over bands of rows, so their temporaries are a few MB however
+    large the images (a 4096x4096 pair holds 800 MB as float64 already).
+    """
+
+    #: pixels per band of rows.
+    BAND_PIXELS = 1 << 18
 
     def __init__(self, x: np.ndarray, r: np.ndarray) -> None:
         self.x, self.r = _pair(x, r)
+
+    # ---------------------------------------------------------------- by bands of rows
+
+    def _bands(self) -> Iterator[slice]:
+        height, width = self.x.shape[:2]
+        step = max(1, self.BAND_PIXELS // width)
+        return (slice(y, y + step) for y in range(0, height, step))
+
+    def _per_pixel(self, f: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
+        """HxW float64 of ``f(x_band, r_band)`` (each HxWx3 -> HxW)."""
+        out = np.empty(self.x.shape[:2])
+        for rows in self._bands():
+            out[rows] = f(self.x[rows], self.r[rows])
+        return out
+
+    def _mean(self, f: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> float:
+        """Mean over all pixels and channels of ``f(x_band, r_band)``."""
+        total = math.fsum(float(f(self.x[rows], self.r[rows]).sum()) for rows in self._bands())
+        return total / self.x.size
+
+    # ------------------------------------------------------------- per-pixel error maps
+
+    @functools.cached_property
+    def _max_abs(self) -> np.ndarray:
+        return self._per_pixel(lambda x, r: np.abs(x - r).max(axis=2))
+
+    def max_abs_map(self) -> np.ndarray:
+        """``max_c |x - r|`` per pixel (HxW float64)."""
+        return self._max_abs
+
+    def max_rel_map(self, eps: float = RELMSE_EPS) -> np.ndarray:
+        """``max_c |x - r| / (|r| + eps)`` per pixel (HxW float64)."""
+        return self._per_pixel(lambda x, r: (np.abs(x - r) / (np.abs(r) + eps)).max(axis=2))
+
+    def mean_relmse_map(self, eps: float = RELMSE_EPS) -> np.ndarray:
+        """``mean_c (x - r)^2 / (r^2 + eps)`` per pixel (HxW float64)."""
+        return self._per_pixel(lambda x, r: _relmse_terms(x, r, eps).mean(axis=2))
+
+    # ------------------------------------------------------------------ global numbers
+
+    def relmse(self, eps: float = RELMSE_EPS) -> float:
+        """:func:`relmse`."""
+        _check_eps(eps)
+        return self._mean(lambda x, r: _relmse_terms(x, r, eps))
+
+    def mae(self) -> float:
+        """:func:`mae`."""
+        return self._mean(lambda x, r: np.abs(x - r))
+
+    def rmse(self) -> float:
+        """:func:`rmse`."""
+        return math.sqrt(self._mean(lambda x, r: np.square(x - r)))
+
+    def psnr_db(self) -> float:
+        """:func:`psnr_db`."""
+        def displayed(v: np.ndarray) -> np.ndarray:
+            return colorimetry.srgb_encode(np.clip(v, 0.0, 1.0))
+
+        mse = self._mean(lambda x, r: np.square(displayed(x) - displayed(r)))
+        return math.inf if mse == 0.0 else float(-10.0 * math.log10(mse))
 
     @functools.cached_property
     def flip_reference(self) -> FlipReference:
@@ -572,24 +580,17 @@ class ImagePair:
         return delta_e2000(self.x, self.r)
 
     def summary(self) -> dict[str, float | None]:
-        """Every metric of :data:`SUMMARY_METRICS` (see :func:`summary`)."""
-        psnr = psnr_db(self.x, self.r)
-        de_mean, de_p95, _ = self.delta_e2000
-        return {
-            "relmse": relmse(self.x, self.r),
-            "mae": mae(self.x, self.r),
-            "rmse": rmse(self.x, self.r),
-            "psnr_db": None if math.isinf(psnr) else psnr,
-            "flip": self.flip[0],
-            "delta_e2000_mean": de_mean,
-            "delta_e2000_p95": de_p95,
-        }
+        """Every metric of :func:`~phongkit.metric_registry.summary_metrics` under its
+        ``summary_key`` (see :func:`summary`); an infinite value is None."""
+        values = {m.summary_key: m.value(self) for m in summary_metrics()}
+        return {key: None if math.isinf(v) else float(v) for key, v in values.items()}
 
 
 def summary(x: np.ndarray, r: np.ndarray) -> dict[str, float | None]:
     """All scalar metrics of ``x`` against ``r`` with their defaults, JSON-ready.
 
-    Keys (:data:`SUMMARY_METRICS`): ``relmse``, ``mae``, ``rmse``, ``psnr_db`` (``None``
+    Keys (the ``summary_key`` of :func:`~phongkit.metric_registry.summary_metrics`):
+    ``relmse``, ``mae``, ``rmse``, ``psnr_db`` (``None``
     when the displayed images are identical, i.e. infinite PSNR, which JSON cannot hold),
     ``flip`` (HDR-FLIP mean), ``delta_e2000_mean`` and ``delta_e2000_p95`` (scale 1 / P99
     of the reference's luminance).

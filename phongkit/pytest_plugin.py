@@ -26,7 +26,9 @@ so any project's tests can use the fixture without a conftest::
 - **without one** (a deterministic render): :func:`phongkit.testing.assert_images_close`
   with :data:`DEFAULT_TOLERANCES` (``metric="abs"``, ``fail=1e-4``, ``failpercent=1``:
   a re-render with the same scene, spp and seed is bit-identical; the 1 % of pixels lets
-  another CPU's rounding flip an edge sample) unless the call overrides them. Such a
+  another CPU's rounding flip an edge sample) unless the call overrides fields of it
+  (the keywords of :class:`phongkit.testing.Tolerances`). The reference holds R, G, B
+  only, so the image's AOV layers are not compared. Such a
   reference is compared only in the variant that made it (its ``phongkit:variant``
   header attribute); in another variant the test is skipped (see the variants section
   of :mod:`phongkit.testing`).
@@ -61,12 +63,15 @@ import pytest
 
 __all__ = ["DEFAULT_TOLERANCES", "ReferenceChecker", "phongkit_reference"]
 
-#: What a reference without variance is compared with, unless a call says otherwise.
+#: What a reference without variance is compared with, unless a call says otherwise
+#: (the keywords of phongkit.testing.Tolerances; a dict, so that importing the plugin
+#: loads nothing of phongkit).
 DEFAULT_TOLERANCES = {"metric": "abs", "fail": 1e-4, "failpercent": 1.0}
 
 _UPDATE_OPTION = "--phongkit-update-refs"
 _NAME = re.compile(r"^[A-Za-z0-9_.+-]+(/[A-Za-z0-9_.+-]+)*$")
 _Z_TEST_KEYS = {"spp", "actual_variance", "alpha", "pass_fraction", "min_var"}
+#: the fields of phongkit.testing.Tolerances (a test holds the two together)
 _CLOSE_KEYS = {"metric", "fail", "failpercent", "hardfail", "warn", "warnpercent", "hardwarn"}
 
 _DIFFS = pytest.StashKey[list]()
@@ -216,7 +221,12 @@ class ReferenceChecker:
     def _compare(self, name: str, path: Path, actual: object,
                  tolerances: dict[str, object]) -> object:
         __tracebackhide__ = True
-        from phongkit.testing import ImagesDifferError, assert_images_close, assert_unbiased
+        from phongkit.testing import (
+            ImagesDifferError,
+            Tolerances,
+            assert_images_close,
+            assert_unbiased,
+        )
 
         reference = self._load_reference(name, path)
         out = self._tmp_factory.mktemp(f"phongkit-{re.sub(r'[^A-Za-z0-9_.-]', '_', name)}")
@@ -232,9 +242,10 @@ class ReferenceChecker:
                             f"run uses {variant}; deterministic references are per variant "
                             f"(store a variance layer to compare across variants, or "
                             f"regenerate: {self.update_command()})")
-            kwargs = {**DEFAULT_TOLERANCES,
-                      **{k: v for k, v in tolerances.items() if k in _CLOSE_KEYS}}
-            return assert_images_close(actual, reference, output_dir=out, **kwargs)
+            tol = Tolerances.of(**{**DEFAULT_TOLERANCES, **{
+                k: v for k, v in tolerances.items() if k in _CLOSE_KEYS}})
+            return assert_images_close(actual, reference, tol, output_dir=out,
+                                       ignore_extra_layers=True)
         except ImagesDifferError as exc:
             self.config.stash[_DIFFS].append((self._request.node.nodeid, name, exc.files))
             raise ImagesDifferError(f"phongkit reference {name!r} ({path}):\n{exc}",

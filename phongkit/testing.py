@@ -2,8 +2,10 @@
 
 Two ways to compare an image under test (``actual``) with a ``reference``; both take
 numpy arrays (HxWx3, or HxW gray), ``pk.Image`` / :class:`~phongkit.exr.ExrImage`
-objects (anything with an ``.rgb`` array) or paths of EXR files (R, G, B are compared;
-AOV layers are ignored)::
+objects (anything with an ``.rgb`` array) or paths of EXR files. The metric is on R,
+G, B; every other channel both images have (alpha, AOV layers) must agree to
+:data:`OTHER_CHANNELS_FAIL` per pixel, and a layer only one of them has is a channel
+mismatch unless ``ignore_extra_layers=True``::
 
     from phongkit.testing import assert_images_close, assert_unbiased
 
@@ -22,15 +24,30 @@ pixel over ``fail`` fails the test. A **global** metric is one number for the wh
 image, compared with ``fail`` (and ``warn``) as a threshold; ``failpercent`` and
 ``hardfail`` do not apply to it.
 
-{metric_table}
+- ``abs`` (per-pixel, fails if e > T = 1e-06): e = max_c |x - r|
+- ``rel`` (per-pixel, fails if e > T = 1e-06): e = max_c |x - r| / (|r| + 0.01)
+- ``relmse`` (per-pixel, fails if e > T = 1e-06): e = mean_c (x - r)^2 / (r^2 + 0.01)
+- ``mean_relmse`` (global, fails if v > T = 0.0001): v = mean((x - r)^2 / (r^2 + eps)),
+  eps = 0.01
+- ``mae`` (global, fails if v > T = 0.001): v = mean(|x - r|)
+- ``rmse`` (global, fails if v > T = 0.001): v = sqrt(mean((x - r)^2))
+- ``psnr`` (global, fails if v < T = 40 dB): v = 10 log10(1 / mean((srgb(x) -
+  srgb(r))^2)), images clamped to [0, 1]
+- ``flip`` (global, fails if v > T = 0.01): v = HDR-FLIP mean, exposures pinned to [-3,
+  4] stops
+- ``delta_e`` (global, fails if v > T = 1): v = CIEDE2000 of linear sRGB -> XYZ -> Lab
+  (D65), both scaled by 1/P99(Y_ref)
+- ``delta_e_p95`` (global, fails if v > T = 2.3): v = 95th percentile of the same
+  per-pixel CIEDE2000
 
 (``psnr`` is the one where higher is better: it fails *below* its threshold.) The
-formulas are :data:`phongkit.metrics.SUMMARY_METRICS` and
-:data:`~phongkit.metrics.PER_PIXEL_FORMULAS` (the epsilon is
-:data:`phongkit.metrics.RELMSE_EPS`); ``mean_relmse``, ``mae``,
-``rmse``, ``psnr``, ``flip`` and ``delta_e`` are the functions of
-:mod:`phongkit.metrics` (DESIGN.md 3.4). A NaN or infinite pixel in either image is a
-failing pixel with infinite error (a global metric then fails outright).
+list is :data:`phongkit.metric_registry.METRICS` (a test holds this copy to it; the
+epsilon is :data:`phongkit.metric_registry.RELMSE_EPS`); the global ones are computed by
+:class:`phongkit.metrics.ImagePair` (docs/design.md 3.4), and only the metric asked for
+is. The seven tolerances travel as one :class:`Tolerances` value (or as keywords). As
+in idiff, a NaN matches a NaN and an infinity the same infinity; any other NaN or
+infinite value in either image makes a failing pixel with infinite error (a global
+metric then fails outright).
 
 Which metric catches what (each case is in ``tests/test_testing.py``, on a 32x32 render
 compared with its same-seed re-render): a uniform 1 % brightness change -- ``rel`` at
@@ -111,29 +128,31 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+import textwrap
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Union
 
 import numpy as np
 
-from phongkit import metrics
-from phongkit.errors import ImageMismatchError, PhongkitError
-from phongkit.exr import check_same_shape, read_exr, write_exr
+from phongkit import metric_registry, metrics
+from phongkit.errors import ImageMismatchError, PhongkitError, check_same_shape
+from phongkit.exr import read_exr, write_exr
 
 __all__ = [
-    "GLOBAL_METRICS",
-    "METRICS",
-    "PER_PIXEL_METRICS",
+    "IDIFF_WARN",
+    "OTHER_CHANNELS_FAIL",
     "ImageComparison",
     "ImageWarning",
     "ImagesDifferError",
     "UnbiasedResult",
     "assert_images_close",
     "assert_unbiased",
+    "Tolerances",
     "compare_images",
+    "diff_images",
     "load_image",
     "resolve_metric",
     "unbiased_test",
@@ -141,33 +160,13 @@ __all__ = [
 
 ImageLike = Union[np.ndarray, str, os.PathLike, object]
 
-#: The formulas live in :mod:`phongkit.metrics` (one table for metrics.json, the report,
-#: ``phongkit diff`` and these); here: each metric's default thresholds.
-_FORMULA = {m.name: m.formula for m in metrics.SUMMARY_METRICS}
+#: idiff's default warn threshold, which ``phongkit diff`` (:meth:`Tolerances.like_idiff`)
+#: applies to the per-pixel metrics.
+IDIFF_WARN = 1e-6
 
-#: per-pixel metric -> (description, default fail threshold).
-PER_PIXEL_METRICS: dict[str, tuple[str, float]] = {
-    name: (formula, 1e-6) for name, formula in metrics.PER_PIXEL_FORMULAS.items()
-}
-
-#: global metric -> (description, default fail threshold, True if higher is better).
-GLOBAL_METRICS: dict[str, tuple[str, float, bool]] = {
-    "mean_relmse": (_FORMULA["relmse"], 1e-4, False),
-    "mae": (_FORMULA["mae"], 1e-3, False),
-    "rmse": (_FORMULA["rmse"], 1e-3, False),
-    "psnr": (_FORMULA["psnr_db"], 40.0, True),
-    "flip": (_FORMULA["flip"], 0.01, False),
-    "delta_e": (_FORMULA["delta_e2000_mean"], 1.0, False),
-}
-
-#: every metric name :func:`compare_images` accepts.
-METRICS = (*PER_PIXEL_METRICS, *GLOBAL_METRICS)
-
-_ALIASES = {"relmse_map": "relmse", "relative": "rel", "absolute": "abs",
-            "psnr_db": "psnr", "delta_e2000": "delta_e", "ciede2000": "delta_e"}
-
-#: Mitsuba's floor on the per-sample variance in its render tests.
-MITSUBA_MIN_SAMPLE_VARIANCE = 1e-4
+#: Channels other than R, G, B (alpha, AOV layers) that both images have must agree to
+#: this per pixel, |a - r| <= 1e-6 (idiff's default fail): the metrics are on R, G, B.
+OTHER_CHANNELS_FAIL = 1e-6
 
 
 class ImagesDifferError(AssertionError):
@@ -184,21 +183,116 @@ class ImageWarning(UserWarning):
     """An image comparison crossed its warning threshold but not its failure one."""
 
 
+# ------------------------------------------------------------------------ tolerances
+
+
+def _check_threshold(value: float | None, name: str, *, allow_none: bool = True) -> None:
+    if value is None:
+        if not allow_none:
+            raise PhongkitError(f"{name} must be a number")
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise PhongkitError(f"{name} must be a number, got {value!r}")
+    if math.isnan(value) or value < 0:
+        raise PhongkitError(f"{name} must be >= 0, got {value}")
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """The metric and thresholds of an image comparison (module docstring: idiff's rule).
+
+    ``fail=None`` takes the metric's default (its ``fail`` in
+    :mod:`phongkit.metric_registry`); ``warn``, ``hardfail`` and ``hardwarn`` None switch
+    those checks off. :meth:`checked` resolves the metric and the default and validates
+    everything; every function of this module that takes the seven keywords builds one
+    of these with :meth:`of`.
+    """
+
+    metric: str = "relmse"
+    fail: float | None = None
+    failpercent: float = 0.0
+    hardfail: float | None = None
+    warn: float | None = None
+    warnpercent: float = 0.0
+    hardwarn: float | None = None
+
+    @classmethod
+    def of(cls, tolerances: Tolerances | None = None, **keywords: object) -> Tolerances:
+        """``tolerances`` (default: the defaults) with ``keywords`` replacing fields."""
+        base = tolerances if tolerances is not None else cls()
+        if not isinstance(base, Tolerances):
+            raise PhongkitError(f"tolerances must be a Tolerances, got {type(base).__name__}")
+        unknown = sorted(set(keywords) - {f.name for f in fields(cls)})
+        if unknown:
+            raise TypeError(f"unknown tolerance keywords {unknown}; the tolerances are "
+                            f"{[f.name for f in fields(cls)]}")
+        return replace(base, **keywords)
+
+    @property
+    def definition(self) -> metric_registry.Metric:
+        """The metric's record."""
+        return metric_registry.resolve(self.metric)
+
+    def checked(self) -> Tolerances:
+        """The metric by its name, ``fail`` filled in, every value validated."""
+        m = self.definition
+        tol = replace(self, metric=m.name, fail=m.fail if self.fail is None else self.fail)
+        for f in fields(tol)[1:]:
+            _check_threshold(getattr(tol, f.name), f.name, allow_none=f.name != "fail")
+        if not 0 <= tol.failpercent <= 100 or not 0 <= tol.warnpercent <= 100:
+            raise PhongkitError("failpercent and warnpercent are percentages in [0, 100], got "
+                                f"{tol.failpercent} and {tol.warnpercent}")
+        if m.is_global and (tol.failpercent or tol.warnpercent or tol.hardfail is not None
+                            or tol.hardwarn is not None):
+            per_pixel = [n for n, x in metric_registry.METRICS.items() if not x.is_global]
+            raise PhongkitError(f"{m.name} is a global metric (one number per image): "
+                                "failpercent, warnpercent, hardfail and hardwarn apply to "
+                                f"the per-pixel metrics {', '.join(per_pixel)}")
+        return tol
+
+    def like_idiff(self) -> Tolerances:
+        """With idiff's warn default (:data:`IDIFF_WARN`) for a per-pixel metric whose
+        ``warn`` is None: what ``phongkit diff`` compares with."""
+        if self.warn is None and not self.definition.is_global:
+            return replace(self, warn=IDIFF_WARN)
+        return self
+
+
 # ---------------------------------------------------------------------------- inputs
 
 
-def load_image(value: ImageLike,
-               what: str = "image") -> tuple[np.ndarray, dict[str, object], dict]:
-    """(rgb float64 HxWx3, metadata, aovs) of an array, an image object or an EXR path.
+@dataclass
+class _Loaded:
+    """An input image: RGB float64 HxWx3, its metadata, its AOVs as loaded, every other
+    channel by name (HxW), and the EXR's own channels (None unless it was a file)."""
 
-    An HxW gray array becomes HxWx3; ``what`` names the image in error messages."""
+    rgb: np.ndarray
+    meta: dict[str, object]
+    aovs: dict
+    others: dict[str, np.ndarray] | None  # None: a bare array, which has no layers
+    base_channels: tuple[str, ...] | None
+    name: str
+
+
+def _other_channels(aovs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Every channel other than R, G, B, by its EXR name: ``foo.R``, ``foo.Y``, ``A``."""
+    out: dict[str, np.ndarray] = {}
+    for name, arr in aovs.items():
+        arr = np.asarray(arr)
+        if arr.ndim == 3 and arr.shape[2] == 3:
+            out.update({f"{name}.{c}": arr[:, :, i] for i, c in enumerate("RGB")})
+        elif arr.ndim == 2:
+            out[name] = arr
+    return out
+
+
+def _load(value: ImageLike, what: str) -> _Loaded:
     meta: dict[str, object] = {}
     aovs: dict = {}
+    channels: tuple[str, ...] | None = None
     if isinstance(value, (str, os.PathLike)):
-        exr = read_exr(value)
-        rgb, meta, aovs = exr.rgb, dict(exr.attributes), dict(exr.aovs)
-        meta["path"] = str(exr.path)
-    elif hasattr(value, "rgb"):
+        value = read_exr(value)
+    if hasattr(value, "rgb"):
         rgb = value.rgb
         if hasattr(value, "metadata"):  # pk.Image
             meta = dict(value.metadata)
@@ -206,6 +300,7 @@ def load_image(value: ImageLike,
             meta = dict(value.attributes)
             if getattr(value, "path", None) is not None:
                 meta["path"] = str(value.path)
+            channels = tuple(getattr(value, "channels", ())) or None
         aovs = dict(getattr(value, "aovs", {}) or {})
     else:
         rgb = value
@@ -222,71 +317,97 @@ def load_image(value: ImageLike,
                                  f"{arr.shape}")
     if arr.size == 0:
         raise PhongkitError(f"{what} is empty (shape {arr.shape})")
-    return arr.astype(np.float64), meta, aovs
+    base = None if channels is None else tuple(c for c in channels if "." not in c)
+    name = f"{what.split()[0]} ({meta.get('path', type(value).__name__)})"
+    others = _other_channels(aovs) if hasattr(value, "rgb") else None
+    return _Loaded(arr.astype(np.float64), meta, aovs, others, base, name)
 
 
-def _describe(value: ImageLike, meta: Mapping[str, object]) -> str:
-    if "path" in meta:
-        return str(meta["path"])
-    return type(value).__name__
+def load_image(value: ImageLike,
+               what: str = "image") -> tuple[np.ndarray, dict[str, object], dict]:
+    """(rgb float64 HxWx3, metadata, aovs) of an array, an image object or an EXR path.
+
+    An HxW gray array becomes HxWx3; ``what`` names the image in error messages."""
+    loaded = _load(value, what)
+    return loaded.rgb, loaded.meta, loaded.aovs
+
+
+def _check_channels(a: _Loaded, r: _Loaded, ignore_extra_layers: bool) -> list[str]:
+    """The channels besides R, G, B both images have; ImageMismatchError if the images
+    themselves (gray or RGB, alpha) differ, or if a layer is in one only (unless
+    ignored)."""
+    check_same_shape(a.rgb, r.rgb, names=(a.name, r.name))
+    if a.base_channels is not None and r.base_channels is not None \
+            and a.base_channels != r.base_channels:
+        raise ImageMismatchError(
+            f"channel mismatch: {a.name} has {', '.join(a.base_channels) or 'none'} but "
+            f"{r.name} has {', '.join(r.base_channels) or 'none'}; compare images with "
+            "the same channels")
+    if a.others is None or r.others is None:  # an array: only R, G, B to compare
+        return []
+    for one, other in ((a, r), (r, a)):
+        extra = [c for c in one.others if c not in other.others]
+        if extra and not ignore_extra_layers:
+            raise ImageMismatchError(
+                f"channel mismatch: {one.name} has {_layer_list(extra)} but {other.name} has "
+                "not; compare images with the same layers, or ignore the extra ones "
+                "(ignore_extra_layers=True, phongkit diff --ignore-extra-layers)")
+    return [c for c in a.others if c in r.others]
+
+
+def _layer_list(channels: list[str]) -> str:
+    """``["foo.R", "foo.G", "A"]`` -> ``"layer foo (R, G), channel A"``."""
+    layers: dict[str, list[str]] = {}
+    for c in channels:
+        layer, _, suffix = c.rpartition(".")
+        layers.setdefault(layer, []).append(suffix)
+    return ", ".join(f"layer {layer} ({', '.join(s)})" if layer else
+                     f"channel {', '.join(s)}" for layer, s in layers.items())
 
 
 def resolve_metric(metric: str) -> str:
-    """A metric name or alias (``psnr_db``, ``ciede2000``, ...) -> its name in METRICS."""
-    name = _ALIASES.get(str(metric).lower(), str(metric).lower())
-    if name not in METRICS:
-        raise PhongkitError(f"unknown metric {metric!r}; use one of {', '.join(METRICS)}")
-    return name
-
-
-def _check_threshold(value: float | None, name: str, *, allow_none: bool = True) -> None:
-    if value is None:
-        if not allow_none:
-            raise PhongkitError(f"{name} must be a number")
-        return
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise PhongkitError(f"{name} must be a number, got {value!r}")
-    if math.isnan(value) or value < 0:
-        raise PhongkitError(f"{name} must be >= 0, got {value}")
+    """A metric name or alias (``psnr_db``, ``ciede2000``, ...) -> its name in
+    :data:`phongkit.metric_registry.METRICS`."""
+    return metric_registry.resolve(metric).name
 
 
 # ------------------------------------------------------------------ per-pixel errors
 
 
-def _error_map(metric: str, pair: metrics.ImagePair, bad: np.ndarray) -> np.ndarray:
-    """Per-pixel HxW error of ``metric`` (the map a global metric is summarised from);
-    ``pair`` holds the images with their non-finite pixels (``bad``) set to 0."""
-    a0, r0 = pair.x, pair.r
-    diff = np.abs(a0 - r0)
-    if metric == "abs" or metric in ("mae", "rmse", "psnr"):
-        err = diff.max(axis=2)
-    elif metric == "rel":
-        err = (diff / (np.abs(r0) + metrics.RELMSE_EPS)).max(axis=2)
-    elif metric in ("relmse", "mean_relmse"):
-        err = (np.square(diff) / (np.square(r0) + metrics.RELMSE_EPS)).mean(axis=2)
-    elif metric == "flip":
-        err = pair.flip[1].astype(np.float64)
-    elif metric == "delta_e":
-        err = pair.delta_e2000[2].astype(np.float64)
-    else:  # pragma: no cover - guarded by resolve_metric
-        raise AssertionError(metric)
-    return np.where(bad, np.inf, err)
+def _mismatched_nonfinite(a: np.ndarray, r: np.ndarray) -> np.ndarray | None:
+    """Where a NaN or infinite value is not matched by the same in the other image
+    (idiff: NaN matches NaN, +inf matches +inf), any channel; None if all is finite."""
+    finite_a, finite_r = np.isfinite(a), np.isfinite(r)
+    if finite_a.all() and finite_r.all():
+        return None
+    same = (a == r) | (np.isnan(a) & np.isnan(r))
+    bad = (~finite_a | ~finite_r) & ~same
+    return bad.any(axis=-1) if bad.ndim == 3 else bad
 
 
-def _global_value(metric: str, pair: metrics.ImagePair) -> float:
-    if metric == "mean_relmse":
-        return metrics.relmse(pair.x, pair.r)
-    if metric == "mae":
-        return metrics.mae(pair.x, pair.r)
-    if metric == "rmse":
-        return metrics.rmse(pair.x, pair.r)
-    if metric == "psnr":
-        return metrics.psnr_db(pair.x, pair.r)
-    if metric == "flip":
-        return pair.flip[0]
-    if metric == "delta_e":
-        return pair.delta_e2000[0]
-    raise AssertionError(metric)  # pragma: no cover
+def _zero_nonfinite(arr: np.ndarray) -> np.ndarray:
+    return np.where(np.isfinite(arr), arr, 0.0)
+
+
+def _other_channel_reasons(a: _Loaded, r: _Loaded, shared: list[str]) -> list[str]:
+    """One sentence per shared non-RGB channel that differs by more than
+    :data:`OTHER_CHANNELS_FAIL` somewhere (NaN matches NaN, inf matches inf)."""
+    reasons = []
+    for name in shared:
+        ca = np.asarray(a.others[name], dtype=np.float64)
+        cr = np.asarray(r.others[name], dtype=np.float64)
+        bad = _mismatched_nonfinite(ca, cr)
+        with np.errstate(invalid="ignore"):
+            err = np.abs(_zero_nonfinite(ca) - _zero_nonfinite(cr))
+        if bad is not None:
+            err[bad] = np.inf
+        worst = float(err.max())
+        if worst > OTHER_CHANNELS_FAIL:
+            y, x = np.unravel_index(int(np.argmax(err)), err.shape)
+            what = "alpha" if name == "A" else f"channel {name}"
+            reasons.append(f"{what} differs: max |a - r| = {worst:.4g} > "
+                           f"{OTHER_CHANNELS_FAIL:g} at (x={x}, y={y})")
+    return reasons
 
 
 # ------------------------------------------------------------------------- comparison
@@ -298,18 +419,12 @@ class ImageComparison:
 
     ``verdict`` is ``"ok"``, ``"warning"`` or ``"failure"`` and ``reasons`` says why (one
     sentence per crossed threshold). For a per-pixel metric ``value`` is the largest
-    pixel error; for a global one the metric's value.
+    pixel error; for a global one the metric's value. ``fail``, ``failpercent``, ... are
+    those of ``tolerances``.
     """
 
-    metric: str
-    kind: str  # "per-pixel" | "global"
+    tolerances: Tolerances
     value: float
-    fail: float
-    failpercent: float
-    hardfail: float | None
-    warn: float | None
-    warnpercent: float
-    hardwarn: float | None
     n_pixels: int
     n_over_fail: int
     n_over_warn: int
@@ -324,9 +439,26 @@ class ImageComparison:
     error_map: np.ndarray = field(default=None, repr=False, compare=False)
     actual: np.ndarray = field(default=None, repr=False, compare=False)
     reference: np.ndarray = field(default=None, repr=False, compare=False)
-    #: the images (non-finite pixels set to 0) with FLIP and CIEDE2000 computed at most
-    #: once: ``pair.summary()`` reuses what the metric already computed.
+    #: the images (non-finite pixels set to 0), every metric computed on demand and
+    #: FLIP and CIEDE2000 at most once.
     pair: metrics.ImagePair | None = field(default=None, repr=False, compare=False)
+
+    metric = property(lambda self: self.tolerances.metric)
+    fail = property(lambda self: self.tolerances.fail)
+    failpercent = property(lambda self: self.tolerances.failpercent)
+    hardfail = property(lambda self: self.tolerances.hardfail)
+    warn = property(lambda self: self.tolerances.warn)
+    warnpercent = property(lambda self: self.tolerances.warnpercent)
+    hardwarn = property(lambda self: self.tolerances.hardwarn)
+
+    @property
+    def definition(self) -> metric_registry.Metric:
+        return self.tolerances.definition
+
+    @property
+    def kind(self) -> str:
+        """``"per-pixel"`` or ``"global"``."""
+        return self.definition.kind
 
     @property
     def percent_over_fail(self) -> float:
@@ -340,6 +472,22 @@ class ImageComparison:
     def passed(self) -> bool:
         """True unless the verdict is a failure (a warning passes)."""
         return self.verdict != "failure"
+
+    def values(self, *, costly: bool = False) -> list[tuple[metric_registry.Metric,
+                                                            float | None]]:
+        """Every global metric of the images: (record, value, None when not finite).
+
+        The costly ones (HDR-FLIP, CIEDE2000) only with ``costly=True`` or when they are
+        this comparison's metric; nothing when a pixel is NaN or infinite in one image
+        only."""
+        if self.n_nonfinite or self.pair is None:
+            return []
+        out = []
+        for m in metric_registry.METRICS.values():
+            if m.is_global and (costly or not m.costly or m is self.definition):
+                v = float(m.value(self.pair))
+                out.append((m, v if math.isfinite(v) else None))
+        return out
 
     def worst_pixel_text(self) -> str:
         x, y = self.worst_xy
@@ -358,11 +506,11 @@ class ImageComparison:
         if self.n_nonfinite:
             lines.append(f"  {self.n_nonfinite} pixels are NaN or infinite in one of the images")
         lines.append(f"  {self.worst_pixel_text()}")
-        if self.actual is not None and self.n_nonfinite == 0:
-            lines.append(f"  mean relMSE {metrics.relmse(self.actual, self.reference):.4g}, "
-                         f"max |a - r| {np.abs(self.actual - self.reference).max():.4g}, "
+        if self.pair is not None and self.n_nonfinite == 0:
+            lines.append(f"  mean relMSE {self.pair.relmse():.4g}, "
+                         f"max |a - r| {self.pair.max_abs_map().max():.4g}, "
                          f"mean actual / mean reference "
-                         f"{_ratio(self.actual.mean(), self.reference.mean()):.4g}")
+                         f"{_ratio(self.pair.x.mean(), self.pair.r.mean()):.4g}")
         if self.files:
             folder = Path(next(iter(self.files.values()))).parent
             names = ", ".join(Path(p).name for p in self.files.values())
@@ -386,87 +534,72 @@ def _over(value: float, threshold: float, higher_is_better: bool = False) -> str
 def compare_images(
     actual: ImageLike,
     reference: ImageLike,
+    tolerances: Tolerances | None = None,
     *,
-    metric: str = "relmse",
-    fail: float | None = None,
-    failpercent: float = 0.0,
-    hardfail: float | None = None,
-    warn: float | None = None,
-    warnpercent: float = 0.0,
-    hardwarn: float | None = None,
+    ignore_extra_layers: bool = False,
+    **keywords: object,
 ) -> ImageComparison:
-    """Compare ``actual`` with ``reference`` under ``metric`` (module docstring's table).
+    """Compare ``actual`` with ``reference`` (module docstring: the metrics and the rule).
+
+    Args:
+        actual, reference: arrays, ``pk.Image`` / ``ExrImage`` objects or EXR paths.
+        tolerances: a :class:`Tolerances`; the keywords ``metric``, ``fail``,
+            ``failpercent``, ``hardfail``, ``warn``, ``warnpercent`` and ``hardwarn``
+            replace its fields (``compare_images(a, r, metric="abs", fail=1e-3)``).
+        ignore_extra_layers: layers (AOVs) that only one image has are ignored instead
+            of being a channel mismatch. The channels both have besides R, G, B must
+            agree to :data:`OTHER_CHANNELS_FAIL`.
 
     Returns an :class:`ImageComparison` with the verdict; raises only for bad input
     (:class:`~phongkit.errors.ExrFileError` for an unreadable file,
-    :class:`~phongkit.errors.ImageMismatchError` for different sizes,
-    :class:`~phongkit.errors.PhongkitError` for bad arguments). ``fail=None`` takes the
-    metric's default; ``warn=None`` and ``hardfail=None`` / ``hardwarn=None`` switch
-    those checks off.
+    :class:`~phongkit.errors.ImageMismatchError` for different sizes or channels,
+    :class:`~phongkit.errors.PhongkitError` for bad arguments). Only the metric asked
+    for is computed.
     """
-    name = resolve_metric(metric)
-    a, meta_a, _ = load_image(actual, "actual image")
-    r, meta_r, _ = load_image(reference, "reference image")
-    check_same_shape(a, r, names=(f"actual ({_describe(actual, meta_a)})",
-                                  f"reference ({_describe(reference, meta_r)})"))
-    if fail is None:
-        fail = GLOBAL_METRICS[name][1] if name in GLOBAL_METRICS else PER_PIXEL_METRICS[name][1]
-    _check_tolerances(name, fail=fail, failpercent=failpercent, hardfail=hardfail, warn=warn,
-                      warnpercent=warnpercent, hardwarn=hardwarn)
-    result = _measure(name, a, r, fail=fail, failpercent=failpercent, hardfail=hardfail,
-                      warn=warn, warnpercent=warnpercent, hardwarn=hardwarn)
-    if result.kind == "global":
+    tol = Tolerances.of(tolerances, **keywords).checked()
+    a, r = _load(actual, "actual image"), _load(reference, "reference image")
+    shared = _check_channels(a, r, ignore_extra_layers)
+    result = _measure(tol, a.rgb, r.rgb)
+    if result.definition.is_global:
         _judge_global(result)
     else:
         _judge_per_pixel(result)
+    reasons = _other_channel_reasons(a, r, shared)
+    if reasons:
+        result.verdict = "failure"
+        result.reasons += reasons
     return result
 
 
-def _check_tolerances(name: str, **tolerances: float | None) -> None:
-    for label, value in tolerances.items():
-        _check_threshold(value, label, allow_none=label != "fail")
-    failpercent, warnpercent = tolerances["failpercent"], tolerances["warnpercent"]
-    if not 0 <= failpercent <= 100 or not 0 <= warnpercent <= 100:
-        raise PhongkitError("failpercent and warnpercent are percentages in [0, 100], got "
-                            f"{failpercent} and {warnpercent}")
-    if name in GLOBAL_METRICS and (failpercent or warnpercent
-                                   or tolerances["hardfail"] is not None
-                                   or tolerances["hardwarn"] is not None):
-        raise PhongkitError(f"{name} is a global metric (one number per image): failpercent, "
-                            "warnpercent, hardfail and hardwarn apply to the per-pixel metrics "
-                            f"{', '.join(PER_PIXEL_METRICS)}")
-
-
-def _measure(name: str, a: np.ndarray, r: np.ndarray, *, fail: float, failpercent: float,
-             hardfail: float | None, warn: float | None, warnpercent: float,
-             hardwarn: float | None) -> ImageComparison:
+def _measure(tol: Tolerances, a: np.ndarray, r: np.ndarray) -> ImageComparison:
     """The error map, its worst pixel and the counts over the thresholds (no verdict)."""
-    bad = ~(np.isfinite(a).all(axis=2) & np.isfinite(r).all(axis=2))
-    pair = metrics.ImagePair(np.where(bad[..., None], 0.0, a), np.where(bad[..., None], 0.0, r))
-    err = _error_map(name, pair, bad)
+    bad = _mismatched_nonfinite(a, r)
+    if bad is None:
+        pair = metrics.ImagePair(a, r)
+        bad = np.zeros(a.shape[:2], dtype=bool)
+    else:  # matched and unmatched NaN/inf set to 0; the unmatched get infinite error
+        pair = metrics.ImagePair(_zero_nonfinite(a), _zero_nonfinite(r))
+    m = tol.definition
+    err = np.where(bad, np.inf, m.error_map(pair))
     y, x = np.unravel_index(int(np.argmax(err)), err.shape)
-    is_global = name in GLOBAL_METRICS
     result = ImageComparison(
-        metric=name, kind="global" if is_global else "per-pixel", value=float(err.max()),
-        fail=float(fail), failpercent=float(failpercent), hardfail=hardfail, warn=warn,
-        warnpercent=float(warnpercent), hardwarn=hardwarn, n_pixels=int(err.size),
-        n_over_fail=int((err > fail).sum()),
-        n_over_warn=int((err > warn).sum()) if warn is not None else 0,
+        tolerances=tol, value=float(err.max()), n_pixels=int(err.size),
+        n_over_fail=int((err > tol.fail).sum()),
+        n_over_warn=int((err > tol.warn).sum()) if tol.warn is not None else 0,
         n_nonfinite=int(bad.sum()), worst_xy=(int(x), int(y)), worst_error=float(err[y, x]),
         worst_actual=tuple(float(v) for v in a[y, x]),
         worst_reference=tuple(float(v) for v in r[y, x]),
         error_map=err.astype(np.float32), actual=a, reference=r, pair=pair,
     )
-    if is_global:
-        result.value = math.nan if bad.any() else _global_value(name, pair)
+    if m.is_global:
+        result.value = math.nan if bad.any() else float(m.value(pair))
     return result
 
 
 def _judge_global(result: ImageComparison) -> None:
     """A global metric's verdict: its one value against fail and warn."""
     name, value, fail, warn = result.metric, result.value, result.fail, result.warn
-    higher = GLOBAL_METRICS[name][2]
-    unit = " dB" if higher else ""
+    higher, unit = result.definition.higher_is_better, result.definition.unit
     if math.isnan(value):
         result.verdict = "failure"
         result.reasons.append(f"{name} is undefined: the images have non-finite pixels")
@@ -487,35 +620,42 @@ def _judge_global(result: ImageComparison) -> None:
 
 def _judge_per_pixel(result: ImageComparison) -> None:
     """A per-pixel metric's verdict, by idiff's rules (module docstring)."""
-    name, maxerr, n_pixels = result.metric, result.value, result.n_pixels
-    fail, failpercent, hardfail = result.fail, result.failpercent, result.hardfail
-    warn, warnpercent, hardwarn = result.warn, result.warnpercent, result.hardwarn
+    name, maxerr, n_pixels, tol = result.metric, result.value, result.n_pixels, result.tolerances
     n_over_fail, n_over_warn = result.n_over_fail, result.n_over_warn
     pct = result.percent_over_fail
-    if n_over_fail and pct > failpercent:
+    if n_over_fail and pct > tol.failpercent:
         result.verdict = "failure"
         result.reasons.append(
             f"{n_over_fail} of {n_pixels} pixels ({pct:.3g} %) have {name} error > fail "
-            f"{fail:.4g}, more than failpercent {failpercent:.3g} %; the largest is "
-            f"{maxerr:.4g} ({_over(maxerr, fail)})")
-    if hardfail is not None and maxerr > hardfail:
+            f"{tol.fail:.4g}, more than failpercent {tol.failpercent:.3g} %; the largest is "
+            f"{maxerr:.4g} ({_over(maxerr, tol.fail)})")
+    if tol.hardfail is not None and maxerr > tol.hardfail:
         result.verdict = "failure"
         result.reasons.append(f"a pixel has {name} error {maxerr:.4g} > hardfail "
-                              f"{hardfail:.4g} ({_over(maxerr, hardfail)})")
+                              f"{tol.hardfail:.4g} ({_over(maxerr, tol.hardfail)})")
     if result.verdict != "failure":
-        if warn is not None and n_over_warn and result.percent_over_warn > warnpercent:
+        if tol.warn is not None and n_over_warn and result.percent_over_warn > tol.warnpercent:
             result.verdict = "warning"
             result.reasons.append(
                 f"{n_over_warn} of {n_pixels} pixels ({result.percent_over_warn:.3g} %) have "
-                f"{name} error > warn {warn:.4g}, more than warnpercent {warnpercent:.3g} %")
-        if hardwarn is not None and maxerr > hardwarn:
+                f"{name} error > warn {tol.warn:.4g}, more than warnpercent "
+                f"{tol.warnpercent:.3g} %")
+        if tol.hardwarn is not None and maxerr > tol.hardwarn:
             result.verdict = "warning"
             result.reasons.append(f"a pixel has {name} error {maxerr:.4g} > hardwarn "
-                                  f"{hardwarn:.4g}")
+                                  f"{tol.hardwarn:.4g}")
     if result.verdict == "ok":
         result.reasons.append(f"{n_over_fail} of {n_pixels} pixels ({pct:.3g} %) over fail "
-                              f"{fail:.4g} (failpercent {failpercent:.3g} %); largest error "
-                              f"{maxerr:.4g}")
+                              f"{tol.fail:.4g} (failpercent {tol.failpercent:.3g} %); largest "
+                              f"error {maxerr:.4g}")
+
+
+def diff_images(reference: ImageLike, test: ImageLike, tolerances: Tolerances | None = None,
+                *, ignore_extra_layers: bool = False) -> ImageComparison:
+    """What ``phongkit diff REFERENCE TEST`` decides: :func:`compare_images` of ``test``
+    against ``reference`` with idiff's warn default (:meth:`Tolerances.like_idiff`)."""
+    tol = Tolerances.of(tolerances).like_idiff()
+    return compare_images(test, reference, tol, ignore_extra_layers=ignore_extra_layers)
 
 
 def _output_folder(output_dir: str | os.PathLike | None) -> Path:
@@ -555,19 +695,16 @@ def write_difference_images(
 def assert_images_close(
     actual: ImageLike,
     reference: ImageLike,
+    tolerances: Tolerances | None = None,
     *,
-    metric: str = "relmse",
-    fail: float | None = None,
-    failpercent: float = 0.0,
-    hardfail: float | None = None,
-    warn: float | None = None,
-    warnpercent: float = 0.0,
-    hardwarn: float | None = None,
     output_dir: str | os.PathLike | None = None,
+    ignore_extra_layers: bool = False,
+    **keywords: object,
 ) -> ImageComparison:
     """Assert that ``actual`` matches ``reference`` within tolerances (idiff semantics).
 
-    See the module docstring for the metrics, their defaults and the rule. Passes
+    The arguments are :func:`compare_images`'s (a :class:`Tolerances` or its seven
+    keywords: ``assert_images_close(img, ref, metric="rel", fail=0.005)``). Passes
     silently, issues an :class:`ImageWarning` on a warning, and on failure writes the
     actual, reference and difference EXRs (into ``output_dir``, else a temporary
     folder) and raises :class:`ImagesDifferError` whose message says which metric, by
@@ -575,9 +712,8 @@ def assert_images_close(
     :class:`ImageComparison` when it passes.
     """
     __tracebackhide__ = True
-    result = compare_images(actual, reference, metric=metric, fail=fail,
-                            failpercent=failpercent, hardfail=hardfail, warn=warn,
-                            warnpercent=warnpercent, hardwarn=hardwarn)
+    result = compare_images(actual, reference, tolerances,
+                            ignore_extra_layers=ignore_extra_layers, **keywords)
     if result.verdict == "failure":
         files = write_difference_images(result, output_dir)
         raise ImagesDifferError(result.message(), result, files)
@@ -662,10 +798,10 @@ def unbiased_test(
 ) -> UnbiasedResult:
     """Mitsuba's per-pixel z-test of two Monte Carlo estimates; returns, never raises
     for a failed test (see :func:`assert_unbiased` for the arguments)."""
-    a, meta_a, _ = load_image(actual, "actual image")
-    r, meta_r, aovs_r = load_image(reference, "reference image")
-    check_same_shape(a, r, names=(f"actual ({_describe(actual, meta_a)})",
-                                  f"reference ({_describe(reference, meta_r)})"))
+    loaded_a, loaded_r = _load(actual, "actual image"), _load(reference, "reference image")
+    check_same_shape(loaded_a.rgb, loaded_r.rgb, names=(loaded_a.name, loaded_r.name))
+    (a, meta_a), (r, meta_r) = (loaded_a.rgb, loaded_a.meta), (loaded_r.rgb, loaded_r.meta)
+    aovs_r = loaded_r.aovs
     if reference_variance is None:
         if "variance" not in aovs_r:
             raise PhongkitError("assert_unbiased needs the reference's variance: pass "
@@ -688,7 +824,7 @@ def unbiased_test(
                 "read from pk.Image / the EXR's phongkit:spp when available)")
         actual_variance = var_r * (reference_spp / spp)
     if min_var is None:
-        min_var = MITSUBA_MIN_SAMPLE_VARIANCE / spp if spp else 1e-8
+        min_var = metrics.MIN_SAMPLE_VARIANCE / spp if spp else 1e-8
     z = metrics.z_test(a, r, actual_variance, var_r, alpha=alpha, pass_fraction=pass_fraction,
                        min_var=min_var)
     var_total = (np.broadcast_to(np.asarray(actual_variance, dtype=np.float64), a.shape)
@@ -762,19 +898,13 @@ def assert_unbiased(
 
 
 def _metric_table() -> str:
-    """The module docstring's table of metrics, from the tables above."""
-    rows = [(f"``{name}``", "per-pixel", f"``e = {formula}``", "e > T", f"{default:g}")
-            for name, (formula, default) in PER_PIXEL_METRICS.items()]
-    rows += [(f"``{name}``", "global", f"v = {formula}", "v < T" if higher else "v > T",
-              f"{default:g}{' dB' if higher else ''}")
-             for name, (formula, default, higher) in GLOBAL_METRICS.items()]
-    head = ("metric", "kind", "e (per pixel) or v (global); x actual, r reference", "fails",
-            "default T")
-    widths = [max(len(row[i]) for row in (head, *rows)) for i in range(len(head))]
-    rule = "  ".join("=" * w for w in widths)
-    lines = [rule, "  ".join(h.ljust(w) for h, w in zip(head, widths)).rstrip(), rule]
-    lines += ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in rows]
-    return "\n".join([*lines, rule])
-
-
-__doc__ = __doc__.replace("{metric_table}", _metric_table())
+    """The module docstring's list of metrics, as the registry has them (a test holds
+    the docstring's copy to it; the docstring is static, it exists without ``-OO``)."""
+    lines = []
+    for m in metric_registry.METRICS.values():
+        e = "v" if m.is_global else "e"
+        rule = f"fails if {e} {'<' if m.higher_is_better else '>'} T = {m.fail:g}{m.unit}"
+        lines += textwrap.wrap(f"- ``{m.name}`` ({m.kind}, {rule}): {e} = {m.formula}",
+                               width=88, subsequent_indent="  ",
+                               break_on_hyphens=False)
+    return "\n".join(lines)

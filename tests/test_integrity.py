@@ -653,16 +653,19 @@ def expensive_calls(monkeypatch) -> dict[str, int]:
     return calls
 
 
-def test_diff_computes_flip_and_ciede2000_once_per_pair(rgb_exr, tmp_path, capsys,
-                                                        expensive_calls):
+def test_diff_computes_flip_and_ciede2000_only_when_asked_and_once(rgb_exr, tmp_path, capsys,
+                                                                    expensive_calls):
     calls = expensive_calls
     other = write_exr(tmp_path / "b.exr", read_exr(rgb_exr).rgb * 1.1)
-    for metric in ("flip", "delta_e", "abs"):
+    for options, expected in ((["--metric", "abs"], {"flip": 0, "delta_e2000": 0}),
+                              (["--metric", "flip"], {"flip": 1, "delta_e2000": 0}),
+                              (["--metric", "delta_e_p95"], {"flip": 0, "delta_e2000": 1}),
+                              (["--all-metrics"], {"flip": 1, "delta_e2000": 1})):
         calls.update(flip=0, delta_e2000=0)
-        code, out, _ = run_cli(["diff", rgb_exr, other, "--metric", metric, "--fail", "100",
+        code, out, _ = run_cli(["diff", rgb_exr, other, *options, "--fail", "100",
                                 "--warn", "100"], capsys)
-        assert code == 0 and "HDR-FLIP" in out
-        assert calls == {"flip": 1, "delta_e2000": 1}, metric
+        assert code == 0 and ("HDR-FLIP" in out) == bool(expected["flip"])
+        assert calls == expected, options
 
 
 # ======================================================================
@@ -769,7 +772,8 @@ def test_the_report_takes_its_formulas_from_the_metric_table():
     from phongkit import metrics
     from phongkit.report import _metric_rows
 
-    assert [r["formula"] for r in _metric_rows()] == [m.formula for m in metrics.SUMMARY_METRICS]
+    assert [r["formula"] for r in _metric_rows()] == [m.formula
+                                                      for m in metrics.summary_metrics()]
     assert f"eps = {metrics.RELMSE_EPS:g}" in metrics.FORMULAS["relmse"]
 
 

@@ -392,8 +392,9 @@ def test_diff_verdicts_and_exit_codes(diff_files, capsys, test, options, code, v
     status, out, err = _diff([diff_files["reference"], diff_files[test], *options], capsys)
     assert status == code, out + err
     assert out.strip().splitlines()[-1] == verdict
-    for label in ("relMSE", "MAE", "RMSE", "PSNR", "FLIP", "CIEDE2000", "max |a-r|"):
+    for label in ("relMSE", "MAE", "RMSE", "PSNR", "max |a-r|"):
         assert label in out
+    assert "FLIP" not in out and "CIEDE2000" not in out  # computed only when asked for
     metric = options[options.index("--metric") + 1] if "--metric" in options else "abs"
     assert (f"{metric} = " if metric in ("mean_relmse", "psnr") else "pixels (") in out
 
@@ -430,7 +431,7 @@ def test_diff_bad_metric_is_a_usage_error(diff_files, capsys):
     status, _, err = _diff([diff_files["reference"], diff_files["same"], "--metric", "ssim"],
                            capsys)
     # idiff's code for usage errors: 2 would read as FAILURE
-    assert status == 4 and err.startswith("phongkit: error: unknown metric 'ssim'")
+    assert status == 4 and err.startswith("phongkit: error: Invalid value for '--metric': 'ssim'")
 
 
 # --------------------------------------------------------- the plugin, from outside

@@ -376,8 +376,8 @@ def _file_list(m: dict) -> list[dict]:
 
 
 def _metric_rows() -> list[dict]:
-    return [{"label": metric.label, "key": f"local_vs_global.{metric.name}",
-             "fmt": metric.fmt, "formula": metric.formula} for metric in mx.SUMMARY_METRICS]
+    return [{"label": metric.label, "key": f"local_vs_global.{metric.summary_key}",
+             "fmt": metric.fmt, "formula": metric.formula} for metric in mx.summary_metrics()]
 
 
 VALIDATION_TITLES = {
