@@ -32,6 +32,7 @@ import pytest
 from conftest import FLOOR_AND_BOX, POINT
 
 import phongkit as pk
+from phongkit import testing
 from phongkit.cli import main
 from phongkit.errors import ExrFileError, ImageMismatchError, PhongkitError
 from phongkit.exr import read_exr, write_exr
@@ -524,3 +525,97 @@ def test_plugin_references_folder_from_the_ini(tmp_path):
     assert update.returncode == 0, update.stdout + update.stderr
     assert (project / "refs" / "golden" / "ramp.exr").is_file()
     assert _pytest(project, "-k", "ramp").returncode == 0
+
+
+# ----------------------------------------------- phongkit diff and the kit: one verdict
+
+
+def _exr(path: Path, channels: dict[str, np.ndarray]) -> Path:
+    import OpenEXR
+
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    OpenEXR.File(header, {k: np.ascontiguousarray(v, np.float32) for k, v in channels.items()}
+                 ).write(str(path))
+    return path
+
+
+def _rgb(value: np.ndarray, **layers: np.ndarray) -> dict[str, np.ndarray]:
+    channels = {c: value[..., i] for i, c in enumerate("RGB")}
+    for name, arr in layers.items():
+        channels.update({f"{name}.{c}": arr[..., i] for i, c in enumerate("RGB")}
+                        if arr.ndim == 3 else {name: arr})
+    return channels
+
+
+def test_nan_matches_nan_and_inf_matches_inf_as_in_idiff(tmp_path, capsys):
+    img = np.random.default_rng(2).random((6, 6, 3)).astype(np.float32)
+    img[1, 2, 0], img[3, 3, 1], img[4, 4, 2] = np.nan, np.inf, -np.inf
+    a = _exr(tmp_path / "nan.exr", _rgb(img))
+    status, out, err = _diff([a, a], capsys)
+    assert status == 0 and out.strip().endswith("PASS"), out + err
+    assert compare_images(img, img.copy(), metric="abs").verdict == "ok"
+    for metric in ("mean_relmse", "psnr"):  # the matched pixels count as equal
+        assert compare_images(img, img.copy(), metric=metric).verdict == "ok", metric
+    other = img.copy()
+    other[3, 3, 1] = -np.inf  # +inf against -inf, and NaN against a number, fail
+    other[1, 2, 0] = 0.5
+    result = compare_images(other, img, metric="abs", fail=1.0)
+    assert result.verdict == "failure" and result.n_nonfinite == 2
+
+
+def test_diff_compares_every_layer_both_files_have(tmp_path, capsys):
+    img = np.random.default_rng(3).random((6, 6, 3)).astype(np.float32)
+    plain = _exr(tmp_path / "plain.exr", _rgb(img))
+    foo = _exr(tmp_path / "foo.exr", _rgb(img, foo=img))
+    status, _, err = _diff([plain, foo], capsys)
+    assert status == 3 and "channel mismatch" in err and "layer foo (R, G, B)" in err, err
+    assert "--ignore-extra-layers" in err
+    status, out, _ = _diff([plain, foo, "--ignore-extra-layers"], capsys)
+    assert status == 0 and out.strip().endswith("PASS")
+    with pytest.raises(ImageMismatchError, match="layer foo"):
+        compare_images(foo, plain)
+    assert compare_images(foo, plain, ignore_extra_layers=True).verdict == "ok"
+    # a layer both have is compared
+    foo2 = _exr(tmp_path / "foo2.exr", _rgb(img, foo=img * 1.5))
+    status, out, _ = _diff([foo, foo2], capsys)
+    assert status == 2 and "channel foo.R differs" in out, out
+
+
+def test_compare_images_and_diff_agree_on_rgba(tmp_path, capsys):
+    img = np.random.default_rng(4).random((6, 6, 3)).astype(np.float32)
+    a = _exr(tmp_path / "a.exr", _rgb(img, A=np.ones((6, 6))))
+    b = _exr(tmp_path / "b.exr", _rgb(img * (1 + 1e-5), A=np.zeros((6, 6))))
+    status, out, _ = _diff([a, b, "--fail", "0.01"], capsys)
+    assert status == 2 and "alpha differs" in out
+    # the same files in Python: the same verdict (before, the alpha check and idiff's warn
+    # default lived in the command line only)
+    assert compare_images(b, a, fail=0.01, metric="abs").verdict == "failure"
+    c = _exr(tmp_path / "c.exr", _rgb(img * (1 + 1e-5), A=np.ones((6, 6))))
+    status, out, _ = _diff([a, c, "--fail", "0.01"], capsys)
+    assert status == 1 and testing.diff_images(a, c, testing.Tolerances(
+        metric="abs", fail=0.01)).verdict == "warning"
+
+
+def test_tolerances_one_value_or_the_seven_keywords():
+    ref = np.full((4, 4, 3), 0.5)
+    actual = ref.copy()
+    actual[0, 0] = 0.6
+    tol = testing.Tolerances(metric="abs", fail=0.05, failpercent=10)
+    by_value = compare_images(actual, ref, tol)
+    by_keywords = compare_images(actual, ref, metric="abs", fail=0.05, failpercent=10)
+    assert by_value.verdict == by_keywords.verdict == "ok"
+    assert by_value.tolerances == by_keywords.tolerances == tol
+    assert compare_images(actual, ref, tol, failpercent=1).verdict == "failure"
+    with pytest.raises(TypeError, match="unknown tolerance keywords"):
+        compare_images(actual, ref, tol, fial=1)
+    with pytest.raises(PhongkitError, match="global metric"):
+        compare_images(actual, ref, metric="mae", failpercent=1)
+
+
+def test_the_plugin_passes_the_tolerance_fields():
+    from dataclasses import fields
+
+    from phongkit import pytest_plugin
+
+    assert pytest_plugin._CLOSE_KEYS == {f.name for f in fields(testing.Tolerances)}
+    testing.Tolerances.of(**pytest_plugin.DEFAULT_TOLERANCES).checked()
