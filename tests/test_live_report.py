@@ -455,3 +455,67 @@ def test_an_update_at_256_takes_under_100_ms(browser, two_lights_256):
         assert page.errors == []
     finally:
         page.close()
+
+
+# ====================================================================== hostile emitter ids
+
+#: Emitter ids that break pages: an object's own names (live.js once indexed plain
+#: objects by id), an HTML comment opener inside the embedded JSON, quotes and spaces.
+HOSTILE_IDS = ["__proto__", "constructor", "<!--<script>", "it's \"quoted\"", "a b"]
+
+
+@pytest.fixture(scope="module")
+def hostile_lights(tmp_path_factory):
+    """A 16x16 comparison with one point light per hostile id, and its page."""
+    from xml.sax.saxutils import quoteattr
+
+    folder = tmp_path_factory.mktemp("hostile")
+    lights = "".join(
+        f'<emitter type="point" id={quoteattr(key)}><point name="position" '
+        f'value="{x}, 3, 1"/><rgb name="intensity" value="5"/></emitter>'
+        for key, x in zip(HOSTILE_IDS, range(-2, 3)))
+    path = folder / "hostile.xml"
+    path.write_text(scene_xml(FLOOR_AND_BOX + lights, res=16, spp=2))
+    comparison = pk.compare(pk.load_scene(path), spp=2, global_spp=4)
+    return {"comparison": comparison, "page": write_report([comparison], folder / "report"),
+            "model": LiveModel.from_comparison(comparison)}
+
+
+def test_the_embedded_json_has_no_less_than_sign(hostile_lights):
+    html = hostile_lights["page"].read_text()
+    data = html[html.index('id="live-meta"'):]
+    data = data[data.index(">") + 1:data.index("</script>")]
+    assert "<" not in data and "\\u003c!--\\u003cscript>" in data
+    assert "<!--<script>" in json.loads(data)["keys"]
+
+
+@pytest.mark.browser
+def test_hostile_emitter_ids_keep_every_number_and_slider(browser, hostile_lights):
+    assert hostile_lights["comparison"].metrics["light_keys"] == HOSTILE_IDS
+    page = LivePage(browser, hostile_lights["page"])  # waits for the panel to be ready
+    try:
+        js_set = """([param, value]) => {
+            const input = [...document.querySelectorAll('#live [data-param]')]
+                .find((e) => e.dataset.param === param);
+            input.value = String(value);
+            input.dispatchEvent(new Event('input'));
+        }"""
+        js_get = """(param) => Number([...document.querySelectorAll('#live [data-param]')]
+                .find((e) => e.dataset.param === param).value)"""
+        for step, key in enumerate(HOSTILE_IDS):
+            page.page.evaluate(js_set, [f"light.{key}", 0.25 + step / 2])
+        settings = LiveSettings({k: page.page.evaluate(js_get, f"light.{k}")
+                                 for k in HOSTILE_IDS},
+                                ambient=tuple(page.control(f"ambient.{c}") for c in "RGB"))
+        assert [settings.scale(k) for k in HOSTILE_IDS] == [0.25 + s / 2 for s in range(5)]
+        state = hostile_lights["model"].evaluate(settings)
+        shown = page.numbers()
+        for key in HOSTILE_IDS:
+            for part, value in state.per_light[key].items():
+                number, follows = shown[f"per_light.{key}.{part}"]
+                assert follows and number is not None and close(number, value), (key, part)
+        for name in LIVE_METRICS:
+            assert close(shown[name][0], state.metrics[name]), name
+        assert page.errors == [], page.errors
+    finally:
+        page.close()

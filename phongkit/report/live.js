@@ -60,7 +60,7 @@
     const bytes = await gunzip(base64Bytes(text));
     const half = halfFloatTable();
     const pixels = meta.width * meta.height;
-    const layers = {};
+    const layers = Object.create(null);  // keyed by names made of emitter ids
     for (const layer of meta.layers) {
       const n = pixels * layer.channels;
       const values = new Float32Array(n);
@@ -247,7 +247,7 @@
   // Everything the panel shows, at the current settings.
   function evaluate(model, settings) {
     const meta = model.meta, weights = meta.luminance;
-    const scales = meta.keys.map((key) => settings.scales[key]);
+    const scales = meta.keys.map((key) => settings.scales.get(key));
     const uniform = uniformScale(scales);
     const images = compose(model, settings, scales);
     const total = luminanceSum(images.global, weights);
@@ -481,7 +481,7 @@
   // What every live number shows: name -> [value, follows]; what cannot follow the
   // current lights keeps its value at the rendered settings.
   function numbersOf(state, rendered) {
-    const values = {};
+    const values = Object.create(null);  // names hold emitter ids: no inherited keys
     const put = (name, value, follows = true) => { values[name] = [value, follows]; };
     const putPath = (name, [value, follows]) => put(name, follows ? value : rendered[name], follows);
     for (const name in state.numbers) put(name, state.numbers[name]);
@@ -509,7 +509,8 @@
 
   // The values at the rendered settings of what has no per-light split.
   function renderedNumbers(meta) {
-    const values = { whitted_fraction: meta.rendered.whittedFraction };
+    const values = Object.assign(Object.create(null),
+                                 { whitted_fraction: meta.rendered.whittedFraction });
     meta.rendered.perBounce.forEach((v, j) => { values[`per_bounce.${j + 1}`] = v; });
     for (const kind in meta.rendered.perLobe) {
       for (const lobe in meta.rendered.perLobe[kind]) {
@@ -541,10 +542,11 @@
   // ================================================================ controls
 
   function readControls(view) {
-    const settings = { scales: {}, ambient: [0, 0, 0], shadows: false, exposureStops: 0 };
+    // scales by emitter id: a Map, so that ids such as "__proto__" are keys like any other
+    const settings = { scales: new Map(), ambient: [0, 0, 0], shadows: false, exposureStops: 0 };
     for (const input of view.controls) {
       const param = input.dataset.param;
-      if (param.startsWith("light.")) settings.scales[param.slice("light.".length)] = Number(input.value);
+      if (param.startsWith("light.")) settings.scales.set(param.slice("light.".length), Number(input.value));
       else if (param.startsWith("ambient.")) settings.ambient[RGB.indexOf(param.slice(-1))] = Number(input.value);
       else if (param === "shadows") settings.shadows = input.checked;
       else if (param === "exposure") settings.exposureStops = Number(input.value);

@@ -439,5 +439,7 @@ def colour_map(name: str, entries: int = 256) -> str:
 
 
 def _script_json(value: object) -> str:
-    """JSON that is safe inside <script>: no "</" can close the element early."""
-    return json.dumps(value, allow_nan=False).replace("</", "<\\/")
+    """JSON that is safe inside <script>: no "<" at all, so neither "</script" (closes the
+    element) nor "<!--" (puts the HTML parser into its double-escaped state, which
+    swallows the rest of the data) can occur; JSON.parse reads \\u003c back as "<"."""
+    return json.dumps(value, allow_nan=False).replace("<", "\\u003c")
