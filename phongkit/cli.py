@@ -548,7 +548,7 @@ class _MetricOption(click.Option):
 @click.argument("reference")
 @click.argument("test")
 @click.option("--metric", cls=_MetricOption, type=_MetricChoice(), default="abs",
-              show_default=True)
+              show_default=True, metavar="NAME")
 @click.option("--fail", type=float, default=None,
               help="Failure threshold (default: the metric's, 1e-6 for abs as idiff).")
 @click.option("--failpercent", type=float, default=0.0, show_default=True,

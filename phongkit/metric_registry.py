@@ -214,6 +214,7 @@ register(Metric(
     "by 1/P99(Y_ref)", GLOBAL, 1.0, lambda p: p.delta_e2000[2],
     value=lambda p: p.delta_e2000[0], aliases=("delta_e2000", "ciede2000"),
     summary_key="delta_e2000_mean", costly=True))
+# 2.3: about one just-noticeable colour difference.
 register(Metric(
     "delta_e_p95", "CIEDE2000 95th pct", "95th percentile of the same per-pixel CIEDE2000",
     GLOBAL, 2.3, lambda p: p.delta_e2000[2], value=lambda p: p.delta_e2000[1],
