@@ -1,21 +1,35 @@
 """A checksummed on-disk cache of path-traced references (an EXR per entry).
 
-Keys hash everything that changes a reference: the scene's content hash (every file
-Mitsuba read and the loaded scene's parameters, see :func:`phongkit.scenes.load_scene`),
-technique, spp per pass, passes or noise target, seed, resolution, variant and the
-versions of phongkit, Mitsuba and Dr.Jit. Each entry is ``KEY.exr`` (RGB plus any named
-AOV layers, e.g. ``variance``) and ``KEY.sha256`` beside it (``sha256sum -c`` format,
-:mod:`phongkit.files`). An entry whose checksum does not match, that cannot be read, or
-whose resolution is not the one asked for is reported with a warning and rendered again.
+Keys hash everything a reference depends on and nothing else: the scene without its
+integrator (:func:`phongkit.scenes.reference_hash`: the parsed shapes, BSDFs, emitters,
+sensors and films, the files they read, their loaded parameters), the sensor, the
+reference's own recipe (technique, spp or noise target, seed, filter, resolution, variant,
+:data:`phongkit.compare.REFERENCE_RECIPE`) and the versions of phongkit, Mitsuba and
+Dr.Jit. The local model's settings (``ambient``, ``form``, ``Ia_KEY``...) are not in it: a
+sweep over them renders its reference once. Each entry is ``KEY.exr`` (RGB plus any named
+AOV layers, e.g. ``variance``; its header says which run made it, ``made_by``) and
+``KEY.sha256`` beside it (``sha256sum -c`` format, :mod:`phongkit.files`). An entry whose
+checksum does not match, that cannot be read, or whose resolution is not the one asked
+for is reported with a warning and rendered again.
+
+Processes that need the same missing entry at once render it once: :meth:`~ReferenceCache.claim`
+holds an exclusive lock on ``KEY.lock`` (``flock``) while one looks up and renders, and the
+others wait for it, then find the entry (sweep workers, two ``phongkit compare`` runs).
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
+import shlex
+import socket
+import sys
+import time
+import uuid
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +38,26 @@ from .errors import ExrFileError, PhongkitError, PhongkitWarning
 from .exr import ExrImage, read_exr, write_exr
 from .files import checksum_path, file_sha256, read_checksum, write_checksum
 
-__all__ = ["PhongkitWarning", "ReferenceCache", "default_cache_dir"]
+try:
+    import fcntl
+except ImportError:  # not POSIX: no locks, two runs may both render a missing entry
+    fcntl = None
+
+__all__ = ["PhongkitWarning", "ReferenceCache", "default_cache_dir", "this_run"]
+
+#: The EXR header attribute that records which run made an entry (JSON text).
+MADE_BY = "made_by"
+#: This process's run id, unless the caller names the run (a sweep names its own).
+RUN_ID = uuid.uuid4().hex[:12]
+
+
+def this_run(command: str | None = None, run: str | None = None) -> dict:
+    """Who renders now: the run's id, the command line, the host, the process and the
+    time (UTC); what an entry made now records as ``made_by``."""
+    if command is None:
+        command = shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv else ""
+    return {"run": run or RUN_ID, "command": command, "host": socket.gethostname(),
+            "pid": os.getpid(), "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
 def default_cache_dir() -> Path:
@@ -33,10 +66,16 @@ def default_cache_dir() -> Path:
 
 
 class ReferenceCache:
-    """Path-traced references on disk; ``hits`` and ``misses`` count look-ups."""
+    """Path-traced references on disk; ``hits`` and ``misses`` count look-ups.
 
-    def __init__(self, root: str | os.PathLike | None = None) -> None:
+    ``run`` and ``command`` name the run that stores entries (recorded as ``made_by``;
+    default: this process and its command line).
+    """
+
+    def __init__(self, root: str | os.PathLike | None = None, *, run: str | None = None,
+                 command: str | None = None) -> None:
         self.root = Path(root) if root is not None else default_cache_dir()
+        self.run, self.command = run, command
         try:
             self.root.mkdir(parents=True, exist_ok=True)
         except OSError as e:
@@ -98,8 +137,60 @@ class ReferenceCache:
         return None
 
     def store(self, key: str, rgb: np.ndarray, aovs: Mapping[str, np.ndarray],
-              attributes: Mapping[str, object]) -> Path:
-        """Write an entry: ``rgb`` with any named ``aovs`` layers, then its checksum."""
-        exr = write_exr(self.path(key), rgb, aovs=dict(aovs), attributes=dict(attributes))
+              attributes: Mapping[str, object]) -> dict:
+        """Write an entry: ``rgb`` with any named ``aovs`` layers, then its checksum;
+        returns ``made_by``, the run that made it (:func:`this_run`)."""
+        made_by = self.made_now()
+        exr = write_exr(self.path(key), rgb, aovs=dict(aovs),
+                        attributes={**attributes, MADE_BY: json.dumps(made_by)})
         write_checksum(exr)
-        return exr
+        return made_by
+
+    def made_now(self) -> dict:
+        """``made_by`` of an entry this run makes now."""
+        return this_run(self.command, self.run)
+
+    @staticmethod
+    def made_by(entry: ExrImage) -> dict | None:
+        """The run that made a loaded entry, or None for an entry older than the record."""
+        try:
+            return json.loads(str(entry.attributes[MADE_BY]))
+        except (KeyError, ValueError):
+            return None
+
+    @contextlib.contextmanager
+    def claim(self, key: str, waiting: Callable[[], None] | None = None) -> Iterator[None]:
+        """Hold ``key`` for this process: another process (or thread) claiming it waits
+        until this one is done, then finds the entry this one stored.
+
+        ``waiting`` is called once when another run holds the key. The lock file
+        ``KEY.lock`` is removed by its holder; a waiter that acquires a removed one takes
+        the new one instead. A crashed holder's lock is released by the kernel.
+        """
+        if fcntl is None:
+            yield
+            return
+        lock = self.root / f"{key}.lock"
+        told = False
+        while True:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                if waiting is not None and not told:
+                    waiting()
+                    told = True
+                fcntl.flock(fd, fcntl.LOCK_EX)
+            try:
+                same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)  # its holder removed it while this one waited: take the new one
+        try:
+            yield
+        finally:
+            with contextlib.suppress(OSError):
+                lock.unlink()
+            os.close(fd)

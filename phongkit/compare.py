@@ -25,7 +25,7 @@ import mitsuba as mi
 import numpy as np
 
 from . import __version__, files, metrics, validate
-from .cache import PhongkitWarning, ReferenceCache
+from .cache import PhongkitWarning, ReferenceCache, this_run
 from .decompose import (
     TERM_NAMES,
     UNDEFINED_REASON,
@@ -98,11 +98,9 @@ class Comparison:
 
     @property
     def validation_passed(self) -> bool | None:
-        """False if either validation failed, True if one passed and none failed."""
-        states = [v.get("passed") for v in self.metrics["validation"].values()]
-        if False in states:
-            return False
-        return True if True in states else None
+        """False if either validation failed, True if one passed and none failed
+        (metrics.json's ``validation_passed``, :func:`validation_verdict`)."""
+        return validation_verdict(self.metrics["validation"])
 
     def save(self, directory: str | os.PathLike) -> Path:
         """Write the EXRs, terms/*.exr, ladder/*.exr and metrics.json into ``directory``.
@@ -130,6 +128,16 @@ class Comparison:
             files.atomic_write(staging / "metrics.json", metrics.to_json(
                 self.metrics, {"decomposition": UNDEFINED_REASON}))
         return out
+
+
+def validation_verdict(validation: dict) -> bool | None:
+    """THE verdict of a comparison's validations (metrics.json's ``validation``): False
+    if any failed, True if one passed and none failed, None if none applied. compare,
+    report and sweep all exit on it."""
+    states = [check.get("passed") for check in validation.values()]
+    if False in states:
+        return False
+    return True if True in states else None
 
 
 #: The images a comparison saves, beside its terms and ladder.
@@ -166,19 +174,53 @@ def render_reference(scene: Scene, *, spp: int | None = None, noise: float | Non
     Rendered in chunks (one kernel launch each, seeds ``seed``, ``seed + 1``, ...) whose
     means and second moments are combined.
     """
+    return reference(scene, spp=spp, noise=noise, seed=seed, max_spp=max_spp, cache=cache,
+                     progress=progress)[0]
+
+
+def reference_key(scene: Scene, *, spp: int | None, noise: float | None, seed: int,
+                  max_spp: int) -> dict:
+    """What the reference depends on (the cache key's parts): the scene without its
+    integrator (:attr:`Scene.reference_hash`), the sensor, and the reference's recipe.
+    Nothing of the local model's settings."""
+    return {"scene": scene.reference_hash, "sensor": getattr(scene, "sensor", 0),
+            "technique": "global", "spp": spp, "noise": noise,
+            "max_spp": max_spp if noise else None, "seed": seed,
+            "resolution": scene.resolution, "variant": scene.variant,
+            "rfilter": scene.rfilter, "chunk": CHUNK_SAMPLES, "recipe": REFERENCE_RECIPE,
+            "bounces": BOUNCES, "light_groups": LIGHT_GROUPS}
+
+
+def reference(scene: Scene, *, spp: int | None = None, noise: float | None = None,
+              seed: int = GLOBAL_SEED_OFFSET, max_spp: int = MAX_GLOBAL_SPP,
+              cache: ReferenceCache | None = None, progress: Progress = _silent
+              ) -> tuple[Image, dict]:
+    """:func:`render_reference`, with where the image came from: ``{"cached": bool,
+    "key": ..., "made_by": {run, command, host, pid, time}}`` (metrics.json's
+    ``reference``).
+
+    With a cache, the key is claimed while it is looked up and rendered: another
+    process that needs the same reference at the same time waits, then reads it.
+    """
     options = {"bounces": BOUNCES, "light_groups": LIGHT_GROUPS}
-    key = None
-    if cache is not None:
-        key = cache.key(scene=scene.content_hash, technique="global", spp=spp, noise=noise,
-                        max_spp=max_spp if noise else None, seed=seed,
-                        resolution=scene.resolution, variant=scene.variant,
-                        rfilter=scene.rfilter, chunk=CHUNK_SAMPLES,
-                        recipe=REFERENCE_RECIPE, **options)
+    if cache is None:
+        return (_render_reference(scene, spp, noise, seed, max_spp, options, progress),
+                {"cached": False, "key": None, "made_by": this_run()})
+    key = cache.key(**reference_key(scene, spp=spp, noise=noise, seed=seed, max_spp=max_spp))
+    with cache.claim(key, waiting=lambda: progress("global (waiting: another run renders "
+                                                   "this reference)", 0, 1)):
         hit = cache.load(key, resolution=scene.resolution)
         if hit is not None:
             progress("global (cached)", 1, 1)
-            return _image_from_cache(hit, scene, seed)
+            return (_image_from_cache(hit, scene, seed),
+                    {"cached": True, "key": key, "made_by": cache.made_by(hit)})
+        image = _render_reference(scene, spp, noise, seed, max_spp, options, progress)
+        made_by = cache.store(key, image.rgb, image.aovs, image.metadata)
+    return image, {"cached": False, "key": key, "made_by": made_by}
 
+
+def _render_reference(scene: Scene, spp: int | None, noise: float | None, seed: int,
+                      max_spp: int, options: dict, progress: Progress) -> Image:
     pixels = scene.resolution[0] * scene.resolution[1]
     chunks: list[Image] = []
 
@@ -187,16 +229,13 @@ def render_reference(scene: Scene, *, spp: int | None = None, noise: float | Non
                              options=options))
         return combine(chunks) if len(chunks) > 1 else chunks[0]
 
-    if noise is None:
-        sizes = _chunks(spp, pixels)
-        for i, size in enumerate(sizes):
-            progress("global", i, len(sizes))
-            image = render_chunk(size)
-        progress("global", len(sizes), len(sizes))
-    else:
-        image = _render_to_noise(render_chunk, noise, max_spp, pixels, progress)
-    if cache is not None and key is not None:
-        cache.store(key, image.rgb, image.aovs, image.metadata)
+    if noise is not None:
+        return _render_to_noise(render_chunk, noise, max_spp, pixels, progress)
+    sizes = _chunks(spp, pixels)
+    for i, size in enumerate(sizes):
+        progress("global", i, len(sizes))
+        image = render_chunk(size)
+    progress("global", len(sizes), len(sizes))
     return image
 
 
@@ -295,7 +334,7 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     # ---------------- the path-traced reference, once ----------------
     if global_spp is None and noise is None:
         global_spp = min(DEFAULT_GLOBAL_SPP_FACTOR * spp, max_global_spp)
-    global_ = timed("global", lambda: render_reference(
+    global_, provenance = timed("global", lambda: reference(
         scene, spp=global_spp, noise=noise, seed=seed + GLOBAL_SEED_OFFSET,
         max_spp=max_global_spp, cache=cache, progress=progress))
     direct = direct_of(global_)
@@ -324,6 +363,7 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     timings["metrics"] = time.perf_counter() - start
     ladder = timed("ladder", lambda: _ladder(images, report, pair))
     report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
+    report["reference"] = provenance
     if cache is not None:
         report["cache"] = {"dir": str(cache.root), "hits": cache.hits, "misses": cache.misses}
     return Comparison(scene=scene, images=images, terms=terms, metrics=report, ladder=ladder,
@@ -361,6 +401,7 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
         "light_keys": keys,
         "bounces": BOUNCES,
         "validation": validation,
+        "validation_passed": validation_verdict(validation),
         "local_vs_global": pair.summary(),
         "decomposition": decomposition,
         "best_ambient": fit.Ia,
@@ -471,4 +512,5 @@ def _versions() -> dict[str, str]:
     return {"phongkit": __version__, "mitsuba": mi.__version__, "drjit": drjit.__version__}
 
 
-__all__ = ["Comparison", "compare", "render_reference", "PhongkitWarning", "UNDEFINED_REASON"]
+__all__ = ["Comparison", "compare", "reference", "render_reference", "validation_verdict",
+           "PhongkitWarning", "UNDEFINED_REASON"]

@@ -11,10 +11,13 @@ Loading goes through Mitsuba's own parser (``mitsuba.parser``): the file and its
 parsed nodes, and Mitsuba instantiates the result. Only ``--materials phong`` edits the
 XML text first (:mod:`phongkit.materials`; Mitsuba has no such transform).
 
-The content hash (the reference cache's key) is taken on what Mitsuba loaded: every file
-it read, by content (the XML, its includes, and every file a string property names --
-meshes, textures, environment maps, ``$param`` file names included), and the loaded
-scene's parameters (``mi.traverse``), plus the settings phongkit applied.
+The content hash (provenance: what every image records) is taken on what Mitsuba loaded:
+every file it read, by content (the XML, its includes, and every file a string property
+names -- meshes, textures, environment maps, ``$param`` file names included), and the
+loaded scene's parameters (``mi.traverse``), plus the settings phongkit applied. The
+reference hash (the reference cache's key, :func:`reference_hash`) leaves the scene's
+integrator out: what only the local renders read (``ambient``, ``form``, ``Ia_KEY``, a
+``$param`` used only there) does not make a new path-traced reference.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import json
 import os
 import re
 import xml.etree.ElementTree as ET
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -84,6 +87,8 @@ class Scene:
     local_config: dict
     params: dict = field(default_factory=dict)
     content_hash: str = ""
+    #: What the path-traced reference depends on: the scene without its integrator.
+    reference_hash: str = ""
     variant: str = ""
     materials: str = "original"
 
@@ -178,9 +183,11 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
     with _resolving_relative_to(path.parent):
         state = _parse(path, text, params, materials)
         chosen_filter = _configure_sensor(state, path, resolution, spp, rfilter)
+        tree = reference_tree(state)
         mi_scene = _instantiate(state, path)
         settings = {"parameters": params, "rfilter": chosen_filter, "materials": materials}
         content_hash = _content_hash(state, path, mi_scene, settings)
+        reference = reference_hash(tree, mi_scene)
 
     _check_light_intensities(mi_scene, path)
     sensor = mi_scene.sensors()[0]
@@ -193,7 +200,8 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
         resolution=(int(size[0]), int(size[1])),
         spp=int(sensor.sampler().sample_count()),
         rfilter=chosen_filter, local_config=local_config, params=params,
-        content_hash=content_hash, variant=mi.variant(), materials=materials,
+        content_hash=content_hash, reference_hash=reference, variant=mi.variant(),
+        materials=materials,
     )
 
 
@@ -429,17 +437,25 @@ def _as_array(value: object) -> np.ndarray:
     return array
 
 
-def _files_read(state, path: Path) -> list[Path]:  # noqa: ANN001 - a parser.ParserState
-    """The files the parser read (the scene, its includes) and every existing file that a
-    string property names (meshes, textures, environment maps), as the resolver finds it."""
+def _named_files(nodes: Iterable[object]) -> list[Path]:
+    """Every existing file that a string property of ``nodes`` names (meshes, textures,
+    environment maps), as the resolver finds it."""
     resolver = mi.file_resolver()
-    named = [str(f) for f in state.files]
-    for node in state.nodes:
+    named = []
+    for node in nodes:
         props = node.props
         named += [props[key] for key in props.keys()
                   if props.type(key) == mi.Properties.Type.String and 0 < len(props[key]) < 4096]
     files = (Path(str(resolver.resolve(name))) for name in named)
-    return list(dict.fromkeys(f for f in (path, *files) if f.is_file()))
+    return list(dict.fromkeys(f for f in files if f.is_file()))
+
+
+def _files_read(state, path: Path) -> list[Path]:  # noqa: ANN001 - a parser.ParserState
+    """The files the parser read (the scene, its includes) and every file its nodes name."""
+    resolver = mi.file_resolver()
+    parsed = (Path(str(resolver.resolve(str(f)))) for f in state.files)
+    return list(dict.fromkeys(f for f in (path, *parsed, *_named_files(state.nodes))
+                              if f.is_file()))
 
 
 def _content_hash(state, path: Path, mi_scene: mi.Scene,  # noqa: ANN001
@@ -450,8 +466,14 @@ def _content_hash(state, path: Path, mi_scene: mi.Scene,  # noqa: ANN001
     digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode())
     for read in _files_read(state, path):
         digest.update(f"file\0{file_sha256(read)}\0".encode())
+    _hash_parameters(digest, mi.traverse(mi_scene))
+    return digest.hexdigest()
+
+
+def _hash_parameters(digest: hashlib._Hash, params: mi.SceneParameters) -> None:
+    """Feed ``mi.traverse``'s parameters (in traversal order, objects without an id
+    numbered) into ``digest``."""
     anonymous: dict[str, str] = {}
-    params = mi.traverse(mi_scene)
     for key in params.keys():
         # Objects without an id are keyed by their address: number them instead.
         stable = re.sub(r"object_\d+", lambda m: anonymous.setdefault(
@@ -459,6 +481,73 @@ def _content_hash(state, path: Path, mi_scene: mi.Scene,  # noqa: ANN001
         array = _as_array(params[key])
         digest.update(f"{stable}\0{array.dtype.str}{array.shape}\0".encode())
         digest.update(np.ascontiguousarray(array).tobytes())
+
+
+#: Parsed properties the reference does not read, by node type: it renders its own spp.
+NOT_IN_REFERENCE = {"Sampler": ("sample_count",)}
+
+
+def reference_tree(state) -> tuple[str, list[Path]]:  # noqa: ANN001 - a ParserState
+    """The parsed scene without its integrator, as text, and the files its nodes name.
+
+    Every node from the root down but the integrator's, with its type, plugin, id and
+    properties (loader parameters already substituted), each reference replaced by the
+    node it refers to (node indices shift when the integrator element changes: the tree
+    does not). Taken before instantiation, which replaces the references by objects.
+    """
+    kept: list[object] = []
+
+    def describe(index: int) -> str:
+        node = state.nodes[index]
+        props, skip = node.props, NOT_IN_REFERENCE.get(node.type.name, ())
+        kept.append(node)
+        parts = [f"{node.type.name}:{props.plugin_name()}:{props.id()}"]
+        for key in sorted(props.keys()):
+            kind = props.type(key)
+            if key in skip:
+                continue
+            if kind == mi.Properties.Type.ResolvedReference:
+                child = props[key].index()
+                if state.nodes[child].type != mi.ObjectType.Integrator:
+                    parts.append(f"{key}=({describe(child)})")
+            elif kind == mi.Properties.Type.String:
+                parts.append(f"{key}={props[key]!r}")
+            else:
+                array = _as_array(props[key])
+                parts.append(f"{key}:{kind.name}={array.dtype.str}{array.shape}"
+                             f"{np.ascontiguousarray(array).tobytes().hex()}")
+        return ";".join(parts)
+
+    tree = describe(0)  # node 0 is the root, <scene>
+    return tree, _named_files(kept)
+
+
+def reference_hash(tree: tuple[str, list[Path]], mi_scene: mi.Scene) -> str:
+    """sha256 of what a path-traced reference of the scene depends on, and nothing else.
+
+    ``tree`` is :func:`reference_tree` of the parsed scene (shapes, BSDFs, textures,
+    emitters, sensors, films, samplers, filters: everything but the integrator); the files
+    its nodes name (meshes, textures) are hashed by content, and so are the parameters
+    (``mi.traverse``) of the loaded shapes (with their BSDFs), emitters and sensors (with
+    their films). The XML text itself is not hashed: it also holds the ``local_phong``
+    element, which only the local renders read.
+    """
+    text, named = tree
+    digest = hashlib.sha256(text.encode())
+    for file in named:
+        digest.update(f"file\0{file_sha256(file)}\0".encode())
+    objects = {"shape": mi_scene.shapes(), "emitter": mi_scene.emitters(),
+               "sensor": mi_scene.sensors()}
+    for kind, loaded in objects.items():
+        # Sorted: the parallel loader lists merged shapes in varying order (measured).
+        for each in sorted(_object_digest(obj) for obj in loaded):
+            digest.update(f"{kind}\0{each}\0".encode())
+    return digest.hexdigest()
+
+
+def _object_digest(obj: mi.Object) -> str:
+    digest = hashlib.sha256()
+    _hash_parameters(digest, mi.traverse(obj))
     return digest.hexdigest()
 
 
