@@ -453,9 +453,12 @@ def _finish_report(writer: object, scenes: tuple[str, ...], options: dict, out: 
 @click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
               help="Run on this Dask cluster instead of a local one (its workers need "
                    "phongkit and must see the output folder and the scene files).")
+@click.option("--no-pages", is_flag=True,
+              help="Write no report page per point (metrics.json and the EXRs only).")
 @comparison_options
 def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str | None,
-                  workers: int | None, scheduler: str | None, **options: object) -> None:
+                  workers: int | None, scheduler: str | None, no_pages: bool,
+                  **options: object) -> None:
     """Compare every SCENE at every point of a parameter grid, on Dask.
 
     Writes OUTPUT/SCENE/NAME=VALUE,.../ (the point's EXRs, metrics.json and report page),
@@ -467,8 +470,7 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
     """
     import json
 
-    from .scenes import check_spp
-    from .sweep import DEFAULT_OUT_DIR, SweepInterrupted, parse_param, sweep
+    from .sweep import CLI_NAMES, DEFAULT_OUT_DIR, SweepInterrupted, parse_param, sweep
 
     progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
     _route_messages(progress)
@@ -480,11 +482,6 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
             raise PhongkitError(f"--param {name} is given twice; give all its values in one "
                                 f"--param, e.g. {name}=1,2,3")
         grid[name] = values
-    if workers is not None:
-        check_spp(workers, "--workers")
-    if workers is not None and scheduler is not None:
-        raise PhongkitError("--workers sizes the local cluster; with --scheduler the "
-                            "cluster's own workers run the points: drop --workers")
     out = Path(output or DEFAULT_OUT_DIR)
     cache = _cache_from_options(options["no_cache"], options["cache_dir"])
     try:
@@ -492,7 +489,8 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
                      global_spp=options["global_spp"], noise=options["noise"],
                      seed=options["seed"], res=options["res"], variant=options["variant"],
                      materials=options["materials"], workers=workers, scheduler=scheduler,
-                     out_dir=out, cache=cache, progress=progress)
+                     out_dir=out, cache=cache, pages=not no_pages, progress=progress,
+                     names=CLI_NAMES)
     except SweepInterrupted as e:
         interrupts.stop_listening()
         terminated = isinstance(e.signal, interrupts.Terminated)
@@ -509,9 +507,10 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
         raise PhongkitError(f"{len(failed)} of {len(rows)} points failed (first: "
                             f"{failed[0]['point']}: {failed[0]['error']}); the others are "
                             f"kept in {out}/sweep.csv")
-    if any(row.get("validation.local_shadowed_vs_direct.passed") is False for row in rows):
-        progress.warn("validation failed at some points: local_shadowed does not match "
-                      "Mitsuba's direct illumination (see sweep.csv)")
+    failed = [row["point"] for row in rows if row.get("validation_passed") is False]
+    if failed:  # the verdict compare computed (Comparison.validation_passed)
+        progress.warn(f"validation failed at {len(failed)} point(s) (first: {failed[0]}; "
+                      "see the validation.* columns of sweep.csv)")
         sys.exit(EXIT_OVER_THRESHOLD)
 
 

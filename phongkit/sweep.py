@@ -5,24 +5,32 @@ scenes and the values of their XML ``<default>`` parameters (and of ``res`` and 
 runs :func:`~phongkit.compare.compare` once per point and writes, under ``out_dir``:
 
 * ``<scene>/<name>=<value>,.../``: the point's comparison (EXRs, ``terms/``,
-  ``metrics.json``), its report page ``index.html`` and ``point.json`` (what was rendered,
-  for resuming);
+  ``metrics.json``), ``point.json`` (what was rendered, for resuming) and, unless
+  ``pages=False``, its report page ``index.html``;
 * ``sweep.csv``: one row per point, the parameters and every scalar of metrics.json with
   flattened names (``decomposition.indirect_fraction``, ``best_ambient.0``), rewritten
   atomically each time a point finishes;
 * ``index.html``: plots of the main metrics against each swept parameter and a table
   linking every point's page.
 
-The steps: plan the grid and check every input before anything renders; skip the points a
-previous run finished; start a Dask ``LocalCluster`` (or connect to ``scheduler``); submit
-one task per point; collect the results as they finish.
+The steps: plan the grid and check every input before anything renders; lock the output
+folder (one sweep at a time writes there; a second is refused, as is a grid that would
+drop another grid's rows from ``sweep.csv``); skip the points a previous run finished;
+start a Dask cluster (:mod:`phongkit.cluster`); submit one task per point; collect the
+results as they finish.
 
 Each task loads its scene itself (Mitsuba objects do not pickle: only names, paths and
-parameters travel), renders into a staging folder and renames it into place, so a point
-is either complete or absent, and a retried point (its worker was killed) simply renders
-again. With ``scheduler``, the output folder, the cache and the scene files must be on a
-filesystem that every worker sees. The local cluster spawns its workers: a script that
-calls :func:`sweep` needs an ``if __name__ == "__main__":`` guard.
+parameters travel), compares, saves the comparison into a staging folder, writes the page
+(optional) and renames the folder into place, so a point is either complete or absent,
+and a retried point (its worker was killed) simply renders again. A point is finished
+when its metrics.json is complete and the files it lists exist. Points that need the same
+reference (a sweep over the local model's settings) render it once: the first to need it
+claims it in the reference cache and the others wait for it there
+(:meth:`~phongkit.cache.ReferenceCache.claim`); without a cache the sweep uses a private
+one inside the output folder, removed at the end. With ``scheduler``, the output folder,
+the cache and the scene files must be on a filesystem that every worker sees. The local
+cluster spawns its workers: a script that calls :func:`sweep` needs an
+``if __name__ == "__main__":`` guard.
 """
 
 from __future__ import annotations
@@ -32,12 +40,12 @@ import hashlib
 import io
 import itertools
 import json
-import logging
 import math
 import os
 import re
 import shlex
 import shutil
+import socket
 import threading
 import time
 import uuid
@@ -50,10 +58,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import __version__, files
+from . import __version__, cluster, files, validate
 from .cache import PhongkitWarning, ReferenceCache
-from .errors import PhongkitError
-from .scenes import SCENES_DIR, check_spp, load_scene, parse_resolution, resolve_scene_path
+from .errors import InvalidValueError, PhongkitError
+from .scenes import SCENES_DIR, load_scene, parse_resolution, resolve_scene_path
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: sweeps into one folder are not kept apart
+    fcntl = None
 
 if TYPE_CHECKING:
     from distributed import Client
@@ -64,15 +77,21 @@ __all__ = ["sweep", "parse_param", "parse_values", "flatten_metrics", "SweepInte
 DEFAULT_OUT_DIR = "reports/sweep"
 #: Parameters that are not ``<default>``s of the file but load_scene's own overrides.
 SCENE_OVERRIDES = ("res", "spp")
-#: How long to wait for a scheduler given with ``scheduler=`` before giving up.
-SCHEDULER_TIMEOUT_S = 5.0
 #: metrics.json sections that are documentation or file lists, the same for every point:
 #: left out of the CSV rows (they stay in each point's metrics.json).
 NOT_IN_ROWS = ("formulas", "files")
 #: Keys a finished point's metrics.json must have (anything less is re-rendered).
-REQUIRED_METRICS = ("scene", "decomposition", "local_vs_global", "best_ambient")
+REQUIRED_METRICS = ("scene", "decomposition", "local_vs_global", "best_ambient",
+                    "validation_passed", "reference")
 POINT_FILE = "point.json"
 STAGING = ".staging"
+#: Held (flock) by the sweep writing into the folder; says who that is.
+LOCK_FILE = ".sweep.lock"
+#: How the API names its options in messages; the CLI passes its own (:data:`CLI_NAMES`).
+NAMES = {name: name for name in ("spp", "global_spp", "noise", "seed", "workers",
+                                 "scheduler")}
+CLI_NAMES = {**validate.CLI_NAMES, "seed": "--seed", "workers": "--workers",
+             "scheduler": "--scheduler"}
 
 #: progress(stage, done, total), the convention of compare() and the CLI.
 Progress = Callable[[str, int, int], None]
@@ -161,8 +180,10 @@ class Point:
 
 def plan_points(scenes: Sequence[str], params: Mapping[str, Sequence]) -> list[Point]:
     """The cartesian grid: every scene with every combination of the values, in order."""
+    from .report import unique_names
+
     names = list(params)
-    labels = _unique_labels(scenes)
+    labels = unique_names([resolve_scene_path(scene).stem for scene in scenes])
     points = []
     for scene, label in zip(scenes, labels):
         for values in itertools.product(*(params[n] for n in names)):
@@ -178,17 +199,6 @@ def _portable_scene(scene: str) -> str:
     path = resolve_scene_path(scene)
     return path.stem if path == SCENES_DIR / f"{path.stem}.xml" and path.stem == scene \
         else str(path)
-
-
-def _unique_labels(scenes: Sequence[str]) -> list[str]:
-    labels: list[str] = []
-    for scene in scenes:
-        base = resolve_scene_path(scene).stem
-        label, k = base, 2
-        while label in labels:
-            label, k = f"{base}-{k}", k + 1
-        labels.append(label)
-    return labels
 
 
 def _folder_name(combination: Mapping[str, object]) -> str:
@@ -218,19 +228,6 @@ class Settings:
     variant: str | None = None
     materials: str = "original"
 
-    def check(self) -> None:
-        """The checks compare() makes, made before the first render."""
-        if self.spp is not None:
-            check_spp(self.spp, "spp")
-        if self.global_spp is not None:
-            check_spp(self.global_spp, "global_spp")
-        if self.global_spp is not None and self.noise is not None:
-            raise PhongkitError("give either global_spp or noise, not both")
-        if self.noise is not None and not (isinstance(self.noise, (int, float))
-                                           and 0 < self.noise < 1):
-            raise PhongkitError(f"noise must be a relative standard error in (0, 1), got "
-                                f"{self.noise!r}; e.g. --noise 0.02 for 2 %")
-
 
 def _check_override_values(params: Mapping[str, Sequence], settings: Settings) -> None:
     """``res`` and ``spp`` may be swept, but not also given as options."""
@@ -241,7 +238,7 @@ def _check_override_values(params: Mapping[str, Sequence], settings: Settings) -
             raise PhongkitError(f"{name} is both swept and given as --{name}; drop one")
         for value in params[name]:
             if name == "spp":
-                check_spp(value, f"--param spp={value}")
+                validate.check_spp(value, f"--param spp={value}")
             else:
                 parse_resolution(value)
 
@@ -253,79 +250,41 @@ def _check_override_values(params: Mapping[str, Sequence], settings: Settings) -
 #: One render at a time per worker process, however many threads the worker has:
 #: Dr.Jit already spreads one render over the threads it was given.
 _ONE_POINT_AT_A_TIME = threading.Lock()
-_prepared_for: tuple | None = None
-
-
-def _prepare_this_process(variant: str | None, workers_per_host: Mapping[str, int]) -> None:
-    """Once per worker process: Dr.Jit's thread count = cores / worker processes on this
-    host (DRJIT_NUM_THREADS is not read here: use dr.set_thread_count), then the Mitsuba
-    variant and phongkit's plugins."""
-    global _prepared_for
-    import socket
-
-    import drjit as dr
-
-    from .backend import init
-
-    host = _worker_host() or socket.gethostname()
-    sharing = max(1, workers_per_host.get(host, 1))
-    threads = max(1, available_cores() // sharing)
-    if _prepared_for != (variant, threads):
-        dr.set_thread_count(threads)
-        init(variant)
-        _prepared_for = (variant, threads)
-
-
-def _current_worker():  # noqa: ANN202 - a distributed.Worker, or None outside one
-    try:
-        from distributed import get_worker
-
-        return get_worker()
-    except (ImportError, ValueError):
-        return None
-
-
-def _worker_host() -> str | None:
-    worker = _current_worker()
-    return None if worker is None else _host_of(worker.address)
-
-
-def _host_of(address: str) -> str:
-    return address.split("://")[-1].rsplit(":", 1)[0]
-
-
-def available_cores() -> int:
-    """The cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def run_point(point: Point, settings: Settings, out_dir: str, cache_dir: str | None,
-              command: str, workers_per_host: Mapping[str, int]) -> dict:
-    """Load, compare and publish one point; returns its metrics (or the error that stopped
-    it) and the warnings it raised, which the client re-issues."""
+              command: str, workers_per_host: Mapping[str, int], *, run: str | None = None,
+              page: bool = True) -> dict:
+    """Load, compare, save and publish one point (its page too, with ``page``); returns
+    its metrics (or the error that stopped it) and the warnings it raised, which the
+    client re-issues. ``run`` names the sweep in the references it makes."""
     from .compare import compare
-    from .report import write_scene_page
 
     out = Path(out_dir)
-    staging = out / STAGING / uuid.uuid4().hex
+    staging: Path | None = None
     with _ONE_POINT_AT_A_TIME, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            _prepare_this_process(settings.variant, workers_per_host)
+            cluster.prepare_this_process(settings.variant, workers_per_host)
             scene = load_point_scene(point, settings)
-            cache = ReferenceCache(cache_dir) if cache_dir else None
+            cache = (ReferenceCache(cache_dir, run=run, command=command) if cache_dir
+                     else None)
             comparison = compare(scene, spp=settings.spp, global_spp=settings.global_spp,
                                  noise=settings.noise, seed=settings.seed, cache=cache)
-            write_scene_page(comparison, staging, command=command,
-                             index_href="../../index.html")
+            # ---------------- compare -> save -> the optional page, then publish -------
+            staging = _point_staging(out)
+            comparison.save(staging)
+            if page:
+                from .report import write_page
+
+                write_page(comparison, staging, command=command,
+                           index_href="../../index.html")
             record = {"point": _identity(point, settings), "rendered_by": _who_renders()}
             _write_json(staging / POINT_FILE, record)
             _publish(staging, out / point.folder)
         except (PhongkitError, OSError) as e:
-            shutil.rmtree(staging, ignore_errors=True)
+            if staging is not None:
+                shutil.rmtree(staging, ignore_errors=True)
             message = str(e) if isinstance(e, PhongkitError) else (
                 f"cannot write the point into {out} ({e.strerror or e}); with --scheduler "
                 "the output folder must be on a filesystem every worker sees")
@@ -333,6 +292,14 @@ def run_point(point: Point, settings: Settings, out_dir: str, cache_dir: str | N
     metrics = json.loads(json.dumps(comparison.metrics))  # exactly what metrics.json holds
     return {"index": point.index, "metrics": metrics,
             "warnings": [str(w.message) for w in caught if _ours(w)]}
+
+
+def _point_staging(out: Path) -> Path:
+    """A point's staging folder, named for its process: a sweep removes those whose
+    process is gone (:func:`phongkit.files.clear_stale_staging`), never a live one's."""
+    folder = out / STAGING / f"{files.STAGING_PREFIX}point-{os.getpid()}-{uuid.uuid4().hex}"
+    folder.mkdir(parents=True)
+    return folder
 
 
 def _ours(warning: warnings.WarningMessage) -> bool:
@@ -358,10 +325,8 @@ def _identity(point: Point, settings: Settings) -> dict:
 
 
 def _who_renders() -> dict:
-    import socket
-
     return {"host": socket.gethostname(), "pid": os.getpid(),
-            "worker": getattr(_current_worker(), "address", None),
+            "worker": getattr(cluster.current_worker(), "address", None),
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
 
@@ -393,8 +358,7 @@ def finished_metrics(out: Path, point: Point, settings: Settings) -> dict | None
         return None
     if not isinstance(metrics, dict) or any(k not in metrics for k in REQUIRED_METRICS):
         return None
-    written = [*metrics.get("files", {}).values(), "index.html"]
-    if not all((folder / name).is_file() for name in written):
+    if not all((folder / name).is_file() for name in metrics.get("files", {}).values()):
         return None
     return metrics
 
@@ -491,86 +455,6 @@ def _silent(stage: str, done: int, total: int) -> None:
 
 
 # ======================================================================
-#  The Dask cluster
-# ======================================================================
-
-@contextmanager
-def dask_client(*, workers: int | None, scheduler: str | None, n_points: int
-                ) -> Iterator[tuple[Client, dict[str, int]]]:
-    """A client of a new LocalCluster (``workers`` process workers, one thread each) or
-    of the cluster at ``scheduler``; with the number of worker processes per host."""
-    from distributed import Client, LocalCluster
-
-    cluster = None
-    if scheduler is None:
-        n = workers or max(1, min(available_cores(), n_points))
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR,
-                               preload=[__name__])  # runs dask_setup below in each worker
-        client = Client(cluster)
-    else:
-        client = _connect(scheduler)
-    try:
-        yield client, _worker_processes_per_host(client)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-
-def dask_setup(worker: object) -> None:
-    """Dask's preload hook, run in each worker process of the local cluster.
-
-    It moves the worker out of the terminal's process group: Ctrl-C then reaches only the
-    sweep, which closes the cluster, and not the workers, where Mitsuba would catch it and
-    cut the running render short (its SIGINT handler cancels the render)."""
-    try:
-        os.setpgid(0, 0)
-    except (AttributeError, OSError):  # not POSIX, or already a group leader
-        pass
-
-
-def check_scheduler_address(address: str) -> str:
-    """``tcp://HOST:PORT`` (``HOST:PORT`` means tcp); anything else is an input error."""
-    full = address if "://" in address else f"tcp://{address}"
-    if not re.fullmatch(r"(tcp|tls|ws|wss|ucx)://[^\s/:]+:\d{1,5}", full):
-        raise PhongkitError(f"--scheduler {address!r} is not a Dask scheduler address; give "
-                            "tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786")
-    return full
-
-
-def _connect(address: str) -> Client:
-    from distributed import Client
-
-    try:
-        client = Client(address, timeout=SCHEDULER_TIMEOUT_S)
-    except (OSError, TimeoutError) as e:
-        raise PhongkitError(f"cannot reach the Dask scheduler at {address} within "
-                            f"{SCHEDULER_TIMEOUT_S:g} s ({type(e).__name__}); start one with "
-                            f"`dask scheduler`, or leave out --scheduler to run locally") \
-            from None
-    try:
-        client.wait_for_workers(1, timeout=SCHEDULER_TIMEOUT_S)
-    except (OSError, TimeoutError):
-        client.close()
-        raise PhongkitError(f"the Dask scheduler at {address} has no workers; start some "
-                            f"with `dask worker {address} --nthreads 1`") from None
-    return client
-
-
-def _worker_processes_per_host(client: Client) -> dict[str, int]:
-    try:
-        workers = client.scheduler_info(n_workers=-1)["workers"]
-    except TypeError:  # distributed before 2025 lists every worker without being asked
-        workers = client.scheduler_info()["workers"]
-    counts: dict[str, int] = {}
-    for address in workers:
-        host = _host_of(address)
-        counts[host] = counts.get(host, 0) + 1
-    return counts
-
-
-# ======================================================================
 #  The sweep
 # ======================================================================
 
@@ -580,8 +464,9 @@ def sweep(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
           variant: str | None = None, materials: str = "original",
           workers: int | None = None, scheduler: str | None = None,
           out_dir: str | os.PathLike = DEFAULT_OUT_DIR,
-          cache: ReferenceCache | str | os.PathLike | None = None,
-          progress: Progress | None = None, command: str | None = None) -> list[dict]:
+          cache: ReferenceCache | str | os.PathLike | None = None, pages: bool = True,
+          progress: Progress | None = None, command: str | None = None,
+          names: Mapping[str, str] | None = None) -> list[dict]:
     """Compare every scene at every combination of ``params``; returns the rows.
 
     ``params`` maps a scene's ``<default>`` parameter (or ``res``/``spp``) to its values:
@@ -592,50 +477,123 @@ def sweep(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
     or the cluster at ``scheduler`` (``tcp://HOST:PORT``) run the points; points that
     ``out_dir`` already holds, finished with the same settings, are not rendered again.
     ``cache`` (a :class:`~phongkit.cache.ReferenceCache` or its folder) is shared by all
-    points. Each row holds ``point`` (its folder), ``scene``, the parameters and every
-    scalar of the point's metrics.json (or ``error``). Ctrl-C raises
-    :class:`SweepInterrupted` after closing the cluster, with the finished rows kept.
+    points; each distinct reference is rendered once (without a cache, in a private one
+    removed at the end). ``pages=False`` writes no report page per point. ``names`` maps
+    the keywords to how the caller spells them in messages (:data:`CLI_NAMES`). Each row
+    holds ``point`` (its folder), ``scene``, the parameters and every scalar of the
+    point's metrics.json (or ``error``). Ctrl-C raises :class:`SweepInterrupted` after
+    closing the cluster, with the finished rows kept.
     """
     progress = progress or _silent
+    names = {**NAMES, **(names or {})}
     settings = Settings(spp=spp, global_spp=global_spp, noise=noise, seed=seed,
                         res=None if res is None else parse_resolution(res), variant=variant,
                         materials=materials)
     out = Path(out_dir).resolve()
-    points, names = _plan(scenes, params, settings, workers, scheduler, out)
+    points, swept = _plan(scenes, params, settings, workers, scheduler, out, names)
     # (Not getattr(cache, "root"): a Path has a .root too, "/".)
     cache_root = cache.root if isinstance(cache, ReferenceCache) else cache
-    cache_dir = None if cache_root is None else str(Path(cache_root).resolve())
-    command = command or _sweep_command(points, names, settings, out)
+    command = command or _sweep_command(points, swept, settings, out, pages)
+    run = uuid.uuid4().hex[:12]
 
-    # ---------------- what a previous run already finished ----------------
-    results = _Results(points, out / "sweep.csv")
-    results.pick_up_finished(out, points, settings)
-    meter = _Meter(progress, len(points), len(results.metrics))
-    meter.show()
-    todo = [p for p in points if p.index not in results.metrics]
-    shutil.rmtree(out / STAGING, ignore_errors=True)  # leftovers of a killed run
+    with _one_sweep_at_a_time(out, command):
+        _check_other_grids(out, points)
+        files.clear_stale_staging(out / STAGING)  # what killed runs left there
 
-    # ---------------- the points left, on the cluster ----------------
-    interrupted = False
-    try:
-        if todo:
-            with dask_client(workers=workers, scheduler=scheduler, n_points=len(todo)) \
-                    as (client, workers_per_host):
-                _run_points(client, todo, settings, out, cache_dir, command,
-                            workers_per_host, results, meter)
-    except KeyboardInterrupt as stop:  # the cluster is closed by now
-        interrupted = stop
-    finally:
-        if scheduler is None:  # the local workers are gone: nobody writes there any more
-            shutil.rmtree(out / STAGING, ignore_errors=True)
-        # points that workers finished while the sweep was being stopped count too
-        results.pick_up_finished(out, [p for p in todo if p.index not in results.errors],
-                                 settings)
-        results.write_csv()
-        _write_index(out, points, names, results, command)
+        # ---------------- what a previous run already finished ----------------
+        results = _Results(points, out / "sweep.csv")
+        results.pick_up_finished(out, points, settings)
+        meter = _Meter(progress, len(points), len(results.metrics))
+        meter.show()
+        todo = [p for p in points if p.index not in results.metrics]
+
+        # ---------------- the points left, on the cluster ----------------
+        interrupted = False
+        private = None
+        try:
+            if todo:
+                if cache_root is None:  # still one render per reference
+                    private = (out / STAGING
+                               / f"{files.STAGING_PREFIX}references-{os.getpid()}-{run}")
+                    private.mkdir(parents=True)
+                cache_dir = str(Path(cache_root or private).resolve())
+                with cluster.dask_client(workers=workers, scheduler=scheduler,
+                                         n_points=len(todo)) as (client, workers_per_host):
+                    _run_points(client, todo, settings, out, cache_dir, command,
+                                workers_per_host, results, meter, run=run, page=pages)
+        except KeyboardInterrupt as stop:  # the cluster is closed by now
+            interrupted = stop
+        finally:
+            _clear_staging(out, private)
+            # points that workers finished while the sweep was being stopped count too
+            results.pick_up_finished(out, [p for p in todo if p.index not in results.errors],
+                                     settings)
+            results.write_csv()
+            _write_index(out, points, swept, results, command)
     if interrupted:
         raise SweepInterrupted(results.rows(), len(points), out, signal=interrupted)
     return results.rows()
+
+
+@contextmanager
+def _one_sweep_at_a_time(out: Path, command: str) -> Iterator[None]:
+    """Hold ``out/.sweep.lock`` (flock) while this sweep writes into ``out``; a second
+    sweep into the same folder is refused with one line naming the first. The kernel
+    releases the lock of a sweep that dies. A folder this sweep created and left empty
+    (it stopped before the first point, e.g. no scheduler answered) is removed."""
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    if fcntl is None:
+        yield
+        return
+    lock = out / LOCK_FILE
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 4096).decode("utf-8", "replace").strip() or "unknown"
+            raise PhongkitError(f"another sweep is writing into {out} ({holder}); wait for "
+                                "it to finish or choose another output folder with -o") \
+                from None
+        os.ftruncate(fd, 0)
+        os.write(fd, (f"pid {os.getpid()} on {socket.gethostname()} since "
+                      f"{time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}: "
+                      f"{command}").encode())
+        yield
+    finally:
+        if created and os.listdir(out) == [LOCK_FILE]:
+            lock.unlink()
+            out.rmdir()
+        os.close(fd)  # releases the lock
+
+
+def _check_other_grids(out: Path, points: Sequence[Point]) -> None:
+    """Refuse to rewrite a sweep.csv that lists points of another grid: this sweep's
+    sweep.csv and index.html would drop them."""
+    try:
+        with (out / "sweep.csv").open(encoding="utf-8", newline="") as fh:
+            listed = [row.get("point") for row in csv.DictReader(fh)]
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return
+    ours = {p.folder for p in points}
+    others = [p for p in listed if p not in ours]
+    if others:
+        raise PhongkitError(f"{out}/sweep.csv lists {len(others)} point(s) of another grid "
+                            f"(e.g. {others[0]}) that this sweep would drop; choose another "
+                            "output folder with -o, or sweep a grid that includes them")
+
+
+def _clear_staging(out: Path, private_cache: Path | None) -> None:
+    """Remove this sweep's private reference cache and the staging folders whose
+    process is gone (the local workers are, by now); then .staging itself if empty."""
+    if private_cache is not None:
+        shutil.rmtree(private_cache, ignore_errors=True)
+    files.clear_stale_staging(out / STAGING)
+    try:
+        (out / STAGING).rmdir()
+    except OSError:  # not there, or a live worker's point is still in it
+        pass
 
 
 class _Results:
@@ -672,20 +630,26 @@ class _Results:
 
 
 def _plan(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | None,
-          settings: Settings, workers: int | None, scheduler: str | None, out: Path
-          ) -> tuple[list[Point], list[str]]:
+          settings: Settings, workers: int | None, scheduler: str | None, out: Path,
+          names: Mapping[str, str]) -> tuple[list[Point], list[str]]:
     """Every check that needs no render: the grid, the options, the folder, the names."""
     scene_list = [scenes] if isinstance(scenes, (str, os.PathLike)) else list(scenes)
     if not scene_list:
         raise PhongkitError("give at least one scene to sweep")
     scene_list = [str(s) for s in scene_list]
     grid = {name: _values(name, values) for name, values in (params or {}).items()}
-    settings.check()
+    validate.check_comparison(spp=settings.spp, global_spp=settings.global_spp,
+                              noise=settings.noise, names=names)
+    validate.check_seed(settings.seed, names["seed"])
     _check_override_values(grid, settings)
     if workers is not None:
-        check_spp(workers, "workers")  # (a positive integer, as spp)
+        validate.check_spp(workers, names["workers"])  # (a positive integer, as spp)
+        if scheduler is not None:
+            raise InvalidValueError(
+                f"{names['workers']} sizes the local cluster; with {names['scheduler']} the "
+                f"cluster's own workers run the points: drop {names['workers']}")
     if scheduler is not None:
-        check_scheduler_address(scheduler)
+        cluster.check_scheduler_address(scheduler)
     files.check_output_tree(out)
     points = plan_points(scene_list, grid)
     _check_scene_parameters(points, settings)
@@ -726,14 +690,14 @@ def _check_scene_parameters(points: Sequence[Point], settings: Settings) -> None
 
 def _run_points(client: Client, todo: Sequence[Point], settings: Settings, out: Path,
                 cache_dir: str | None, command: str, workers_per_host: dict[str, int],
-                results: _Results, meter: _Meter) -> None:
+                results: _Results, meter: _Meter, *, run: str, page: bool) -> None:
     """Submit one task per point and collect the results as they come."""
     from distributed import as_completed
     from distributed.scheduler import KilledWorker
 
     futures = [client.submit(run_point, p, settings, str(out), cache_dir, command,
-                             workers_per_host, key=f"phongkit-{p.folder}-{uuid.uuid4().hex}",
-                             pure=False)
+                             workers_per_host, run=run, page=page,
+                             key=f"phongkit-{p.folder}-{uuid.uuid4().hex}", pure=False)
                for p in todo]
     by_future = dict(zip(futures, todo))
     try:
@@ -761,14 +725,15 @@ def _write_index(out: Path, points: Sequence[Point], names: Sequence[str],
     from .report.sweep_index import write_sweep_index
 
     finished = [{"folder": p.folder, "scene": p.label, "params": p.params,
-                 "metrics": results.metrics.get(p.index), "error": results.errors.get(p.index)}
+                 "metrics": results.metrics.get(p.index), "error": results.errors.get(p.index),
+                 "page": (out / p.folder / "index.html").is_file()}
                 for p in points if p.index in results.metrics or p.index in results.errors]
     if finished:
         write_sweep_index(out, finished, params=names, total=len(points), command=command)
 
 
 def _sweep_command(points: Sequence[Point], names: Sequence[str], settings: Settings,
-                   out: Path) -> str:
+                   out: Path, pages: bool = True) -> str:
     """The ``phongkit sweep`` command line that runs (or resumes) this sweep."""
     scenes = list(dict.fromkeys(p.scene for p in points))
     args = ["phongkit", "sweep", *scenes]
@@ -786,4 +751,6 @@ def _sweep_command(points: Sequence[Point], names: Sequence[str], settings: Sett
         args += ["--seed", str(settings.seed)]
     if settings.materials != "original":
         args += ["--materials", settings.materials]
+    if not pages:
+        args += ["--no-pages"]
     return shlex.join(args)

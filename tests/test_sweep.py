@@ -28,11 +28,12 @@ from phongkit.exr import read_exr
 from phongkit.metrics import LUMINANCE_WEIGHTS
 
 sw = importlib.import_module("phongkit.sweep")  # the module; pk.sweep is its function
+cluster = importlib.import_module("phongkit.cluster")
 RHOS = [0.2, 0.5, 0.8]
 SMALL = {"res": 16, "spp": 16, "global_spp": 256}
 SMALL_ARGS = ["--res", "16", "--spp", "16", "--global-spp", "256"]
 #: Metrics that differ between two runs of the same point by design.
-NOT_REPRODUCIBLE = ("timings_s.", "cache.")
+NOT_REPRODUCIBLE = ("timings_s.", "cache.", "reference.")
 BIN = Path(sys.executable).parent  # the venv's phongkit and dask commands
 
 
@@ -110,7 +111,7 @@ def test_flatten_metrics():
      "cannot reach the Dask scheduler at tcp://127.0.0.1:{port} within 1 s"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch, args, says):
-    monkeypatch.setattr(sw, "SCHEDULER_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(cluster, "SCHEDULER_TIMEOUT_S", 1.0)
     port = _free_port()
     args = [a.format(port=port) for a in args]
     out = tmp_path / "out"
@@ -207,6 +208,7 @@ def test_indirect_fraction_equals_rho(sphere_sweep):
         assert abs(fraction - row["rho"]) < 4 * standard_error, \
             f"rho {row['rho']}: indirect fraction {fraction:.6f} +- {standard_error:.2g}"
         assert row["validation.local_shadowed_vs_direct.passed"] is True
+        assert row["validation_passed"] is True
         # The point light at the centre of a closed sphere: no shadows, no leak.
         assert abs(row["decomposition.shadow_leak_fraction"]) < 1e-6
 
@@ -245,7 +247,7 @@ def test_second_run_renders_nothing(sphere_sweep, monkeypatch):
     def no_cluster(**kwargs):
         raise AssertionError("a finished sweep must not start a cluster")
 
-    monkeypatch.setattr(sw, "dask_client", no_cluster)
+    monkeypatch.setattr(cluster, "dask_client", no_cluster)
     calls = []
     again = pk.sweep("integrating_sphere", {"rho": RHOS}, **SMALL, workers=2,
                      out_dir=out, progress=lambda *a: calls.append(a))
@@ -407,6 +409,198 @@ def test_killed_worker_point_is_retried_elsewhere(dask_cluster, sphere_sweep, tm
     # float at full precision).
     local = list(csv.DictReader((sphere_sweep[0] / "sweep.csv").open()))
     assert [reproducible(r) for r in rows] == [reproducible(r) for r in local]
+
+
+# ----------------------------------------------------------------------
+#  One reference per distinct reference, on parallel workers
+# ----------------------------------------------------------------------
+
+AMBIENTS = [0, 0.05, 0.1, 0.15, 0.2]
+
+
+def test_five_points_sharing_a_reference_on_two_workers_render_it_once(tmp_path):
+    """An ambient sweep changes the local model only: its 5 points need one reference.
+    Two workers run them at once (no cache given: the sweep's private one); exactly one
+    point renders it, the others read it, and every metrics.json names that point's run."""
+    out = tmp_path / "out"
+    rows = pk.sweep("integrating_sphere", {"ambient": AMBIENTS}, **SMALL, workers=2,
+                    out_dir=out)
+    assert [r["ambient"] for r in rows] == AMBIENTS and not any("error" in r for r in rows)
+    rendered = [r["point"] for r in rows if r["reference.cached"] is False]
+    assert len(rendered) == 1, rendered  # counted: one reference render
+    assert sum(r["reference.cached"] is True for r in rows) == 4
+    assert len({r["reference.key"] for r in rows}) == 1
+    made_by = {(r["reference.made_by.run"], r["reference.made_by.pid"]) for r in rows}
+    assert len(made_by) == 1
+    record = json.loads((out / rendered[0] / "point.json").read_text())
+    assert record["rendered_by"]["pid"] == rows[0]["reference.made_by.pid"]
+    assert len({r["decomposition.indirect_fraction"] for r in rows}) == 1  # same reference
+    assert len({r["local_vs_global.relmse"] for r in rows}) == 5  # other local renders
+    assert not (out / ".staging").exists()  # the private cache is gone too
+    page = (out / "index.html").read_text()
+    assert page.count('data-reference="cached"') == 4
+    assert page.count('data-reference="rendered"') == 1
+    point_page = (out / rows[-1]["point"] / "index.html").read_text()
+    assert 'id="reference" data-cached="true"' in point_page
+
+
+# ----------------------------------------------------------------------
+#  One sweep per folder; other grids' rows; staging folders of live runs
+# ----------------------------------------------------------------------
+
+def test_a_second_sweep_into_the_same_folder_is_refused(tmp_path, capsys):
+    out = tmp_path / "out"
+    with sw._one_sweep_at_a_time(out, "phongkit sweep first"):
+        with pytest.raises(SystemExit) as exit_info:
+            main(["sweep", "integrating_sphere", "--param", "rho=0.2", *SMALL_ARGS,
+                  "-o", str(out)])
+        err = capsys.readouterr().err.strip()
+        assert exit_info.value.code == 2 and "\n" not in err
+        assert f"another sweep is writing into {out.resolve()} (pid {os.getpid()}" in err
+        assert "phongkit sweep first" in err and "choose another output folder" in err
+    # released: the folder is free again; one that held nothing but the lock is removed
+    with sw._one_sweep_at_a_time(out, "again"):
+        (out / "sweep.csv").write_text("point\n")
+    assert sorted(p.name for p in out.iterdir()) == [".sweep.lock", "sweep.csv"]
+
+
+def test_another_grids_rows_are_not_overwritten(sphere_sweep, tmp_path, capsys):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(sphere_sweep[0], copy)
+    before = (copy / "sweep.csv").read_text()
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sweep", "integrating_sphere", "--param", "rho=0.2", *SMALL_ARGS,
+              "-o", str(copy)])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2
+    assert "sweep.csv lists 2 point(s) of another grid (e.g. integrating_sphere/rho=0.5)" in err
+    assert (copy / "sweep.csv").read_text() == before
+
+
+def test_only_staging_folders_of_dead_runs_are_removed(sphere_sweep, tmp_path):
+    """A sweep starting in a folder removes what killed runs left in .staging, never the
+    unfinished points of a run that is alive."""
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(sphere_sweep[0], copy)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    live = copy / ".staging" / f".phongkit-point-{os.getpid()}-0123abcd"
+    gone = copy / ".staging" / f".phongkit-point-{dead}-0123abcd"
+    for folder in (live, gone):
+        folder.mkdir(parents=True)
+        (folder / "metrics.json").write_text("{}")
+    pk.sweep("integrating_sphere", {"rho": RHOS}, **SMALL, out_dir=copy)  # all finished
+    assert live.is_dir() and not gone.exists()
+
+
+# ----------------------------------------------------------------------
+#  A point: compare -> save -> optional page; finished = a complete metrics.json
+# ----------------------------------------------------------------------
+
+def test_a_point_without_its_page_is_finished(tmp_path):
+    point = sw.plan_points(["integrating_sphere"], {"rho": [0.5]})[0]
+    settings = sw.Settings(res=(8, 8), spp=4, global_spp=16)
+    result = sw.run_point(point, settings, str(tmp_path), None, "", {}, page=False)
+    folder = tmp_path / point.folder
+    assert "metrics" in result and (folder / "metrics.json").is_file()
+    assert not (folder / "index.html").exists()
+    assert sw.finished_metrics(tmp_path, point, settings) == result["metrics"]
+    (folder / "global.exr").unlink()  # a file metrics.json lists is missing: not finished
+    assert sw.finished_metrics(tmp_path, point, settings) is None
+
+
+# ----------------------------------------------------------------------
+#  Bugs of issue 19: one validation verdict; workers with scheduler in the API
+# ----------------------------------------------------------------------
+
+def test_sweep_exits_1_when_any_validation_fails(tmp_path, monkeypatch, capsys):
+    """A point whose light_paths_vs_path check failed (local_shadowed_vs_direct passed):
+    exit 1, as compare and report do on Comparison.validation_passed."""
+    row = {"point": "integrating_sphere/rho=0.2", "scene": "integrating_sphere", "rho": 0.2,
+           "validation.local_shadowed_vs_direct.passed": True,
+           "validation.light_paths_vs_path.passed": False, "validation_passed": False}
+    monkeypatch.setattr(sw, "sweep", lambda *args, **kwargs: [row])
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sweep", "integrating_sphere", "--param", "rho=0.2", "-o", str(tmp_path)])
+    assert exit_info.value.code == 1
+    assert "validation failed at 1 point(s)" in capsys.readouterr().err
+
+
+def test_the_verdict_in_metrics_is_the_comparisons(sphere_sweep):
+    from phongkit.compare import validation_verdict
+
+    out, rows, _ = sphere_sweep
+    for row in rows:
+        metrics = json.loads((out / row["point"] / "metrics.json").read_text())
+        assert metrics["validation_passed"] is validation_verdict(metrics["validation"])
+    assert validation_verdict({"a": {"passed": True}, "b": {"passed": False}}) is False
+    assert validation_verdict({"a": {"passed": None}}) is None
+
+
+def test_workers_with_a_scheduler_is_refused_by_the_api(tmp_path):
+    with pytest.raises(PhongkitError, match="workers sizes the local cluster; with "
+                                            "scheduler the cluster's own workers"):
+        pk.sweep("integrating_sphere", {"rho": [0.2]}, workers=4,
+                 scheduler="tcp://127.0.0.1:8786", out_dir=tmp_path / "out")
+    with pytest.raises(PhongkitError, match="workers must be a positive integer"):
+        pk.sweep("integrating_sphere", {"rho": [0.2]}, workers=0, out_dir=tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+# ----------------------------------------------------------------------
+#  A scheduler that accepts and never answers
+# ----------------------------------------------------------------------
+
+@pytest.fixture
+def silent_listener():
+    """A socket on 127.0.0.1 that accepts connections and never says a word."""
+    import socket
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+    accepted = []
+
+    def accept() -> None:
+        while True:
+            try:
+                accepted.append(server.accept()[0])
+            except OSError:  # closed
+                return
+
+    thread = threading.Thread(target=accept, daemon=True)
+    thread.start()
+    try:
+        yield f"tcp://127.0.0.1:{server.getsockname()[1]}", accepted
+    finally:
+        server.close()
+        for connection in accepted:
+            connection.close()
+        thread.join(timeout=5)
+
+
+def test_a_silent_scheduler_times_out_within_the_limit(silent_listener, tmp_path, capsys,
+                                                      monkeypatch):
+    address, accepted = silent_listener
+    monkeypatch.setattr(cluster, "SCHEDULER_TIMEOUT_S", 1.0)
+    start = time.monotonic()
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sweep", "integrating_sphere", "--param", "rho=0.2", *SMALL_ARGS,
+              "--scheduler", address, "-o", str(tmp_path / "out")])
+    elapsed = time.monotonic() - start
+    err = capsys.readouterr().err.strip()
+    assert exit_info.value.code == 2 and "\n" not in err
+    assert f"cannot reach the Dask scheduler at {address} within 1 s (TimeoutError)" in err
+    assert accepted, "the listener was reached"
+    # the scenes are loaded and checked first (a few seconds on a busy machine); the
+    # handshake itself is held to its 1 s
+    assert elapsed < 30
+    assert not (tmp_path / "out").exists()
 
 
 # ----------------------------------------------------------------------

@@ -38,8 +38,8 @@ from . import live
 if TYPE_CHECKING:  # the report only reads finished comparisons
     from ..compare import Comparison
 
-__all__ = ["ReportWriter", "comparison_command", "regenerate_command", "write_index",
-           "write_report", "write_scene_page"]
+__all__ = ["ReportWriter", "comparison_command", "regenerate_command", "unique_names",
+           "write_index", "write_page", "write_report", "write_scene_page"]
 
 Progress = Callable[[str, int, int], None]
 TEMPLATES = Path(__file__).resolve().parent / "templates"
@@ -142,7 +142,7 @@ class ReportWriter:
 
     def add(self, comparison: Comparison) -> Path:
         """Write ``comparison``'s page (and the index); returns the page."""
-        name = _unique_names(_scene_names([*self.comparisons, comparison]))[-1]
+        name = unique_names(_scene_names([*self.comparisons, comparison]))[-1]
         page = write_scene_page(comparison, self.out / name, command=self.command,
                                 index_href="../index.html" if self.with_index else None)
         self.comparisons.append(comparison)
@@ -167,6 +167,14 @@ def write_scene_page(comparison: Comparison, directory: str | os.PathLike, *,
     out = Path(directory)
     check_output_tree(out)
     comparison.save(out)
+    return write_page(comparison, out, command=command, index_href=index_href)
+
+
+def write_page(comparison: Comparison, directory: str | os.PathLike, *,
+               command: str | None = None, index_href: str | None = None) -> Path:
+    """Write the page of ``comparison``, saved into ``directory`` already
+    (:meth:`~phongkit.compare.Comparison.save`); returns the page."""
+    out = Path(directory)
     m = comparison.metrics
     command = command or comparison_command([comparison], out.parent)
     with _staging(out) as staging:
@@ -185,7 +193,7 @@ def write_index(comparisons: Sequence[Comparison], out_dir: str | os.PathLike, *
     out = Path(out_dir)
     check_output_tree(out)
     comparisons = list(comparisons)
-    names = _unique_names(_scene_names(comparisons))
+    names = unique_names(_scene_names(comparisons))
     pages = list(pages) if pages is not None else [out / n / "index.html" for n in names]
     rows = []
     for comparison, name, page in zip(comparisons, names, pages):
@@ -485,8 +493,9 @@ def _staging(out: Path):  # noqa: ANN202 - a context manager yielding the stagin
     return staged_folder(out, label="report")
 
 
-def _unique_names(bases: Sequence[str]) -> list[str]:
-    """Page folder names: each base, or ``base-2``, ``base-3``... when it repeats."""
+def unique_names(bases: Sequence[str]) -> list[str]:
+    """Folder names (of pages, of sweep points): each base, or ``base-2``, ``base-3``...
+    when it repeats."""
     names: list[str] = []
     for base in bases:
         name, k = base, 2

@@ -2,9 +2,11 @@
 
 ``out_dir/index.html`` shows the main metrics of every finished point against each swept
 parameter (matplotlib SVGs in ``out_dir/plots/``, one line per scene and combination of
-the other parameters) and a table of the points linking each point's report page
-(``<folder>/index.html``, written by :func:`phongkit.report.write_scene_page`). Static and
-self-contained like the other pages: nothing is fetched from the network.
+the other parameters) and a table of the points linking each point's metrics.json and, if
+the sweep wrote one, its report page (``<folder>/index.html``, written by
+:func:`phongkit.report.write_page`), and saying whether its reference was rendered or came
+from the cache. Static and self-contained like the other pages: nothing is fetched from
+the network.
 """
 
 from __future__ import annotations
@@ -37,12 +39,15 @@ def write_sweep_index(out_dir: str | os.PathLike, points: Sequence[Mapping], *,
     """Write ``out_dir/index.html`` for the finished ``points`` of a sweep.
 
     Each point is ``{"folder", "scene", "params": {NAME: value}, "metrics": dict | None,
-    "error": str | None}``; ``params`` are the swept names in order, ``total`` the number
-    of points in the grid (more than ``len(points)`` while a sweep is unfinished).
+    "error": str | None, "page": bool}`` (``page``: it has a report page; default True);
+    ``params`` are the swept names in order, ``total`` the number of points in the grid
+    (more than ``len(points)`` while a sweep is unfinished).
     """
     out = Path(out_dir)
     done = [p for p in points if p.get("metrics") is not None]
-    rows = [{"folder": p["folder"], "href": f"{p['folder']}/index.html", "scene": p["scene"],
+    rows = [{"folder": p["folder"], "scene": p["scene"],
+             "href": f"{p['folder']}/index.html" if p.get("page", True) else None,
+             "reference": _reference(p["metrics"]) if p.get("metrics") else None,
              "params": p["params"], "error": p.get("error"),
              "m": _metric_function(p["metrics"]) if p.get("metrics") else None,
              "best_ambient": p["metrics"]["best_ambient"] if p.get("metrics") else None,
@@ -63,6 +68,17 @@ def write_sweep_index(out_dir: str | os.PathLike, points: Sequence[Mapping], *,
                    "version": __version__}
         _write_text(staging / "index.html", _render("sweep.html", context, None))
     return out / "index.html"
+
+
+def _reference(metrics: Mapping) -> dict:
+    """Where a point's reference came from: rendered by it, or cached (and by whom)."""
+    ref = metrics.get("reference") or {}
+    by = ref.get("made_by") or {}
+    made = " ".join(f"{k} {by[k]}" for k in ("run", "host", "time") if by.get(k))
+    if not ref:
+        return {"state": "unrecorded", "title": ""}
+    return {"state": "cached" if ref.get("cached") else "rendered",
+            "title": f"made by {made}: {by.get('command', '')}" if made else ""}
 
 
 def sweep_plot_svg(param: str, points: Sequence[Mapping]) -> str:

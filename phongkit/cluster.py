@@ -1,0 +1,171 @@
+"""The Dask cluster a sweep runs on: a local one, or the one at a scheduler's address.
+
+:func:`dask_client` starts a ``LocalCluster`` of process workers (one thread each: Dr.Jit
+spreads one render over the cores itself) or connects to ``tcp://HOST:PORT`` within
+:data:`SCHEDULER_TIMEOUT_S` for the whole handshake, and says how many worker processes
+share each host; :func:`prepare_this_process` gives each worker process its share of the
+host's cores. Nothing here knows what a sweep point is.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import logging
+import os
+import re
+import socket
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from typing import TYPE_CHECKING
+
+from .errors import PhongkitError
+
+if TYPE_CHECKING:
+    from distributed import Client
+
+__all__ = ["SCHEDULER_TIMEOUT_S", "available_cores", "check_scheduler_address",
+           "current_worker", "dask_client", "prepare_this_process"]
+
+#: How long to wait for a scheduler given with ``scheduler=``, for the whole handshake.
+SCHEDULER_TIMEOUT_S = 5.0
+
+_prepared_for: tuple | None = None
+
+
+def available_cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def prepare_this_process(variant: str | None, workers_per_host: Mapping[str, int]) -> None:
+    """Once per worker process: Dr.Jit's thread count = cores / worker processes on this
+    host (DRJIT_NUM_THREADS is not read here: use dr.set_thread_count), then the Mitsuba
+    variant and phongkit's plugins."""
+    global _prepared_for
+    import drjit as dr
+
+    from .backend import init
+
+    worker = current_worker()
+    host = _host_of(worker.address) if worker is not None else socket.gethostname()
+    sharing = max(1, workers_per_host.get(host, 1))
+    threads = max(1, available_cores() // sharing)
+    if _prepared_for != (variant, threads):
+        dr.set_thread_count(threads)
+        init(variant)
+        _prepared_for = (variant, threads)
+
+
+def current_worker():  # noqa: ANN201 - a distributed.Worker, or None outside one
+    try:
+        from distributed import get_worker
+
+        return get_worker()
+    except (ImportError, ValueError):
+        return None
+
+
+def _host_of(address: str) -> str:
+    return address.split("://")[-1].rsplit(":", 1)[0]
+
+
+@contextmanager
+def dask_client(*, workers: int | None, scheduler: str | None, n_points: int
+                ) -> Iterator[tuple[Client, dict[str, int]]]:
+    """A client of a new LocalCluster (``workers`` process workers, one thread each) or
+    of the cluster at ``scheduler``; with the number of worker processes per host."""
+    from distributed import Client, LocalCluster
+
+    cluster = None
+    if scheduler is None:
+        n = workers or max(1, min(available_cores(), n_points))
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR,
+                               preload=[__name__])  # runs dask_setup below in each worker
+        client = Client(cluster)
+    else:
+        client = _connect(scheduler)
+    try:
+        yield client, _worker_processes_per_host(client)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def dask_setup(worker: object) -> None:
+    """Dask's preload hook, run in each worker process of the local cluster.
+
+    It moves the worker out of the terminal's process group: Ctrl-C then reaches only the
+    sweep, which closes the cluster, and not the workers, where Mitsuba would catch it and
+    cut the running render short (its SIGINT handler cancels the render)."""
+    try:
+        os.setpgid(0, 0)
+    except (AttributeError, OSError):  # not POSIX, or already a group leader
+        pass
+
+
+def check_scheduler_address(address: str) -> str:
+    """``tcp://HOST:PORT`` (``HOST:PORT`` means tcp); anything else is an input error."""
+    full = address if "://" in address else f"tcp://{address}"
+    if not re.fullmatch(r"(tcp|tls|ws|wss|ucx)://[^\s/:]+:\d{1,5}", full):
+        raise PhongkitError(f"--scheduler {address!r} is not a Dask scheduler address; give "
+                            "tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786")
+    return full
+
+
+async def _identity(address: str) -> dict:
+    """Connect and ask the scheduler who it is: the handshake, answered or not."""
+    from distributed.comm import connect
+
+    comm = await connect(address, timeout=SCHEDULER_TIMEOUT_S)
+    try:
+        await comm.write({"op": "identity"})
+        return await comm.read()
+    finally:
+        await comm.close()
+
+
+def _answers_within(address: str, seconds: float) -> None:
+    """Raise TimeoutError (or OSError) unless the scheduler at ``address`` answers within
+    ``seconds``, all of it. (Client(timeout=) bounds the connect, not the handshake: a
+    listener that accepts and never answers held it for as long as it stayed open.) Its
+    own thread and event loop: the caller may be running one (Jupyter)."""
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        pool.submit(asyncio.run, asyncio.wait_for(_identity(address), seconds)).result()
+
+
+def _connect(address: str) -> Client:
+    from distributed import Client
+
+    try:
+        _answers_within(address, SCHEDULER_TIMEOUT_S)
+        client = Client(address, timeout=SCHEDULER_TIMEOUT_S)
+    except (OSError, TimeoutError) as e:
+        raise PhongkitError(f"cannot reach the Dask scheduler at {address} within "
+                            f"{SCHEDULER_TIMEOUT_S:g} s ({type(e).__name__}); start one with "
+                            f"`dask scheduler`, or leave out --scheduler to run locally") \
+            from None
+    try:
+        client.wait_for_workers(1, timeout=SCHEDULER_TIMEOUT_S)
+    except (OSError, TimeoutError):
+        client.close()
+        raise PhongkitError(f"the Dask scheduler at {address} has no workers; start some "
+                            f"with `dask worker {address} --nthreads 1`") from None
+    return client
+
+
+def _worker_processes_per_host(client: Client) -> dict[str, int]:
+    try:
+        workers = client.scheduler_info(n_workers=-1)["workers"]
+    except TypeError:  # distributed before 2025 lists every worker without being asked
+        workers = client.scheduler_info()["workers"]
+    counts: dict[str, int] = {}
+    for address in workers:
+        host = _host_of(address)
+        counts[host] = counts.get(host, 0) + 1
+    return counts
