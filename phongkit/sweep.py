@@ -524,7 +524,8 @@ def sweep(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
         except KeyboardInterrupt as stop:  # the cluster is closed by now
             interrupted = stop
         finally:
-            _clear_staging(out, private)
+            # (a local cluster's workers are closed by now: none of them writes there)
+            _clear_staging(out, private, workers_closed=scheduler is None and bool(todo))
             # points that workers finished while the sweep was being stopped count too
             results.pick_up_finished(out, [p for p in todo if p.index not in results.errors],
                                      settings)
@@ -584,11 +585,14 @@ def _check_other_grids(out: Path, points: Sequence[Point]) -> None:
                             "output folder with -o, or sweep a grid that includes them")
 
 
-def _clear_staging(out: Path, private_cache: Path | None) -> None:
+def _clear_staging(out: Path, private_cache: Path | None, *, workers_closed: bool) -> None:
     """Remove this sweep's private reference cache and the staging folders whose
-    process is gone (the local workers are, by now); then .staging itself if empty."""
+    process is gone, or all of them once this sweep's own workers are closed (another
+    sweep cannot be writing here: it holds the lock); then .staging itself if empty."""
     if private_cache is not None:
         shutil.rmtree(private_cache, ignore_errors=True)
+    if workers_closed:
+        shutil.rmtree(out / STAGING, ignore_errors=True)
     files.clear_stale_staging(out / STAGING)
     try:
         (out / STAGING).rmdir()
