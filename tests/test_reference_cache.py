@@ -183,3 +183,28 @@ def test_two_claims_of_one_key_render_it_once(scene_file, tmp_path, monkeypatch)
     assert sorted(r["cached"] for r in results) == [False, True]
     assert results[0]["made_by"] == results[1]["made_by"]
     assert not list((tmp_path / "cache").glob("*.lock"))  # the holder removes its lock
+
+
+def test_report_of_two_scenes_that_differ_in_ambient_renders_one_reference(scene_file,
+                                                                           tmp_path,
+                                                                           monkeypatch):
+    """`phongkit report A B`: B's reference is A's, from the cache; its page says so."""
+    from phongkit.cli import main
+
+    a = scene_file()
+    b = a.with_name("b.xml")
+    b.write_text(a.read_text().replace('name="amb" value="0.05"', 'name="amb" value="0.2"'))
+    out = tmp_path / "report"
+    args = ["report", str(a), str(b), "--spp", "2", "--global-spp", "8", "-q",
+            "--cache-dir", str(tmp_path / "cache"), "-o", str(out)]
+    monkeypatch.setattr("sys.argv", ["/venv/bin/phongkit", *args])  # as the shell runs it
+    with pytest.raises(SystemExit) as exit_info:
+        main(args)
+    assert exit_info.value.code in (0, None)
+    first, second = (json.loads((out / name / "metrics.json").read_text())["reference"]
+                     for name in ("scene", "b"))
+    assert first["cached"] is False and second["cached"] is True
+    assert second["made_by"] == first["made_by"]
+    assert first["made_by"]["command"].startswith(f"phongkit report {a} {b} --spp 2")
+    assert len(list((tmp_path / "cache").glob("*.exr"))) == 1
+    assert 'id="reference" data-cached="true"' in (out / "b" / "index.html").read_text()
