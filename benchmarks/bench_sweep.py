@@ -1,7 +1,10 @@
-"""Throughput of a sweep on a local Dask cluster against the same points one after another.
+"""Throughput of a sweep on a local Dask cluster against the same points one after another;
+with ``--shared-reference``, what a sweep over the local model alone costs against one compare.
 
     python benchmarks/bench_sweep.py [SCENE] [--param light_y=0.1:0.85:16] [--res 64]
                                      [--spp 16] [--global-spp 2048] [--workers 2]
+    python benchmarks/bench_sweep.py --shared-reference [SCENE] [--param ambient=0:0.2:5]
+                                     [--res N] [--spp N] [--global-spp N] [--workers 2]
 
 Both runs do the same work per point: load the scene, compare, write the point's EXRs,
 metrics.json and report page (``phongkit.sweep.run_point``). The sequential run calls it
@@ -11,6 +14,14 @@ and its time includes starting and closing the cluster. One point is rendered fi
 thrown away so that both find Dr.Jit's kernels compiled (the workers still import
 phongkit and load them). The throughput ratio (points/s of the sweep over points/s of
 the sequential run) has the target >= 0.9; exit status 1 below it.
+
+``--shared-reference``: an ambient sweep (the param changes only the ``local_phong``
+element) needs one path-traced reference for all its points. It times one comparison
+(load, compare, save and page, no cache: ``run_point``) and the sweep of all the points
+(a fresh local cluster, no cache given: the sweep's private one), after the same warm-up.
+Target: the sweep costs <= 1.2x the one comparison, with exactly one reference rendered
+(metrics.json's ``reference.cached``); exit status 1 otherwise. Without --res/--spp/
+--global-spp the scene's own settings are used (the default compare).
 """
 
 from __future__ import annotations
@@ -28,24 +39,36 @@ import phongkit as pk
 
 sw = importlib.import_module("phongkit.sweep")
 TARGET = 0.9
-NOT_REPRODUCIBLE = ("timings_s.", "cache.", "point")
+#: The shared-reference sweep may cost this much more than one comparison.
+SHARED_TARGET = 1.2
+NOT_REPRODUCIBLE = ("timings_s.", "cache.", "reference.", "point")
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("scene", nargs="?", default="cornell_box")
-    parser.add_argument("--param", default="light_y=0.1:0.85:16")
-    parser.add_argument("--res", type=int, default=64)
-    parser.add_argument("--spp", type=int, default=16)
-    parser.add_argument("--global-spp", type=int, default=2048)
+    parser.add_argument("--param", default=None,
+                        help="default light_y=0.1:0.85:16, with --shared-reference "
+                             "ambient=0:0.2:5")
+    parser.add_argument("--res", type=int, default=None, help="default 64 (the scene's "
+                        "with --shared-reference)")
+    parser.add_argument("--spp", type=int, default=None)
+    parser.add_argument("--global-spp", type=int, default=None)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--shared-reference", action="store_true")
     args = parser.parse_args()
+    if args.shared_reference:
+        return shared_reference(args)
+    args.param = args.param or "light_y=0.1:0.85:16"
+    args.res, args.spp = args.res or 64, args.spp or 16
+    args.global_spp = args.global_spp or 2048
 
     name, values = sw.parse_param(args.param)
     settings = sw.Settings(spp=args.spp, global_spp=args.global_spp, res=(args.res, args.res))
     points = sw.plan_points([args.scene], {name: values})
     print(f"{len(points)} points of {args.scene} ({args.param}), {args.res}x{args.res}, "
-          f"{args.spp} spp local, {args.global_spp} spp global; {sw.available_cores()} cores")
+          f"{args.spp} spp local, {args.global_spp} spp global; "
+          f"{sw.cluster.available_cores()} cores")
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
@@ -73,12 +96,56 @@ def main() -> int:
     ratio = t_sequential / t_sweep
     print(f"  sequential, one process, {threads} Dr.Jit threads: {t_sequential:6.1f} s  "
           f"({len(points) / t_sequential:.3f} points/s)")
-    print(f"  sweep, {args.workers} workers x {max(1, sw.available_cores() // args.workers)} "
+    cores = sw.cluster.available_cores()
+    print(f"  sweep, {args.workers} workers x {max(1, cores // args.workers)} "
           f"thread(s), cluster start included: {t_sweep:6.1f} s  "
           f"({len(points) / t_sweep:.3f} points/s)")
     print(f"  throughput ratio sweep / sequential: {ratio:.2f}x (target >= {TARGET}x); "
           f"same metrics: {'yes' if same else 'NO'}")
     return 0 if ratio >= TARGET and same else 1
+
+
+def shared_reference(args: argparse.Namespace) -> int:
+    """One comparison against a sweep whose points share one reference."""
+    name, values = sw.parse_param(args.param or "ambient=0:0.2:5")
+    res = None if args.res is None else (args.res, args.res)
+    settings = sw.Settings(spp=args.spp, global_spp=args.global_spp, res=res)
+    points = sw.plan_points([args.scene], {name: values})
+    scene_s = "the scene's"
+    print(f"{len(points)} points of {args.scene} ({name}={values}), res "
+          f"{args.res or scene_s}, spp {args.spp or scene_s}, global spp "
+          f"{args.global_spp or '16x spp'}; {args.workers} workers; "
+          f"{sw.cluster.available_cores()} cores")
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        sw.run_point(points[0], settings, str(out / "warm-up"), None, "", {})  # kernels
+
+        start = time.perf_counter()
+        one = sw.run_point(points[0], settings, str(out / "one"), None, "", {})
+        t_one = time.perf_counter() - start
+
+        start = time.perf_counter()
+        rows = pk.sweep(args.scene, {name: values}, spp=args.spp,
+                        global_spp=args.global_spp, res=res, workers=args.workers,
+                        out_dir=out / "sweep")
+        t_sweep = time.perf_counter() - start
+    if "error" in one or any("error" in r for r in rows):
+        print(f"points failed: {one.get('error') or [r for r in rows if 'error' in r][:1]}")
+        return 1
+    rendered = sum(r["reference.cached"] is False for r in rows)
+    ratio = t_sweep / t_one
+    reference_s = one["metrics"]["timings_s"]["global"]
+    print(f"  one comparison (its reference {reference_s:.1f} s): {t_one:6.1f} s")
+    print(f"  sweep of {len(rows)} points, cluster start included: {t_sweep:6.1f} s, "
+          f"{rendered} reference render(s)")
+    print(f"  sweep / one comparison: {ratio:.2f}x (target <= {SHARED_TARGET}x)")
+    # where the time goes: the stages of the one comparison, summed over the sweep's points
+    stages = one["metrics"]["timings_s"]
+    summed = {k: sum(r.get(f"timings_s.{k}") or 0.0 for r in rows) for k in stages}
+    print("  stage          one (s)   sweep, all points (s)")
+    for stage, seconds in stages.items():
+        print(f"  {stage:<14} {seconds:7.2f}   {summed[stage]:7.2f}")
+    return 0 if ratio <= SHARED_TARGET and rendered == 1 else 1
 
 
 def _reproducible(row: dict) -> dict:
