@@ -137,14 +137,14 @@ class ReferenceCache:
         return None
 
     def store(self, key: str, rgb: np.ndarray, aovs: Mapping[str, np.ndarray],
-              attributes: Mapping[str, object]) -> dict:
-        """Write an entry: ``rgb`` with any named ``aovs`` layers, then its checksum;
-        returns ``made_by``, the run that made it (:func:`this_run`)."""
-        made_by = self.made_now()
+              attributes: Mapping[str, object], made_by: Mapping | None = None) -> Path:
+        """Write an entry: ``rgb`` with any named ``aovs`` layers, then its checksum.
+        ``made_by`` (default :meth:`made_now`) is recorded in its header."""
+        record = dict(made_by) if made_by is not None else self.made_now()
         exr = write_exr(self.path(key), rgb, aovs=dict(aovs),
-                        attributes={**attributes, MADE_BY: json.dumps(made_by)})
+                        attributes={**attributes, MADE_BY: json.dumps(record)})
         write_checksum(exr)
-        return made_by
+        return exr
 
     def made_now(self) -> dict:
         """``made_by`` of an entry this run makes now."""

@@ -214,7 +214,8 @@ def reference(scene: Scene, *, spp: int | None = None, noise: float | None = Non
             return (_image_from_cache(hit, scene, seed),
                     {"cached": True, "key": key, "made_by": cache.made_by(hit)})
         image = _render_reference(scene, spp, noise, seed, max_spp, options, progress)
-        made_by = cache.store(key, image.rgb, image.aovs, image.metadata)
+        made_by = cache.made_now()
+        cache.store(key, image.rgb, image.aovs, image.metadata, made_by=made_by)
     return image, {"cached": False, "key": key, "made_by": made_by}
 
 
