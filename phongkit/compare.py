@@ -8,7 +8,8 @@ give every variance (spp - 1 degrees of freedom). Two validations run on every
 comparison: ``local_shadowed`` against ``direct`` (the local model against Mitsuba's
 path tracer: bitwise for one delta light, a per-pixel z-test otherwise) and
 ``light_paths`` against Mitsuba's own ``path`` at the same seed on a 1-spp render
-(bitwise). Then the terms and metrics of DESIGN.md 3.3-3.5.
+(bitwise); both are in :mod:`phongkit.validation`. Then the terms and metrics of
+DESIGN.md 3.3-3.5.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from pathlib import Path
 import mitsuba as mi
 import numpy as np
 
-from . import __version__, files, metrics, validate
+from . import __version__, arguments, files, metrics
 from .cache import PhongkitWarning, ReferenceCache, this_run
 from .decompose import (
     TERM_NAMES,
@@ -40,12 +41,11 @@ from .errors import PhongkitError
 from .exr import write_exr
 from .ladder import Rung, fit_ambients, measure, rung_ids, rungs
 from .plugins import light_keys
+from .progress import Progress, silent
 from .render import Image, combine, moment_variance, render, require_jit_variant
 from .scenes import Scene
 from .techniques import TECHNIQUES
-
-#: progress(stage, done, total): called as work advances; the CLI draws it.
-Progress = Callable[[str, int, int], None]
+from .validation import validate_light_paths, validate_local
 
 DEFAULT_GLOBAL_SPP_FACTOR = 16
 MAX_GLOBAL_SPP = 65536
@@ -62,12 +62,16 @@ REFERENCE_RECIPE = 2
 #: light_paths' settings for the reference: bounce channels and lights with their own.
 BOUNCES = 4
 LIGHT_GROUPS = 8
-#: The light_paths vs path check renders this many samples per pixel.
-CHECK_SPP = 1
-#: The bitwise check of local_shadowed against path (one delta light) renders both at
-#: this many spp at most: it compares sample by sample, so 4 spp decide what 64 do, and
-#: path at max_depth=2 takes 0.3 s at 64 spp (256x256).
-LOCAL_CHECK_SPP = 4
+#: light_paths' settings that the reference fixes, whatever the scene's own
+#: ``<integrator type="light_paths">`` says, and why (hide_emitters: the local renders').
+REFERENCE_SETTINGS = {
+    "max_depth": (-1, "the reference is the full rendering equation"),
+    "rr_depth": (5, "Mitsuba path's default, which the light_paths vs path check uses"),
+    "channels": ("all", "the decomposition needs every channel"),
+    "bounces": (BOUNCES, "the decomposition's bounce channels"),
+    "light_groups": (LIGHT_GROUPS, "the per-light numbers' channels"),
+    "hide_emitters": (None, "the same as the local renders' (local_phong's hide_emitters)"),
+}
 #: The AOVs of compare's local renders.
 LOCAL_AOVS = {"local": "terms, ka, lights", "local_shadowed": "terms, lights, moments"}
 #: The ambient-occlusion rung traces at least this many AO rays per pixel (spread over
@@ -75,10 +79,6 @@ LOCAL_AOVS = {"local": "terms, ka, lights", "local_shadowed": "terms, lights, mo
 AO_RAYS_PER_PIXEL = 64
 #: The formula of every number metrics.json holds (one table, in phongkit.metrics).
 FORMULAS = metrics.FORMULAS
-
-
-def _silent(stage: str, done: int, total: int) -> None:
-    pass
 
 
 @dataclass
@@ -128,9 +128,18 @@ class Comparison:
                           attributes={"rung": rung.id, "label": rung.label, **provenance})
                 self.files[f"ladder/{rung.id}"] = f"ladder/{rung.id}.exr"
             self.metrics["files"] = dict(self.files)
-            files.atomic_write(staging / "metrics.json", metrics.to_json(
-                self.metrics, {"decomposition": UNDEFINED_REASON}))
+            files.atomic_write(staging / "metrics.json", self.to_json())
         return out
+
+    def to_json(self) -> str:
+        """metrics.json's text (see :func:`metrics_json`)."""
+        return metrics_json(self.metrics)
+
+
+def metrics_json(tree: object) -> str:
+    """The text of metrics.json, of one comparison's metrics or a list of them: strict
+    JSON, an undefined number null with its reason."""
+    return metrics.to_json(tree, {"decomposition": UNDEFINED_REASON})
 
 
 def validation_verdict(validation: dict) -> bool | None:
@@ -165,7 +174,7 @@ def _chunks(total: int, pixels: int) -> list[int]:
 def render_reference(scene: Scene, *, spp: int | None = None, noise: float | None = None,
                      seed: int = GLOBAL_SEED_OFFSET, max_spp: int = MAX_GLOBAL_SPP,
                      cache: ReferenceCache | None = None,
-                     progress: Progress = _silent) -> Image:
+                     progress: Progress = silent) -> Image:
     """The global reference: light_paths with all its channels, from the cache if possible.
 
     Exactly ``spp`` samples per pixel, or with ``noise`` as many as it takes for the
@@ -182,17 +191,16 @@ def reference_key(scene: Scene, *, spp: int | None, noise: float | None, seed: i
     """What the reference depends on (the cache key's parts): the scene without its
     integrator (:attr:`Scene.reference_hash`), the sensor, and the reference's recipe.
     Nothing of the local model's settings."""
-    return {"scene": scene.reference_hash, "sensor": getattr(scene, "sensor", 0),
-            "technique": "global", "spp": spp, "noise": noise,
-            "max_spp": max_spp if noise else None, "seed": seed,
+    return {"scene": scene.reference_hash, "sensor": scene.sensor, "technique": "global",
+            "spp": spp, "noise": noise, "max_spp": max_spp if noise else None, "seed": seed,
             "resolution": scene.resolution, "variant": scene.variant,
             "rfilter": scene.rfilter, "chunk": CHUNK_SAMPLES, "recipe": REFERENCE_RECIPE,
-            "bounces": BOUNCES, "light_groups": LIGHT_GROUPS}
+            **reference_options(scene)}
 
 
 def reference(scene: Scene, *, spp: int | None = None, noise: float | None = None,
               seed: int = GLOBAL_SEED_OFFSET, max_spp: int = MAX_GLOBAL_SPP,
-              cache: ReferenceCache | None = None, progress: Progress = _silent
+              cache: ReferenceCache | None = None, progress: Progress = silent
               ) -> tuple[Image, dict]:
     """:func:`render_reference`, with where the image came from: ``{"cached": bool,
     "key": ..., "made_by": {run, command, host, pid, time}}`` (metrics.json's
@@ -201,7 +209,7 @@ def reference(scene: Scene, *, spp: int | None = None, noise: float | None = Non
     With a cache, the key is claimed while it is looked up and rendered: another
     process that needs the same reference at the same time waits, then reads it.
     """
-    options = {"bounces": BOUNCES, "light_groups": LIGHT_GROUPS}
+    options = reference_options(scene)
     if cache is None:
         return (_render_reference(scene, spp, noise, seed, max_spp, options, progress),
                 {"cached": False, "key": None, "made_by": this_run()})
@@ -269,6 +277,23 @@ def _image_from_cache(hit, scene: Scene, seed: int) -> Image:  # noqa: ANN001 - 
                  variance=None if m2 is None or spp < 2 else moment_variance(hit.rgb, m2, spp))
 
 
+def reference_options(scene: Scene) -> dict:
+    """light_paths' settings for the reference (and its check against path): every
+    setting of :data:`REFERENCE_SETTINGS`, so none of the scene's own applies."""
+    hide = bool(scene.local_config.get("hide_emitters", False))
+    return {key: hide if value is None else value
+            for key, (value, _) in REFERENCE_SETTINGS.items()}
+
+
+def integrator_overrides(scene: Scene) -> dict:
+    """The settings of the scene's ``<integrator type="light_paths">`` that the
+    comparison replaces: {setting: {"scene": ..., "used": ..., "why": ...}}."""
+    used = reference_options(scene)
+    return {key: {"scene": value, "used": used[key], "why": REFERENCE_SETTINGS[key][1]}
+            for key, value in scene.global_config.items()
+            if key in used and value != used[key]}
+
+
 def direct_of(global_: Image) -> Image:
     """``direct`` from the global render: emission + the k = 1 channels (as ``path`` at
     max_depth=2 would render it), with its variance from ``m2.direct``."""
@@ -301,15 +326,21 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     the reference's (default 16x spp, at most 65536), or ``noise`` the mean relative
     standard error the reference must reach. Both are honoured exactly.
     """
-    progress = progress or _silent
+    progress = progress or silent
     require_jit_variant("compare")
-    validate.check_comparison(spp=spp, global_spp=global_spp, noise=noise)
-    validate.check_cache(cache)
-    seed = validate.check_seed(seed)
-    spp = scene.spp if spp is None else validate.check_spp(spp)
+    arguments.check_comparison(spp=spp, global_spp=global_spp, noise=noise)
+    arguments.check_cache(cache)
+    seed = arguments.check_seed(seed)
+    spp = scene.spp if spp is None else arguments.check_spp(spp)
     if not scene.mi_scene.emitters():
         raise PhongkitError(f"scene {scene.name} has no lights: there is nothing to compare; "
                             "add an emitter")
+    overrides = integrator_overrides(scene)
+    if overrides:
+        warnings.warn(f"{scene.name}: the comparison overrides the scene's light_paths "
+                      "settings " + ", ".join(f"{k}={v['scene']} -> {v['used']} ({v['why']})"
+                                             for k, v in overrides.items()),
+                      PhongkitWarning, stacklevel=2)
     timings: dict[str, float] = {}
 
     def timed(stage: str, work: Callable[[], object]) -> object:
@@ -344,10 +375,10 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     # ---------------- the two validations ----------------
     form = scene.local_config.get("form", "physical")
     validation = {
-        "local_shadowed_vs_direct": timed("validation", lambda: _validate_local(
-            scene, form, shadowed, direct, seed)),
-        "light_paths_vs_path": timed("validation_light_paths", lambda: _validate_light_paths(
-            scene, seed)),
+        "local_shadowed_vs_direct": timed("validation", lambda: validate_local(
+            scene, form, shadowed, direct, seed, {"aovs": LOCAL_AOVS["local_shadowed"]})),
+        "light_paths_vs_path": timed("validation_light_paths", lambda: validate_light_paths(
+            scene, seed + GLOBAL_SEED_OFFSET, reference_options(scene))),
     }
     for name, check in validation.items():
         if check["passed"] is False:
@@ -359,14 +390,14 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     terms = decompose(local.rgb, local.aovs["ambient"], shadowed.rgb, direct.rgb, global_.rgb,
                       interreflection=interreflection_of(global_))
     pair = metrics.ImagePair(local.rgb, global_.rgb)
-    report = _metrics(scene, form, images, terms, validation, noise, pair)
+    numbers = _metrics(scene, form, images, terms, validation, noise, pair)
     timings["metrics"] = time.perf_counter() - start
-    ladder = timed("ladder", lambda: _ladder(images, report, pair))
-    report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
-    report["reference"] = provenance
+    ladder = timed("ladder", lambda: _ladder(images, numbers, pair))
+    numbers["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
+    numbers["reference"] = provenance
     if cache is not None:
-        report["cache"] = {"dir": str(cache.root), "hits": cache.hits, "misses": cache.misses}
-    return Comparison(scene=scene, images=images, terms=terms, metrics=report, ladder=ladder,
+        numbers["cache"] = {"dir": str(cache.root), "hits": cache.hits, "misses": cache.misses}
+    return Comparison(scene=scene, images=images, terms=terms, metrics=numbers, ladder=ladder,
                       pair=pair)
 
 
@@ -394,6 +425,9 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
         "variant": scene.variant,
         "form": form,
         "rfilter": scene.rfilter,
+        "scene_parameters": dict(scene.params),
+        "sensor": scene.sensor,
+        "integrator_overrides": integrator_overrides(scene),
         "resolution": list(scene.resolution),
         "spp": {"local": local.spp, "global": global_.spp},
         "seed": local.seed,
@@ -416,9 +450,11 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
     }
 
 
-def _ladder(images: dict[str, Image], report: dict, pair: metrics.ImagePair) -> list[Rung]:
-    """The ladder of DESIGN.md 3.6, measured; its rows and fits go into ``report``. Its
-    HDR-FLIP scores share ``pair``'s preprocessed global image."""
+def _ladder(images: dict[str, Image], numbers: dict, pair: metrics.ImagePair) -> list[Rung]:
+    """The ladder of DESIGN.md 3.6, measured; its rows and fits go into ``numbers`` (what
+    metrics.json holds). Its HDR-FLIP scores share ``pair``'s preprocessed global image.
+    A rung that is a technique's render (``RungSpec.technique``) is on it when ``images``
+    holds that render."""
     local, shadowed, occluded, global_ = (images[t] for t in
                                           ("local", "local_shadowed", "local_ao", "global"))
     ao = occluded.aovs["ao"]
@@ -426,16 +462,16 @@ def _ladder(images: dict[str, Image], report: dict, pair: metrics.ImagePair) -> 
     ladder = measure(rungs(local=local.rgb, ambient=local.aovs["ambient"], ka=local.aovs["ka"],
                            shadowed=shadowed.rgb, ambient_occlusion=occluded.rgb, ao=ao,
                            global_=global_.rgb, channels=global_.aovs, bounces=BOUNCES,
-                           fits=fits), global_.rgb,
-                    known_flip={"local": report["local_vs_global"]["flip"]},
+                           fits=fits, renders=images), global_.rgb,
+                    known_flip={"local": numbers["local_vs_global"]["flip"]},
                     flip_reference=pair.flip_reference)
-    report["ladder"] = [rung.as_dict() for rung in ladder]
-    report["ladder_fits"] = {
+    numbers["ladder"] = [rung.as_dict() for rung in ladder]
+    numbers["ladder_fits"] = {
         name: {"Ia": fit.Ia, "rmse_before": fit.rmse_before, "rmse_after": fit.rmse_after,
                "clamped": fit.clamped}
         for name, fit in (("best_ambient", fits.constant),
                           ("best_ambient_occlusion", fits.occlusion))}
-    report["best_ambient_occlusion"] = fits.occlusion.Ia
+    numbers["best_ambient_occlusion"] = fits.occlusion.Ia
     return ladder
 
 
@@ -448,62 +484,6 @@ def _noise(global_: Image, direct: Image, target: float | None) -> dict:
     return {"method": f"per-sample second moments of light_paths ({global_.spp} spp, "
                       f"{global_.spp - 1} degrees of freedom): {FORMULAS['variance']}",
             "global_mrse": mrse(global_), "direct_mrse": mrse(direct), "target": target}
-
-
-# ----------------------------------------------------------------------
-#  Validation
-# ----------------------------------------------------------------------
-
-def _bitwise(ours: np.ndarray, theirs: np.ndarray, method: str) -> dict:
-    difference = np.abs(ours.astype(np.float64) - theirs)
-    return {"applicable": True, "method": method, "passed": bool((ours == theirs).all()),
-            "max_abs_diff": float(difference.max()),
-            "identical_fraction": float((ours == theirs).mean())}
-
-
-def _validate_local(scene: Scene, form: str, shadowed: Image, direct: Image,
-                    seed: int) -> dict:
-    """local_shadowed vs direct: bitwise against Mitsuba's own path at max_depth=2 (same
-    seed, LOCAL_CHECK_SPP spp at most) for one delta light, else a per-pixel z-test
-    against the reference's direct."""
-    relmse = metrics.relmse(shadowed.rgb, direct.rgb)
-    if form != "physical":
-        return {"applicable": False, "passed": None, "relmse": relmse, "method": "none",
-                "note": f"validation applies to the physical form only; the {form} form "
-                        "differs from the physical BRDF by design (see the model term)"}
-    if scene.has_single_delta_light:
-        # Deterministic per camera ray: the same seed gives the same pixels as `path`.
-        spp = min(shadowed.spp, LOCAL_CHECK_SPP)
-        ours = shadowed if spp == shadowed.spp else render(
-            scene, "local_shadowed", spp=spp, seed=seed,
-            options={"aovs": LOCAL_AOVS["local_shadowed"]})
-        theirs = render(scene, "path", spp=spp, seed=seed, options={"max_depth": 2})
-        check = _bitwise(ours.rgb, theirs.rgb, "bitwise against Mitsuba path at "
-                         f"max_depth=2 (one delta light, same seed, {spp} spp)")
-        return {**check, "relmse": relmse, "spp": spp,
-                "relmse_same_seed": metrics.relmse(ours.rgb, theirs.rgb)}
-    if shadowed.variance is None or direct.variance is None:
-        return {"applicable": False, "passed": None, "relmse": relmse, "method": "none",
-                "note": "a z-test needs variances: render at least 2 spp"}
-    dof = min(shadowed.spp, direct.spp) - 1
-    z = metrics.z_test(shadowed.rgb, direct.rgb, shadowed.variance, direct.variance,
-                       dof=dof, min_var=metrics.MIN_SAMPLE_VARIANCE / shadowed.spp)
-    return {"applicable": True, "method": f"per-pixel z-test, Student-t with {dof} dof "
-                                          "(variances from second moments)",
-            "passed": bool(z.passed), "relmse": relmse, "fraction_passed": z.fraction_passed,
-            "p_min": z.p_min, "significance": z.significance}
-
-
-def _validate_light_paths(scene: Scene, seed: int) -> dict:
-    """light_paths (all channels on) vs Mitsuba's path, same seed, CHECK_SPP spp."""
-    check_seed = seed + GLOBAL_SEED_OFFSET
-    ours = render(scene, "global", spp=CHECK_SPP, seed=check_seed,
-                  options={"bounces": BOUNCES, "light_groups": LIGHT_GROUPS})
-    theirs = render(scene, "path", spp=CHECK_SPP, seed=check_seed)
-    method = (f"bitwise: light_paths (all channels) vs Mitsuba path, max_depth=-1, "
-              f"{CHECK_SPP} spp at {scene.resolution[0]}x{scene.resolution[1]}, seed "
-              f"{check_seed}")
-    return {**_bitwise(ours.rgb, theirs.rgb, method), "spp": CHECK_SPP}
 
 
 def _versions() -> dict[str, str]:

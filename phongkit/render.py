@@ -11,9 +11,9 @@ from pathlib import Path
 import mitsuba as mi
 import numpy as np
 
-from . import backend, techniques, validate
+from . import arguments, backend, techniques
 from .errors import PhongkitError
-from .scenes import Scene
+from .scenes import Scene, check_scene
 
 #: name -> Technique: what renders each (the registry, docs/design.md 3.3, 3.5).
 TECHNIQUES = techniques.TECHNIQUES
@@ -76,7 +76,10 @@ def integrator_dict(scene: Scene, technique: str, light: int | None = None,
     """
     entry = techniques.get(technique)
     _check_light_restriction(entry, light)
-    config = entry.integrator_dict(scene.local_config, options)
+    # -t global renders the scene's own <integrator type="light_paths"> if it has one:
+    # its settings, under the caller's options (compare's reference overrides them all).
+    own = scene.global_config if technique == "global" else {}
+    config = entry.integrator_dict(scene.local_config, {**own, **dict(options or {})})
     return config if light is None else {**config, "light": light}
 
 
@@ -101,14 +104,14 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     back with their ``variance``.
     """
     backend.ensure_ready()
-    validate.check_scene(scene, "render")
+    check_scene(scene, "render")
     if scene.variant != mi.variant():
         raise PhongkitError(f"scene was loaded in variant {scene.variant} but "
                             f"{mi.variant()} is active; load it again after switching")
-    light = validate.check_light(light, len(scene.mi_scene.emitters()))
+    light = arguments.check_light(light, len(scene.mi_scene.emitters()))
     entry = techniques.get(technique)
-    spp = scene.spp if spp is None else validate.check_spp(spp)
-    seed = validate.check_seed(seed)
+    spp = scene.spp if spp is None else arguments.check_spp(spp)
+    seed = arguments.check_seed(seed)
     if entry.renderer is not None:  # a technique rendered by a Python function
         _check_light_restriction(entry, light)
         return entry.render_function()(scene, entry, spp=spp, seed=seed, light=light,
@@ -118,16 +121,17 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
         require_jit_variant(f"the {technique} technique")
 
     integrator = mi.load_dict(config)
-    validate.check_render_budget(scene.resolution, spp,
+    arguments.check_render_budget(scene.resolution, spp,
                                  channels=3 + len(integrator.aov_names()),
                                  what=f"rendering {technique}")
     start = time.perf_counter()
-    tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed)
+    tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed,
+                       sensor=scene.mi_sensor)
     backend.after_render()
     pixels = np.asarray(tensor, dtype=np.float32)
     elapsed = time.perf_counter() - start
 
-    names = film_channel_names(scene.mi_scene.sensors()[0].film(), returned_aovs(integrator))
+    names = film_channel_names(scene.mi_sensor.film(), returned_aovs(integrator))
     rgb, aovs = split_channels(pixels, names)
     m2 = aovs.get("m2.image", aovs.get("m2"))
     variance = None if m2 is None or spp < 2 else moment_variance(rgb, m2, spp)

@@ -43,14 +43,13 @@ import json
 import math
 import os
 import re
-import shlex
 import shutil
 import socket
 import threading
 import time
 import uuid
 import warnings
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -58,9 +57,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import __version__, cluster, files, validate
+from . import __version__, arguments, cluster, files
+from .arguments import command_line
 from .cache import PhongkitWarning, ReferenceCache
 from .errors import InvalidValueError, PhongkitError
+from .progress import Progress, silent
 from .scenes import SCENES_DIR, load_scene, parse_resolution, resolve_scene_path
 
 try:
@@ -90,11 +91,8 @@ LOCK_FILE = ".sweep.lock"
 #: How the API names its options in messages; the CLI passes its own (:data:`CLI_NAMES`).
 NAMES = {name: name for name in ("spp", "global_spp", "noise", "seed", "workers",
                                  "scheduler")}
-CLI_NAMES = {**validate.CLI_NAMES, "seed": "--seed", "workers": "--workers",
+CLI_NAMES = {**arguments.CLI_NAMES, "seed": "--seed", "workers": "--workers",
              "scheduler": "--scheduler"}
-
-#: progress(stage, done, total), the convention of compare() and the CLI.
-Progress = Callable[[str, int, int], None]
 
 
 class SweepInterrupted(KeyboardInterrupt):
@@ -238,7 +236,7 @@ def _check_override_values(params: Mapping[str, Sequence], settings: Settings) -
             raise PhongkitError(f"{name} is both swept and given as --{name}; drop one")
         for value in params[name]:
             if name == "spp":
-                validate.check_spp(value, f"--param spp={value}")
+                arguments.check_spp(value, f"--param spp={value}")
             else:
                 parse_resolution(value)
 
@@ -450,10 +448,6 @@ def _duration(seconds: float) -> str:
     return f"{seconds // 3600} h {seconds % 3600 // 60:02d} min"
 
 
-def _silent(stage: str, done: int, total: int) -> None:
-    pass
-
-
 # ======================================================================
 #  The sweep
 # ======================================================================
@@ -484,7 +478,7 @@ def sweep(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
     point's metrics.json (or ``error``). Ctrl-C raises :class:`SweepInterrupted` after
     closing the cluster, with the finished rows kept.
     """
-    progress = progress or _silent
+    progress = progress or silent
     names = {**NAMES, **(names or {})}
     settings = Settings(spp=spp, global_spp=global_spp, noise=noise, seed=seed,
                         res=None if res is None else parse_resolution(res), variant=variant,
@@ -642,12 +636,12 @@ def _plan(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
         raise PhongkitError("give at least one scene to sweep")
     scene_list = [str(s) for s in scene_list]
     grid = {name: _values(name, values) for name, values in (params or {}).items()}
-    validate.check_comparison(spp=settings.spp, global_spp=settings.global_spp,
+    arguments.check_comparison(spp=settings.spp, global_spp=settings.global_spp,
                               noise=settings.noise, names=names)
-    validate.check_seed(settings.seed, names["seed"])
+    arguments.check_seed(settings.seed, names["seed"])
     _check_override_values(grid, settings)
     if workers is not None:
-        validate.check_spp(workers, names["workers"])  # (a positive integer, as spp)
+        arguments.check_spp(workers, names["workers"])  # (a positive integer, as spp)
         if scheduler is not None:
             raise InvalidValueError(
                 f"{names['workers']} sizes the local cluster; with {names['scheduler']} the "
@@ -740,21 +734,12 @@ def _sweep_command(points: Sequence[Point], names: Sequence[str], settings: Sett
                    out: Path, pages: bool = True) -> str:
     """The ``phongkit sweep`` command line that runs (or resumes) this sweep."""
     scenes = list(dict.fromkeys(p.scene for p in points))
-    args = ["phongkit", "sweep", *scenes]
-    for name in names:
-        values = list(dict.fromkeys(p.params[name] for p in points))
-        args += ["--param", f"{name}={','.join(map(str, values))}"]
-    args += ["-o", str(out)]
-    if settings.res is not None:
-        args += ["--res", "{}x{}".format(*settings.res)]
-    for option in ("spp", "global_spp", "noise", "variant"):
-        value = getattr(settings, option)
-        if value is not None:
-            args += [f"--{option.replace('_', '-')}", str(value)]
-    if settings.seed:
-        args += ["--seed", str(settings.seed)]
-    if settings.materials != "original":
-        args += ["--materials", settings.materials]
-    if not pages:
-        args += ["--no-pages"]
-    return shlex.join(args)
+    grid = [f"{name}={','.join(map(str, dict.fromkeys(p.params[name] for p in points)))}"
+            for name in names]
+    return command_line("sweep", scenes, {
+        "param": grid, "o": out,
+        "res": None if settings.res is None else "{}x{}".format(*settings.res),
+        "spp": settings.spp, "global_spp": settings.global_spp, "noise": settings.noise,
+        "variant": settings.variant, "seed": settings.seed or None,
+        "materials": None if settings.materials == "original" else settings.materials,
+        "no_pages": not pages})

@@ -20,8 +20,7 @@ from __future__ import annotations
 
 import json
 import os
-import shlex
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -30,18 +29,19 @@ from markupsafe import Markup, escape
 
 from .. import __version__
 from .. import metrics as mx
+from ..arguments import command_line
 from ..errors import PhongkitError
 from ..files import atomic_write, check_output_tree, staged_folder
+from ..progress import Progress
 from . import images as im
 from . import live
 
 if TYPE_CHECKING:  # the report only reads finished comparisons
     from ..compare import Comparison
 
-__all__ = ["ReportWriter", "comparison_command", "regenerate_command", "unique_names",
-           "write_index", "write_page", "write_report", "write_scene_page"]
+__all__ = ["ReportWriter", "comparison_command", "page_files", "unique_names", "write_index",
+           "write_page", "write_report", "write_scene_page"]
 
-Progress = Callable[[str, int, int], None]
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 CSS = Path(__file__).resolve().parent / "report.css"
 
@@ -87,6 +87,26 @@ FILE_NOTES = {
     "terms/ambient": "term A", "terms/shadow": "term S", "terms/interreflection": "term R",
     "terms/error": "term E = local \u2212 global", "terms/model": "term M",
 }
+
+
+#: The difference maps of a scene page, ``images/diff_KEY.png`` (see _difference_pictures).
+DIFFERENCE_KEYS = ("abs", "signed", "flip", "de2000")
+
+
+def page_files(bounces: int) -> list[str]:
+    """Every file :func:`write_scene_page` may write into a scene's folder beside the
+    comparison's own (:func:`phongkit.compare.output_files`), relative to it: what the
+    CLI checks before the first render. ``bounces``: the comparison's bounce channels."""
+    from ..ladder import rung_ids
+    from ..techniques import TECHNIQUES
+
+    pictures = ([t.name for t in TECHNIQUES.values() if t.file is not None]
+                + [f"diff_{key}" for key in DIFFERENCE_KEYS]
+                + [f"term_{row[0]}" for row in (*TERM_ROWS, MODEL_ROW)]
+                + [f"phong_{aov}" for aov in PHONG_FORMULAS]
+                + [f"ladder_{rung}" for rung in rung_ids(bounces)])
+    return (["index.html", "images/histogram.svg", "images/ladder.svg"]
+            + [f"images/{name}.png" for name in pictures])
 
 
 # ======================================================================
@@ -221,25 +241,9 @@ def write_index(comparisons: Sequence[Comparison], out_dir: str | os.PathLike, *
 #  The command that regenerates a report
 # ======================================================================
 
-def regenerate_command(scenes: Sequence[str], out_dir: str | os.PathLike,
-                       options: Mapping[str, object]) -> str:
-    """THE builder of the ``phongkit report`` command line shown on every page.
-
-    ``options`` maps option names as the CLI spells them without the dashes
-    (``global_spp`` for ``--global-spp``) to values; ``None`` and ``False`` are left
-    out, ``True`` is a bare flag.
-    """
-    args = ["phongkit", "report", *(str(s) for s in scenes), "-o", str(out_dir)]
-    for name, value in options.items():
-        if value is None or value is False:
-            continue
-        flag = "--" + name.replace("_", "-")
-        args += [flag] if value is True else [flag, str(value)]
-    return shlex.join(args)
-
-
 def comparison_command(comparisons: Sequence[Comparison], out_dir: str | os.PathLike) -> str:
-    """The command line that renders these comparisons again, from their settings."""
+    """The ``phongkit report`` command line that renders these comparisons again, from
+    their settings (built by :func:`phongkit.arguments.command_line`)."""
     scenes = [c.metrics.get("scene_path") or c.scene.path for c in comparisons]
     options: dict[str, object] = {}
     if comparisons:
@@ -251,7 +255,9 @@ def comparison_command(comparisons: Sequence[Comparison], out_dir: str | os.Path
                    "seed": m["seed"], "variant": m["variant"]}
         materials = getattr(comparisons[0].scene, "materials", "original")
         options["materials"] = materials if materials != "original" else None
-    return regenerate_command(scenes, out_dir, options)
+        options["define"] = [f"{k}={v}" for k, v in m.get("scene_parameters", {}).items()]
+        options["sensor"] = m.get("sensor") or None
+    return command_line("report", scenes, {"o": out_dir, **options})
 
 
 # ======================================================================
