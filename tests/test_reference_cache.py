@@ -208,3 +208,19 @@ def test_report_of_two_scenes_that_differ_in_ambient_renders_one_reference(scene
     assert first["made_by"]["command"].startswith(f"phongkit report {a} {b} --spp 2")
     assert len(list((tmp_path / "cache").glob("*.exr"))) == 1
     assert 'id="reference" data-cached="true"' in (out / "b" / "index.html").read_text()
+
+
+def test_the_sensor_is_in_the_key(scene_file):
+    """Two sensors: the same scene (one reference hash), two references."""
+    path = scene_file()
+    second = ('<sensor type="perspective"><float name="fov" value="30"/>'
+              '<transform name="to_world"><lookat origin="0, 4, 4" target="0, 0, 0" '
+              'up="0, 1, 0"/></transform><film type="hdrfilm"><integer name="width" '
+              'value="16"/><integer name="height" value="16"/></film></sensor>\n</scene>')
+    path.write_text(path.read_text().replace("</scene>", second))
+    first, other = (pk.load_scene(path, sensor=i) for i in (0, 1))
+    assert first.reference_hash == other.reference_hash
+    keys = [compare_module.reference_key(s, spp=8, noise=None, seed=1, max_spp=8)
+            for s in (first, other)]
+    assert (keys[0]["sensor"], keys[1]["sensor"]) == (0, 1)
+    assert ReferenceCache.key(**keys[0]) != ReferenceCache.key(**keys[1])
