@@ -20,7 +20,9 @@ element) needs one path-traced reference for all its points. It times one compar
 (load, compare, save and page, no cache: ``run_point``) and the sweep of all the points
 (a fresh local cluster, no cache given: the sweep's private one), after the same warm-up.
 Target: the sweep costs <= 1.2x the one comparison, with exactly one reference rendered
-(metrics.json's ``reference.cached``); exit status 1 otherwise. Without --res/--spp/
+(metrics.json's ``reference.cached``); exit status 1 otherwise. Both wall time and CPU
+time (this process and its reaped children, the local workers) are reported: on a
+machine shared with other jobs the CPU time is the steadier of the two. Without --res/--spp/
 --global-spp the scene's own settings are used (the default compare).
 """
 
@@ -120,25 +122,27 @@ def shared_reference(args: argparse.Namespace) -> int:
         out = Path(tmp)
         sw.run_point(points[0], settings, str(out / "warm-up"), None, "", {})  # kernels
 
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), _cpu_s()
         one = sw.run_point(points[0], settings, str(out / "one"), None, "", {})
-        t_one = time.perf_counter() - start
+        t_one, cpu_one = time.perf_counter() - start, _cpu_s() - cpu
 
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), _cpu_s()
         rows = pk.sweep(args.scene, {name: values}, spp=args.spp,
                         global_spp=args.global_spp, res=res, workers=args.workers,
                         out_dir=out / "sweep")
-        t_sweep = time.perf_counter() - start
+        t_sweep, cpu_sweep = time.perf_counter() - start, _cpu_s() - cpu
     if "error" in one or any("error" in r for r in rows):
         print(f"points failed: {one.get('error') or [r for r in rows if 'error' in r][:1]}")
         return 1
     rendered = sum(r["reference.cached"] is False for r in rows)
     ratio = t_sweep / t_one
     reference_s = one["metrics"]["timings_s"]["global"]
-    print(f"  one comparison (its reference {reference_s:.1f} s): {t_one:6.1f} s")
-    print(f"  sweep of {len(rows)} points, cluster start included: {t_sweep:6.1f} s, "
-          f"{rendered} reference render(s)")
-    print(f"  sweep / one comparison: {ratio:.2f}x (target <= {SHARED_TARGET}x)")
+    print(f"  one comparison (its reference {reference_s:.1f} s): {t_one:6.1f} s wall, "
+          f"{cpu_one:6.1f} s CPU")
+    print(f"  sweep of {len(rows)} points, cluster start included: {t_sweep:6.1f} s wall, "
+          f"{cpu_sweep:6.1f} s CPU, {rendered} reference render(s)")
+    print(f"  sweep / one comparison: {ratio:.2f}x wall, {cpu_sweep / cpu_one:.2f}x CPU "
+          f"(target <= {SHARED_TARGET}x)")
     # where the time goes: the stages of the one comparison, summed over the sweep's points
     stages = one["metrics"]["timings_s"]
     summed = {k: sum(r.get(f"timings_s.{k}") or 0.0 for r in rows) for k in stages}
@@ -146,6 +150,15 @@ def shared_reference(args: argparse.Namespace) -> int:
     for stage, seconds in stages.items():
         print(f"  {stage:<14} {seconds:7.2f}   {summed[stage]:7.2f}")
     return 0 if ratio <= SHARED_TARGET and rendered == 1 else 1
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its children that have ended (the workers)."""
+    import resource
+
+    own, children = (resource.getrusage(who) for who in (resource.RUSAGE_SELF,
+                                                          resource.RUSAGE_CHILDREN))
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def _reproducible(row: dict) -> dict:
