@@ -29,6 +29,8 @@ from .cache import PhongkitWarning, ReferenceCache
 from .decompose import (
     TERM_NAMES,
     UNDEFINED_REASON,
+    Parent,
+    StandardErrors,
     Terms,
     best_ambient,
     decompose,
@@ -68,7 +70,8 @@ CHECK_SPP = 1
 #: path at max_depth=2 takes 0.3 s at 64 spp (256x256).
 LOCAL_CHECK_SPP = 4
 #: The AOVs of compare's local renders.
-LOCAL_AOVS = {"local": "terms, ka, lights", "local_shadowed": "terms, lights, moments"}
+LOCAL_AOVS = {"local": "terms, ka, lights, moments",
+              "local_shadowed": "terms, lights, moments"}
 #: The ambient-occlusion rung traces at least this many AO rays per pixel (spread over
 #: its samples), so that its noise does not decide its error.
 AO_RAYS_PER_PIXEL = 64
@@ -207,6 +210,7 @@ def _render_to_noise(render_chunk: Callable[[int], Image], noise: float, max_spp
     per_chunk = max(2, CHUNK_SAMPLES // max(pixels, 1))
     image = render_chunk(min(16, max_spp))
     while True:
+        check_moments(image)
         achieved = metrics.mean_relative_standard_error(image.rgb, image.variance)
         progress(f"global (noise {achieved:.4f} -> {noise})",
                  min(image.spp, max_spp), max_spp)
@@ -302,6 +306,9 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     images = {"local": local, "local_shadowed": shadowed, "local_ao": occluded,
               "direct": direct, "global": global_}
 
+    for image in images.values():
+        check_moments(image)
+
     # ---------------- the two validations ----------------
     form = scene.local_config.get("form", "physical")
     validation = {
@@ -336,13 +343,21 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
     local, shadowed, direct, global_ = (images[t] for t in
                                         ("local", "local_shadowed", "direct", "global"))
     fit = best_ambient(local.rgb, local.aovs["ambient"], local.aovs["ka"], global_.rgb)
-    decomposition = fractions(terms, local.rgb, global_.rgb)
-    decomposition.update(path_fractions(global_.aovs, global_.rgb, BOUNCES))
+    errors, local_parent, shadowed_parent, se_note = _standard_errors(images, terms)
+    decomposition = fractions(terms, local.rgb, global_.rgb, errors, local_parent,
+                              shadowed_parent)
+    decomposition.update(path_fractions(global_.aovs, global_.rgb, BOUNCES, errors))
     emitters = list(scene.mi_scene.emitters())
     keys = light_keys(emitters)[:LIGHT_GROUPS] + (["other"] if len(emitters) > LIGHT_GROUPS
                                                   else [])
     decomposition["per_light"] = per_light(global_.aovs, keys, local.aovs, shadowed.aovs,
-                                           global_.rgb)
+                                           global_.rgb, errors, local_parent)
+    if se_note:
+        decomposition["se_note"] = se_note
+    local_vs_global = pair.summary()
+    if local.variance is not None and global_.variance is not None:
+        local_vs_global.update(metrics.noise_removed(local.rgb, global_.rgb, local.variance,
+                                                     global_.variance))
     if len(emitters) > LIGHT_GROUPS:
         decomposition["per_light_note"] = (
             f"the scene has {len(emitters)} lights: the first {LIGHT_GROUPS} have channels "
@@ -361,7 +376,7 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
         "light_keys": keys,
         "bounces": BOUNCES,
         "validation": validation,
-        "local_vs_global": pair.summary(),
+        "local_vs_global": local_vs_global,
         "decomposition": decomposition,
         "best_ambient": fit.Ia,
         "best_ambient_fit": {"relmse_before": fit.relmse_before,
@@ -373,6 +388,38 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
         "formulas": FORMULAS,
         "versions": _versions(),
     }
+
+
+def _standard_errors(images: dict[str, Image], terms: Terms
+                     ) -> tuple[StandardErrors | None, Parent | None, Parent | None,
+                                str | None]:
+    """What the fractions' standard errors come from: light_paths' moments and the local
+    renders' (``m2``); ``None`` and why where a render has fewer than 2 spp."""
+    local, shadowed, global_ = (images[t] for t in ("local", "local_shadowed", "global"))
+    short = [f"{name} ({image.spp} spp)" for name, image in
+             (("local", local), ("local_shadowed", shadowed), ("global", global_))
+             if image.spp < 2 or not ({"m2", "m2.image"} & set(image.aovs))]
+    if short:
+        return None, None, None, ("no standard errors: a variance needs at least 2 samples "
+                                  f"per pixel with moments; {', '.join(short)}")
+    errors = StandardErrors(global_.rgb, images["direct"].rgb, terms.interreflection,
+                            global_.aovs, global_.spp)
+    return (errors, errors.independent(local.rgb, local.aovs["m2"], local.spp),
+            errors.independent(shadowed.rgb, shadowed.aovs["m2"], shadowed.spp), None)
+
+
+def check_moments(image: Image) -> None:
+    """One line, not a wrong number, where float32 second moments overflowed although
+    the render is finite (radiance above ~1.8e19: its square passes 3.4e38)."""
+    for name, m2 in image.aovs.items():
+        if name.split(".")[0] == "m2" and not np.isfinite(m2).all() \
+                and np.isfinite(image.rgb).all():
+            peak = float(np.abs(image.rgb).max())
+            raise PhongkitError(
+                f"{image.technique}: the per-sample second moments ({name}) overflowed "
+                f"float32 although the render is finite (radiance up to {peak:.3g}; squares "
+                "above 3.4e38): scale every light's intensity down by the same factor, e.g. "
+                "1e-20; the fractions do not change")
 
 
 def _ladder(images: dict[str, Image], report: dict, pair: metrics.ImagePair) -> list[Rung]:

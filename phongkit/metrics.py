@@ -46,6 +46,8 @@ __all__ = [
     "luminance",
     "mae",
     "mean_relative_standard_error",
+    "noise_removed",
+    "ratio_standard_error",
     "psnr_db",
     "relmse",
     "relmse_map",
@@ -129,6 +131,29 @@ FORMULAS = {
                 "squared samples (box filter: every sample belongs to one pixel)",
     "global_mrse": f"mean over pixels of sd(Y) / max(Y, {RSE_EPS:g}) of the global reference",
     "fractions": "sum of luminance Y (Rec. 709) of the term / sum Y(global)",
+    "fraction_se": "standard error of f = sum Y(T) / sum Y(G) by the delta method, pixels "
+                   "independent (box filter): se^2 = sum_pixels Var(Y(T - f G)) / "
+                   "(sum Y(G))^2, Var(T - f G) = Var T - 2 f Cov(T, G) + f^2 Var G per "
+                   "channel from the renders' per-sample second moments / (spp - 1); "
+                   "luminance with the channels taken as fully correlated, "
+                   "sd(Y) = sum_c w_c sd_c (an upper bound; exact for grey light). Exact "
+                   "moments: the image, direct (emission + k = 1) and indirect (k >= 2) of "
+                   "light_paths, the local renders' images; a term T inside such a parent P "
+                   "(0 <= T <= P per sample: bounces, lobes, lights, Whitted, emission, "
+                   "ambient, shadow leak) is given E[T^2] = (T/P) E[P^2] and E[T G] = "
+                   "(T/P) E[P G] per pixel: exact when each sample's contribution goes all "
+                   "to T or none of it, an upper bound when the share does not depend on "
+                   "the sample's size. Terms from different renders are independent",
+    "relmse_noise_removed": "mean(((x - r)^2 - Var x - Var r) / (max(r^2 - Var r, 0) + "
+                            f"eps)), eps = {RELMSE_EPS:g}: relMSE with the renders' noise "
+                            "removed (E[(x - r)^2] = (x - y)^2 + Var x + Var r per pixel for "
+                            "independent unbiased x, r of true y; the denominator to first "
+                            "order), clamped at 0",
+    "rmse_noise_removed": "sqrt(max(mean((x - r)^2 - Var x - Var r), 0)): RMSE with the "
+                          "renders' noise removed (same identity, exact in expectation)",
+    "mae_noise_floor": "mean(sqrt(2 / pi) sqrt(Var x + Var r)): MAE has no such identity "
+                       "(|.| is not linear in the noise), so this is its floor, the MAE of "
+                       "a perfect model against this noise (gaussian noise)",
 }
 
 
@@ -542,6 +567,50 @@ def mean_relative_standard_error(
     if not (math.isfinite(eps) and eps > 0):
         raise PhongkitError(f"relative-error epsilon must be a positive number, got {eps}")
     return float((sd_y / np.maximum(np.abs(y), eps)).mean())
+
+
+# ------------------------------------------------------------------ uncertainty
+
+
+def ratio_standard_error(part: np.ndarray, total: np.ndarray, var_part: np.ndarray,
+                         var_total: np.ndarray, cov: np.ndarray) -> float | None:
+    """Standard error of ``f = sum Y(part) / sum Y(total)`` (sums over pixels), by the
+    delta method with independent pixels (FORMULAS["fraction_se"]).
+
+    Every argument is HxWx3 per pixel and channel: the pixel means, the variances of the
+    two means and their covariance. Per channel ``Var(part - f total) = var_part -
+    2 f cov + f^2 var_total``; luminance takes the channels as fully correlated
+    (``sd(Y) = sum_c w_c sd_c``), an upper bound that is exact for grey light. ``None``
+    where ``sum Y(total)`` is not positive (the fraction is undefined).
+    """
+    part, total, var_part, var_total, cov = (np.asarray(a, dtype=np.float64) for a in
+                                             (part, total, var_part, var_total, cov))
+    sum_total = float((total @ LUMINANCE_WEIGHTS).sum())
+    if not sum_total > 0:
+        return None
+    f = float((part @ LUMINANCE_WEIGHTS).sum()) / sum_total
+    var_u = np.maximum(var_part - 2 * f * cov + f * f * var_total, 0.0)
+    sd_y = np.sqrt(var_u) @ LUMINANCE_WEIGHTS
+    return float(np.sqrt(np.square(sd_y).sum()) / sum_total)
+
+
+def noise_removed(x: np.ndarray, r: np.ndarray, var_x: np.ndarray, var_r: np.ndarray,
+                  eps: float = RELMSE_EPS) -> dict[str, float]:
+    """relMSE and RMSE of ``x`` against ``r`` with the part due to the renders' noise
+    removed, and MAE's noise floor (FORMULAS). ``var_x``, ``var_r``: the variances of the
+    pixel means (HxWx3) of two independent, unbiased renders; per pixel
+    ``E[(x - r)^2] = (x - y)^2 + Var x + Var r`` for the true ``y``."""
+    xa, ra = _pair(x, r)
+    var_x, var_r = (_variance(v, xa.shape, what) for v, what in
+                    ((var_x, "variance of the image"), (var_r, "variance of the reference")))
+    noise = var_x + var_r
+    squared = np.square(xa - ra) - noise
+    y2 = np.maximum(np.square(ra) - var_r, 0.0)
+    return {
+        "relmse_noise_removed": max(float((squared / (y2 + eps)).mean()), 0.0),
+        "rmse_noise_removed": math.sqrt(max(float(squared.mean()), 0.0)),
+        "mae_noise_floor": float((math.sqrt(2 / math.pi) * np.sqrt(noise)).mean()),
+    }
 
 
 # ------------------------------------------------------------------------ summary

@@ -375,9 +375,24 @@ def _file_list(m: dict) -> list[dict]:
     return files
 
 
+#: Shown beside a metric of local_vs_global: its value with the renders' noise removed,
+#: or its noise floor (docs/design.md 3.8).
+NOISE_COMPANIONS = {"relmse": ("relmse_noise_removed", "noise removed"),
+                    "rmse": ("rmse_noise_removed", "noise removed"),
+                    "mae": ("mae_noise_floor", "noise floor")}
+
+
 def _metric_rows() -> list[dict]:
-    return [{"label": metric.label, "key": f"local_vs_global.{metric.name}",
-             "fmt": metric.fmt, "formula": metric.formula} for metric in mx.SUMMARY_METRICS]
+    rows = []
+    for metric in mx.SUMMARY_METRICS:
+        row = {"label": metric.label, "key": f"local_vs_global.{metric.name}",
+               "fmt": metric.fmt, "formula": metric.formula}
+        if metric.name in NOISE_COMPANIONS:
+            name, label = NOISE_COMPANIONS[metric.name]
+            row["beside"] = {"key": f"local_vs_global.{name}", "name": name, "label": label,
+                             "formula": mx.FORMULAS.get(name, "")}
+        rows.append(row)
+    return rows
 
 
 VALIDATION_TITLES = {
@@ -446,16 +461,51 @@ def format_value(value: object, fmt: str = "sig") -> str:
     return str(value)
 
 
+def standard_error_of(metrics: dict, key: str) -> float | None:
+    """The standard error metrics.json holds for ``key``: the parallel ``*_se`` key of
+    one of its parts (``a.b_se``, ``a.per_bounce_se.0``, ``a.per_lobe_se.direct.diffuse``),
+    or None."""
+    parts = key.split(".")
+    for i in range(len(parts) - 1, -1, -1):
+        if parts[i].isdigit():
+            continue
+        try:
+            value = lookup(metrics, ".".join([*parts[:i], parts[i] + "_se", *parts[i + 1:]]))
+        except (KeyError, IndexError, TypeError, ValueError):
+            continue
+        return float(value) if isinstance(value, (int, float)) else None
+    return None
+
+
+def format_error(se: float, fmt: str) -> str:
+    """``se`` in the unit and with the decimals of a value formatted with ``fmt`` (at
+    least one significant digit): "0.1" beside "47.2" (pct)."""
+    scale = 100 if fmt in ("pct", "pct2") else 1
+    shown = se * scale
+    if fmt in ("pct", "pct2"):
+        decimals = 1 if fmt == "pct" else 2
+        if 0 < shown < 10 ** -decimals:
+            return f"{shown:.1g}"
+        return f"{shown:.{decimals}f}"
+    return f"{shown:.2g}"
+
+
 def _metric_function(m: dict, prefix: str = "") -> Callable[..., Markup]:
-    """m(key, fmt) -> <span data-metric=key data-value=json>formatted</span>."""
+    """m(key, fmt) -> <span data-metric=key data-value=json>formatted</span>, followed by
+    <span class="se"> ± its standard error</span> where metrics.json has one."""
 
     def metric(key: str, fmt: str = "sig", unit: str = "") -> Markup:
         value = lookup(m, key)
         text = format_value(value, fmt)
         unit_attr = Markup(' data-unit="%"') if fmt in ("pct", "pct2") else Markup("")
         suffix = escape(unit) if unit else (Markup("\u202f%") if fmt in ("pct", "pct2") else "")
-        return Markup('<span class="num" data-metric="{}" data-value="{}"{}>{}{}</span>').format(
+        html = Markup('<span class="num" data-metric="{}" data-value="{}"{}>{}{}</span>').format(
             prefix + key, json.dumps(value), unit_attr, text, suffix)
+        se = standard_error_of(m, key) if value is not None else None
+        if se is not None:
+            html += Markup('<span class="se" data-se="{}" title="standard error"> ± {}</span>'
+                           ).format(json.dumps(se), format_error(se, fmt))
+        return html
 
     return metric
 
