@@ -343,17 +343,10 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
     local, shadowed, direct, global_ = (images[t] for t in
                                         ("local", "local_shadowed", "direct", "global"))
     fit = best_ambient(local.rgb, local.aovs["ambient"], local.aovs["ka"], global_.rgb)
-    errors, local_parent, shadowed_parent, se_note = _standard_errors(images, terms)
-    decomposition = fractions(terms, local.rgb, global_.rgb, errors, local_parent,
-                              shadowed_parent)
-    decomposition.update(path_fractions(global_.aovs, global_.rgb, BOUNCES, errors))
     emitters = list(scene.mi_scene.emitters())
     keys = light_keys(emitters)[:LIGHT_GROUPS] + (["other"] if len(emitters) > LIGHT_GROUPS
                                                   else [])
-    decomposition["per_light"] = per_light(global_.aovs, keys, local.aovs, shadowed.aovs,
-                                           global_.rgb, errors, local_parent)
-    if se_note:
-        decomposition["se_note"] = se_note
+    decomposition = decomposition_of(images, terms, keys)
     local_vs_global = pair.summary()
     if local.variance is not None and global_.variance is not None:
         local_vs_global.update(metrics.noise_removed(local.rgb, global_.rgb, local.variance,
@@ -388,6 +381,21 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
         "formulas": FORMULAS,
         "versions": _versions(),
     }
+
+
+def decomposition_of(images: dict[str, Image], terms: Terms, keys: list[str]) -> dict:
+    """metrics.json's ``decomposition``: every fraction, with its standard error ``*_se``
+    (docs/design.md 3.8) where the renders have moments; ``keys``: the light groups."""
+    local, shadowed, global_ = (images[t] for t in ("local", "local_shadowed", "global"))
+    errors, local_parent, shadowed_parent, se_note = _standard_errors(images, terms)
+    decomposition = fractions(terms, local.rgb, global_.rgb, errors, local_parent,
+                              shadowed_parent)
+    decomposition.update(path_fractions(global_.aovs, global_.rgb, BOUNCES, errors))
+    decomposition["per_light"] = per_light(global_.aovs, keys, local.aovs, shadowed.aovs,
+                                           global_.rgb, errors, local_parent)
+    if se_note:
+        decomposition["se_note"] = se_note
+    return decomposition
 
 
 def _standard_errors(images: dict[str, Image], terms: Terms

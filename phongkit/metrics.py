@@ -144,11 +144,13 @@ FORMULAS = {
                    "(T/P) E[P G] per pixel: exact when each sample's contribution goes all "
                    "to T or none of it, an upper bound when the share does not depend on "
                    "the sample's size. Terms from different renders are independent",
-    "relmse_noise_removed": "mean(((x - r)^2 - Var x - Var r) / (max(r^2 - Var r, 0) + "
-                            f"eps)), eps = {RELMSE_EPS:g}: relMSE with the renders' noise "
-                            "removed (E[(x - r)^2] = (x - y)^2 + Var x + Var r per pixel for "
-                            "independent unbiased x, r of true y; the denominator to first "
-                            "order), clamped at 0",
+    "relmse_noise_removed": "mean(((x - r)^2 - Var x - Var r) / (r^2 + eps)), eps = "
+                            f"{RELMSE_EPS:g}: relMSE with the renders' noise removed from "
+                            "the numerator (E[(x - r)^2] = (x - y)^2 + Var x + Var r per "
+                            "pixel for independent unbiased x, r of true y); the denominator "
+                            "keeps the reference's noise (no exact identity: a first-order "
+                            "estimate, still high where the reference's relative noise is "
+                            "above ~10 %), clamped at 0",
     "rmse_noise_removed": "sqrt(max(mean((x - r)^2 - Var x - Var r), 0)): RMSE with the "
                           "renders' noise removed (same identity, exact in expectation)",
     "mae_noise_floor": "mean(sqrt(2 / pi) sqrt(Var x + Var r)): MAE has no such identity "
@@ -599,15 +601,15 @@ def noise_removed(x: np.ndarray, r: np.ndarray, var_x: np.ndarray, var_r: np.nda
     """relMSE and RMSE of ``x`` against ``r`` with the part due to the renders' noise
     removed, and MAE's noise floor (FORMULAS). ``var_x``, ``var_r``: the variances of the
     pixel means (HxWx3) of two independent, unbiased renders; per pixel
-    ``E[(x - r)^2] = (x - y)^2 + Var x + Var r`` for the true ``y``."""
+    ``E[(x - r)^2] = (x - y)^2 + Var x + Var r`` for the true ``y``: exact for RMSE;
+    relMSE's denominator keeps the reference's noise (to first order)."""
     xa, ra = _pair(x, r)
     var_x, var_r = (_variance(v, xa.shape, what) for v, what in
                     ((var_x, "variance of the image"), (var_r, "variance of the reference")))
     noise = var_x + var_r
     squared = np.square(xa - ra) - noise
-    y2 = np.maximum(np.square(ra) - var_r, 0.0)
     return {
-        "relmse_noise_removed": max(float((squared / (y2 + eps)).mean()), 0.0),
+        "relmse_noise_removed": max(float((squared / (np.square(ra) + eps)).mean()), 0.0),
         "rmse_noise_removed": math.sqrt(max(float(squared.mean()), 0.0)),
         "mae_noise_floor": float((math.sqrt(2 / math.pi) * np.sqrt(noise)).mean()),
     }
