@@ -228,3 +228,49 @@ def test_bitwise_where_the_film_with_aovs_outgrows_the_expand_threshold(make_sce
     theirs = pk.render(scene, "path", spp=4, seed=2, options={"max_depth": 2})
     np.testing.assert_array_equal(ours.rgb, theirs.rgb)
     assert dr.expand_threshold() == 1 << 20  # restored
+
+
+# ----------------------------------------------------------------------
+#  Mitsuba's AOV convention (issue 17, item 6)
+# ----------------------------------------------------------------------
+
+def test_aov_names_name_what_render_returns_and_the_film_carries_every_channel(tmp_path):
+    """A Mitsuba user with <integrator type="light_paths"> in the XML, the documented
+    way: aov_names() names exactly the channels mi.render returns after R, G, B (28
+    tallied, 51 in all on the Cornell box), and the film's bitmap holds every one, named
+    and with the same numbers, whether or not render develops."""
+    from conftest import scene_xml
+
+    path = tmp_path / "lp.xml"
+    path.write_text(scene_xml(FLOOR_AND_BOX + GLASS_AND_MIRROR + LIGHTS["all"], res=16,
+                              integrator='<integrator type="light_paths"/>')
+                    .replace("</film>", '<rfilter type="box"/></film>'))
+    scene = mi.load_file(str(path))
+    integrator = scene.integrator()
+    image = mi.render(scene, spp=4, seed=3)
+    names = integrator.aov_names()
+    assert image.shape[-1] == 3 + len(names)
+    assert set(names) - set(integrator.film_aov_names())  # the derived channels, named
+    assert not any(name.startswith("pad.") for name in names)
+    pixels = np.asarray(image)
+    by_name = dict(mi.Bitmap(image, channel_names=["R", "G", "B"] + names).split())
+    # each layer is what phongkit reads under that name (output_names)
+    ours = pk.render(pk.load_scene(path), "global", spp=4, seed=3,
+                     options={"bounces": 4, "light_groups": 8})
+    for layer in ("bounce.4", "whitted", "light.sky.indirect", "indirect.transmission",
+                  "m2.image"):
+        np.testing.assert_array_equal(np.asarray(by_name[layer]), ours.aovs[layer])
+    film = scene.sensors()[0].film()
+    bitmap = film.bitmap()
+    assert bitmap.channel_count() == image.shape[-1]
+    film_layers = dict(bitmap.split())
+    assert set(film_layers) == set(by_name)
+    np.testing.assert_array_equal(np.asarray(bitmap), pixels)
+    np.testing.assert_array_equal(pixels[..., :3], np.asarray(
+        mi.render(scene, integrator=mi.load_dict({"type": "path"}), spp=4, seed=3))[..., :3])
+    # render without developing, as Mitsuba's command line does, then the film
+    integrator.render(scene, seed=3, spp=4, develop=False)
+    np.testing.assert_array_equal(np.asarray(film.bitmap()), pixels)
+    film.write(str(tmp_path / "all.exr"))
+    written = mi.Bitmap(str(tmp_path / "all.exr"))
+    assert written.channel_count() == image.shape[-1]

@@ -82,11 +82,24 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
     the image minus emission and the other bounces; the last lobe kind the scene's BSDFs
     have, and the last light group, are the rest of their total (``bounce.1`` for direct,
     image - emission - ``bounce.1`` for indirect); lobe kinds no BSDF has are 0; and in a
-    scene without delta lobes ``whitted`` is ``bounce.1``. :meth:`render` returns the
-    film's channels followed by all of :meth:`channel_names`; the film itself holds the
-    tallied ones (:meth:`aov_names`), padded with zero channels so that its channel
-    count is a power of two: only then does Mitsuba's film accumulate the samples of a
-    pixel in order, which bitwise agreement with ``path`` needs.
+    scene without delta lobes ``whitted`` is ``bounce.1``.
+
+    Mitsuba's AOV convention holds: after a render, :meth:`aov_names` names exactly the
+    channels :meth:`render` returns after the film's own (every channel of
+    :meth:`channel_names`, as ``name.R``, ``name.G``, ``name.B``), so
+    ``mi.Bitmap(image, channel_names=['R', 'G', 'B'] + integrator.aov_names())`` names
+    them right, and the film is left holding all of them (weight 1), so that
+    ``film.bitmap()``, ``film.write()`` and ``mi.util.write_bitmap`` carry every channel
+    too. The light channels take the scene's emitter ids: ask for the names after
+    rendering. While rendering, the film accumulates only the tallied channels
+    (:meth:`film_aov_names`), padded with zero channels so that its channel count is a
+    power of two: only then does Mitsuba's film add up the samples of a pixel in order,
+    which bitwise agreement with ``path`` needs (the narrow film also halves the film's
+    work per sample: 32 channels on the Cornell box, not 55 padded to 64; refilling the
+    film with every channel afterwards took ~0.2 s at 256x256, measured with the
+    bitmap, against ~4.5 s for 16 spp).
+
+    The moments are float32: radiance above ~1.8e19 overflows them (phongkit says so).
 
     .. tabs::
 
@@ -131,21 +144,44 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
 
     def render(self, scene: mi.Scene, sensor: mi.Sensor | int = 0, seed: int = 0,
                spp: int = 0, develop: bool = True, evaluate: bool = True) -> mi.TensorXf:
-        """Bind the scene's emitters (the light channels), then render as usual."""
+        """Bind the scene's emitters (the light channels), render into the narrow film
+        (:meth:`film_aov_names`), then hand back, and leave in the film, every channel."""
         film = (sensor if isinstance(sensor, mi.Sensor) else scene.sensors()[sensor]).film()
         self.bind(scene, film)
         # Mitsuba's render calls this method once more from inside: the outer call, which
         # gets the film's channels back from the inner one, adds the derived channels.
         outer, self.rendering = not self.rendering, True
         try:
-            with film_scatter_as_without_aovs(film, len(self.aov_names())):
+            with film_scatter_as_without_aovs(film, len(self.film_aov_names())):
                 image = super().render(scene, sensor, seed, spp, develop, evaluate)
         finally:
             if outer:
                 self.rendering = False
-        if not (develop and outer):
+        if not outer:
             return image
-        return self.with_every_channel(image, film.base_channels_count())
+        base = film.base_channels_count()
+        every = self.with_every_channel(image if develop else film.develop(), base)
+        self.fill_film(film, every, base)
+        return every if develop else image
+
+    def fill_film(self, film: mi.Film, every: mi.TensorXf, base: int) -> None:
+        """Make the film hold ``every`` channel (its ``base`` ones, then
+        :meth:`output_names`) with weight 1, so that ``film.bitmap()``, ``film.write()``
+        and ``film.develop()`` carry the derived channels under their names too (the
+        narrow film's tallied channels develop to the same numbers: x / 1 = x)."""
+        names = self.output_names()
+        if not self.derived and len(names) == len(self.film_aov_names()):
+            return  # the narrow film holds every channel already (nothing derived or padded)
+        height, width, n = every.shape
+        n_film = n + 1  # the film stores its base channels, the weight, then the AOVs
+        index = dr.arange(mi.UInt32, height * width * n_film)
+        pixel, j = index // n_film, index % n_film
+        source = dr.select(j < base, j, j - 1)
+        value = dr.select(j == base, 1, dr.gather(mi.Float, every.array, pixel * n + source,
+                                                  j != base))
+        film.prepare(names)
+        film.put_block(mi.ImageBlock(mi.TensorXf(value, (height, width, n_film)),
+                                     film.crop_offset()))
 
     def bind(self, scene: mi.Scene, film: mi.Film) -> None:
         emitters = list(scene.emitters())
@@ -187,25 +223,32 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         """The tallied channels whose names start with one of ``prefixes``."""
         return [name for name in self.tallied_names() if name.startswith(prefixes)]
 
-    def aov_names(self) -> list[str]:
-        """The film's AOV channels: the tallied ones, padded."""
+    def film_aov_names(self) -> list[str]:
+        """The AOV channels the film accumulates while rendering: the tallied ones, padded."""
         return padded_aov_names(self.tallied_names(), self.film_channels)
+
+    def aov_names(self) -> list[str]:
+        """Mitsuba's convention: the AOV channels :meth:`render` returns after the film's
+        own (:meth:`output_names`); while rendering, those the film accumulates
+        (:meth:`film_aov_names`). The light channels are named after the scene's
+        emitters: ask after a render."""
+        return self.film_aov_names() if self.rendering else self.output_names()
 
     def output_names(self) -> list[str]:
         """The AOV channels :meth:`render` returns after the film's: every channel."""
         return [f"{name}.{c}" for name in self.channel_names() for c in "RGB"]
 
     def with_every_channel(self, developed: mi.TensorXf, base: int) -> mi.TensorXf:
-        """The developed film (``base`` channels, then :meth:`aov_names`) -> its ``base``
+        """The developed film (``base`` channels, then :meth:`film_aov_names`) -> its ``base``
         channels, then every channel of :meth:`channel_names`: the tallied ones as the
         film holds them, the derived ones from their recipes (in float32, in order; a
         rest of several terms is clamped at 0). One kernel."""
         height, width, n_in = developed.shape
         if not self.derived and n_in == base + 3 * len(self.channel_names()):
             return developed  # nothing derived, no padding
-        if n_in != base + len(self.aov_names()):
+        if n_in != base + len(self.film_aov_names()):
             raise RuntimeError(f"light_paths: the film returned {n_in} channels, expected "
-                               f"{base} + {len(self.aov_names())}")
+                               f"{base} + {len(self.film_aov_names())}")
         # From the stored film: fused into the film's develop kernel, LLVM could contract
         # the division by the weight and a difference into an fma (other bits).
         dr.eval(developed)
@@ -241,7 +284,7 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
                medium: mi.Medium | None = None, active: bool = True
                ) -> tuple[mi.Color3f, mi.Bool, list[mi.Float]]:
         if self.max_depth == 0:
-            return mi.Color3f(0), mi.Bool(False), [mi.Float(0)] * len(self.aov_names())
+            return mi.Color3f(0), mi.Bool(False), [mi.Float(0)] * len(self.film_aov_names())
 
         # ---------------- loop state ----------------
         ray = mi.Ray3f(ray_)
@@ -440,7 +483,7 @@ class Tally:
 
     def aovs(self, integrator: LightPathsIntegrator, image: mi.Color3f,
              valid: mi.Bool) -> list[mi.Float]:
-        """The tallied channels (``integrator.aov_names()``, padded) as a flat list."""
+        """The tallied channels (``integrator.film_aov_names()``, padded) as a flat list."""
         values: dict[str, mi.Color3f] = {}
         if self.bins:
             values["emission"] = self.bins[0]
@@ -453,7 +496,7 @@ class Tally:
         values.update(zip(integrator.tallied("light."), self.lights))
         values["whitted"] = self.whitted
         flat = [v for name in integrator.tallied_names() for v in dr.select(valid, values[name], 0)]
-        return flat + [mi.Float(0)] * (len(integrator.aov_names()) - len(flat))
+        return flat + [mi.Float(0)] * (len(integrator.film_aov_names()) - len(flat))
 
 
 def _in_group(emitter: mi.EmitterPtr, group: int, lights: list[mi.Emitter]) -> mi.Bool:
