@@ -410,10 +410,27 @@ def _standard_errors(images: dict[str, Image], terms: Terms
     if short:
         return None, None, None, ("no standard errors: a variance needs at least 2 samples "
                                   f"per pixel with moments; {', '.join(short)}")
+    underflowed = [name for name, image in (("local", local), ("local_shadowed", shadowed),
+                                            ("global", global_)) if _moments_underflowed(image)]
+    if underflowed:
+        return None, None, None, (
+            f"no standard errors: the per-sample second moments of {', '.join(underflowed)} "
+            "underflowed float32 (radiance below ~1e-19: its square is below the smallest "
+            "float32); scale every light's intensity up by the same factor, e.g. 1e20")
     errors = StandardErrors(global_.rgb, images["direct"].rgb, terms.interreflection,
                             global_.aovs, global_.spp)
     return (errors, errors.independent(local.rgb, local.aovs["m2"], local.spp),
             errors.independent(shadowed.rgb, shadowed.aovs["m2"], shadowed.spp), None)
+
+
+def _moments_underflowed(image: Image) -> bool:
+    """Whether a pixel of the image's own scale (above 1e-6 of its brightest) has a second
+    moment of 0: its square underflowed float32."""
+    m2 = image.aovs.get("m2.image", image.aovs.get("m2"))
+    if m2 is None:
+        return False
+    bright = np.abs(image.rgb) > 1e-6 * float(np.abs(image.rgb).max())
+    return bool((bright & (m2 == 0)).any())
 
 
 def check_moments(image: Image) -> None:

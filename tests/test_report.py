@@ -25,7 +25,7 @@ from markupsafe import escape
 import phongkit as pk
 from phongkit.cli import main
 from phongkit.report import images as report_images
-from phongkit.report import lookup, write_report
+from phongkit.report import format_error, lookup, write_report
 
 SMALL = ["--res", "24", "--spp", "4", "--global-spp", "8"]
 CHROMIUM = "/usr/bin/chromium"
@@ -202,9 +202,12 @@ def test_the_story_comes_first_and_sections_are_in_order(single):
     story = re.sub(r"[ \t\n]+", " ", story)
     m = json.loads((single["page"].parent / "metrics.json").read_text())
     d = m["decomposition"]
-    assert (f"leaves out {100 * d['indirect_fraction']:.1f}\u202f% of the light as interreflection "
-            f"and leaks {100 * d['shadow_leak_fraction']:.1f}\u202f% through shadows") \
-        in story
+    se = {key: format_error(d[f"{key}_se"], "pct")
+          for key in ("indirect_fraction", "shadow_leak_fraction")}
+    assert (f"leaves out {100 * d['indirect_fraction']:.1f}\u202f% ± {se['indirect_fraction']} "
+            f"of the light as interreflection and leaks "
+            f"{100 * d['shadow_leak_fraction']:.1f}\u202f% ± {se['shadow_leak_fraction']} "
+            "through shadows") in story
     state = {True: "passed", False: "failed", None: "not applicable"}[
         m["validation"]["local_shadowed_vs_direct"]["passed"]]
     assert f'data-state="{state}"' in html

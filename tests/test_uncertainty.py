@@ -189,3 +189,15 @@ def test_very_bright_lights_say_the_moments_overflowed(make_scene):
                                             "finite.*scale every light") as error:
         pk.compare(scene, spp=2, global_spp=4)
     assert "\n" not in str(error.value)
+
+
+def test_dim_lights_keep_their_fractions_and_say_why_they_have_no_errors(make_scene):
+    """At intensity 1e-30 the squares underflow float32: the fractions (and the shadowed
+    pixels) are those of intensity 10, the standard errors absent with the reason."""
+    bright, dim = (pk.compare(pk.load_scene(make_scene(
+        FLOOR_AND_BOX + POINT_LIGHT.format(I=intensity), res=16)), spp=2, global_spp=4)
+        .metrics["decomposition"] for intensity in ("10", "1e-30"))
+    assert dim["shadowed_pixel_fraction"] == bright["shadowed_pixel_fraction"] > 0.02
+    assert dim["indirect_fraction"] == pytest.approx(bright["indirect_fraction"], rel=1e-5)
+    assert "indirect_fraction_se" in bright and "indirect_fraction_se" not in dim
+    assert "underflowed float32" in dim["se_note"]
