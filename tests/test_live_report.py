@@ -95,7 +95,8 @@ def test_the_model_at_the_rendered_settings_is_the_comparison(two_lights):
         for key in ("relmse", "mae", "missing_fraction"):
             assert row[key] == pytest.approx(rendered[key], rel=1e-5, abs=1e-9), (row["id"], key)
     for key, shares in m["decomposition"]["per_light"].items():
-        assert state.per_light[key] == pytest.approx(shares, rel=1e-5)
+        values = {name: v for name, v in shares.items() if not name.endswith("_se")}
+        assert state.per_light[key] == pytest.approx(values, rel=1e-5)
     assert state.paths["per_bounce"] == pytest.approx(m["decomposition"]["per_bounce"], rel=1e-5)
 
 

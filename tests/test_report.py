@@ -24,8 +24,8 @@ from markupsafe import escape
 
 import phongkit as pk
 from phongkit.cli import main
-from phongkit.report import images as report_images
 from phongkit.report import format_error, lookup, write_report
+from phongkit.report import images as report_images
 
 SMALL = ["--res", "24", "--spp", "4", "--global-spp", "8"]
 CHROMIUM = "/usr/bin/chromium"

@@ -13,6 +13,7 @@ from conftest import FLOOR_AND_BOX, POINT
 
 import phongkit as pk
 from phongkit import metrics
+from phongkit.cli import main
 from phongkit.decompose import decompose, fractions
 from phongkit.errors import PhongkitError
 from phongkit.report import _metric_function, format_error, standard_error_of
@@ -181,14 +182,20 @@ def test_shadowed_pixel_fraction_does_not_depend_on_the_lights_scale(make_scene)
     assert counts == [counts[0]] * 3
 
 
-def test_very_bright_lights_say_the_moments_overflowed(make_scene):
-    """1e30 renders finitely; its square does not fit a float32: one line with the fix,
-    not 'check the render for NaNs'."""
-    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + POINT_LIGHT.format(I="1e30"), res=16))
+def test_very_bright_lights_say_the_moments_overflowed(make_scene, capsys):
+    """1e30 renders finitely; its square does not fit a float32: one line with the fix
+    (exit 2), not 'check the render for NaNs'."""
+    path = make_scene(FLOOR_AND_BOX + POINT_LIGHT.format(I="1e30"), res=16)
     with pytest.raises(PhongkitError, match="overflowed float32 although the render is "
-                                            "finite.*scale every light") as error:
-        pk.compare(scene, spp=2, global_spp=4)
-    assert "\n" not in str(error.value)
+                                            "finite.*scale every light"):
+        pk.compare(pk.load_scene(path), spp=2, global_spp=4)
+    with pytest.raises(SystemExit) as info:
+        main(["compare", str(path), "-q", "--no-cache", "--spp", "2", "--global-spp", "4",
+              "-o", str(path.parent / "out")])
+    err = capsys.readouterr().err.strip()
+    assert info.value.code == 2 and len(err.splitlines()) == 1, err
+    assert err.startswith("phongkit: error: ") and "overflowed float32" in err
+    assert not (path.parent / "out").exists()  # nothing half-written
 
 
 def test_dim_lights_keep_their_fractions_and_say_why_they_have_no_errors(make_scene):
