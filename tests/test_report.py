@@ -191,7 +191,8 @@ def test_numbers_on_the_page_are_those_in_metrics_json(single):
     from phongkit.metrics import FORMULAS, RELMSE_EPS
 
     html = single["page"].read_text()
-    for name in ("relmse", "mae", "rmse", "psnr_db", "flip", "delta_e2000", "global_mrse"):
+    for name in ("relmse", "mae", "rmse", "psnr_db", "flip", "delta_e2000", "global_mrse",
+                 "fraction_se", "relmse_noise_removed", "rmse_noise_removed", "mae_noise_floor"):
         assert str(escape(FORMULAS[name])) in html, name
     assert f"eps = {RELMSE_EPS:g}" in html
 
