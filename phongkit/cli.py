@@ -43,6 +43,31 @@ def _resolution(value: str | None) -> tuple[int, int] | None:
     return None if value is None else parse_resolution(value)
 
 
+def scene_parameters(defines: tuple[str, ...]) -> dict[str, str]:
+    """``-D NAME=VALUE`` options (Mitsuba's convention) -> the scene's parameters."""
+    params: dict[str, str] = {}
+    for text in defines:
+        name, equals, value = text.partition("=")
+        name = name.strip()
+        if not equals or not name:
+            raise PhongkitError(f"-D {text} is not NAME=VALUE; give e.g. -D spp=16")
+        if name in params:
+            raise PhongkitError(f"-D {name} is given twice; give each parameter once")
+        params[name] = value
+    return params
+
+
+#: The options that set the scene's parameters and pick its sensor (every command that
+#: renders has them).
+DEFINE_OPTION = click.option(
+    "-D", "--define", "define", multiple=True, metavar="NAME=VALUE",
+    help="Set the scene's parameter $NAME (a <default>, or one it has no default for), "
+         "as Mitsuba's -D. Repeat for several.")
+SENSOR_OPTION = click.option(
+    "--sensor", type=int, default=0, show_default=True,
+    help="Which of the scene's sensors renders (its index, in file order).")
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="phongkit", prog_name="phongkit")
 def cli() -> None:
@@ -115,13 +140,78 @@ def _route_messages(progress: TerminalProgress) -> None:
 #  render
 # ----------------------------------------------------------------------
 
+class TechniqueChoice(click.Choice):
+    """``-t``'s choices: the techniques registered when the command runs (the registry,
+    :mod:`phongkit.techniques`, needs no Mitsuba)."""
+
+    def __init__(self) -> None:
+        super().__init__([])
+
+    @property
+    def choices(self) -> tuple[str, ...]:  # type: ignore[override]
+        from .techniques import TECHNIQUES
+
+        return tuple(TECHNIQUES)
+
+    @choices.setter
+    def choices(self, value: object) -> None:  # click's __init__ sets it; the registry rules
+        pass
+
+    def get_missing_message(self, param: click.Parameter,
+                            ctx: click.Context | None) -> str:
+        return "Choose one of " + ", ".join(self.choices)  # one line, as every error
+
+    def convert(self, value: object, param: click.Parameter | None,
+                ctx: click.Context | None) -> object:
+        from .techniques import TECHNIQUES, get
+
+        if value in TECHNIQUES:
+            return value
+        try:
+            get(value)  # type: ignore[arg-type]
+        except PhongkitError as e:
+            self.fail(str(e), param, ctx)
+        return value
+
+
+class TechniqueOption(click.Option):
+    """``-t``: its help lists every registered technique with its help line."""
+
+    @property
+    def help(self) -> str:  # type: ignore[override]
+        from .techniques import help_text
+
+        return "What renders the image: " + help_text() + "."
+
+    @help.setter
+    def help(self, value: object) -> None:
+        pass
+
+
+class MaxDepthOption(click.Option):
+    """``--max-depth``: its help names the techniques that trace paths."""
+
+    @property
+    def help(self) -> str:  # type: ignore[override]
+        return f"Longest path of {_path_techniques('or')} (-1: no limit)."
+
+    @help.setter
+    def help(self, value: object) -> None:
+        pass
+
+
+def _path_techniques(last: str = "and") -> str:
+    """The techniques that take ``max_depth``, as a list in words."""
+    from .techniques import TECHNIQUES
+
+    names = [t.name for t in TECHNIQUES.values() if t.has_paths]
+    return ", ".join(names[:-1]) + f" {last} " + names[-1] if len(names) > 1 else names[0]
+
+
 @cli.command("render")
 @click.argument("scene")
-@click.option("-t", "--technique", required=True,
-              help="local | local_shadowed | direct | global (light_paths) | path "
-                   "(Mitsuba's own path tracer)")
-@click.option("--max-depth", type=int, default=None,
-              help="Longest path of direct, global or path (-1: no limit).")
+@click.option("-t", "--technique", required=True, type=TechniqueChoice(), cls=TechniqueOption)
+@click.option("--max-depth", type=int, default=None, cls=MaxDepthOption)
 @click.option("--spp", type=int, default=None, help="Samples per pixel (default: the scene's).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Sampler seed.")
 @click.option("--res", default=None, metavar="WxH", help="Resolution, e.g. 128 or 320x240.")
@@ -130,29 +220,28 @@ def _route_messages(progress: TerminalProgress) -> None:
 @click.option("--variant", default=None, help="Mitsuba variant (default: cuda, else llvm).")
 @click.option("--materials", type=click.Choice(["original", "phong"]), default="original",
               show_default=True, help="Keep the scene's BSDFs or use Phong stand-ins.")
+@DEFINE_OPTION
+@SENSOR_OPTION
 def render_command(scene: str, technique: str, max_depth: int | None, spp: int | None,
                    seed: int, res: str | None, output: str | None, variant: str | None,
-                   materials: str) -> None:
+                   materials: str, define: tuple[str, ...], sensor: int) -> None:
     """Render SCENE with one TECHNIQUE and write a float32 EXR.
 
     `-t global` is light_paths (its channels as EXR layers, its variance from second
     moments); `-t path` is Mitsuba's own path tracer, bitwise the same image at the same
     seed and spp.
     """
-    from . import backend
+    from . import backend, techniques
+    from .arguments import check_seed, check_spp
     from .files import check_output_tree
-    from .render import LOCAL_TECHNIQUES, TECHNIQUES, render
+    from .render import render
     from .scenes import load_scene
-    from .validate import check_seed, check_spp
 
-    if technique not in TECHNIQUES:
-        raise PhongkitError(f"unknown technique {technique!r}; use one of "
-                            f"{', '.join(TECHNIQUES)}")
     options = {}
     if max_depth is not None:
-        if technique in LOCAL_TECHNIQUES:
-            raise PhongkitError(f"--max-depth applies to direct, global and path, not "
-                                f"{technique}: the local model has no paths")
+        if not techniques.get(technique).has_paths:
+            raise PhongkitError(f"--max-depth applies to {_path_techniques()}, not "
+                                f"{technique}: it traces no paths")
         if max_depth < -1:
             raise PhongkitError(f"--max-depth must be -1 (no limit) or >= 0, got {max_depth}")
         options["max_depth"] = max_depth
@@ -162,25 +251,13 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     out = Path(output) if output else Path(f"{Path(scene).stem}_{technique}.exr")
     check_output_tree(out.parent, [out.name])
     _route_messages(TerminalProgress())
-    loaded = load_scene(scene, res=resolution, variant=variant, materials=materials)
-    _check_render_budget(loaded, technique, spp or loaded.spp, options)
+    loaded = load_scene(scene, res=resolution, variant=variant, materials=materials,
+                        sensor=sensor, params=scene_parameters(define))
     image = render(loaded, technique, spp=spp, seed=seed, options=options)
     backend.after_render()  # Ctrl-C in Mitsuba's render: a partial image
     written = image.save(out)
     click.echo(f"{written}  ({technique}, {image.resolution[0]}x{image.resolution[1]}, "
                f"{image.spp} spp, {image.time_s:.2f} s)")
-
-
-def _check_render_budget(scene: object, technique: str, spp: int, options: dict) -> None:
-    """Refuse a render too big for Mitsuba or this machine's memory, before allocating."""
-    import mitsuba as mi
-
-    from .render import integrator_dict
-    from .validate import check_render_budget
-
-    aovs = mi.load_dict(integrator_dict(scene, technique, options=options)).aov_names()
-    check_render_budget(scene.resolution, spp, channels=3 + len(aovs),
-                        what=f"rendering {technique}")
 
 
 # ----------------------------------------------------------------------
@@ -209,6 +286,8 @@ def comparison_options(command):  # noqa: ANN001, ANN201 - a click decorator
                      default="original", show_default=True,
                      help="Keep the scene's BSDFs or replace them by Phong stand-ins."),
         click.option("--variant", default=None, help="Mitsuba variant."),
+        DEFINE_OPTION,
+        SENSOR_OPTION,
         click.option("--no-cache", is_flag=True, help="Do not read or write the reference cache."),
         click.option("--cache-dir", default=None, help="Reference cache folder "
                      "(default: $XDG_CACHE_HOME/phongkit)."),
@@ -223,25 +302,27 @@ def comparison_options(command):  # noqa: ANN001, ANN201 - a click decorator
 _DISPLAY_OPTIONS = ("output", "quiet", "as_json")
 
 
-def comparison_files() -> list[str]:
-    """What :meth:`Comparison.save` writes into a comparison's folder."""
-    from .compare import output_files
+def comparison_files(page: bool = False) -> list[str]:
+    """What :meth:`Comparison.save` writes into a comparison's folder, and with ``page``
+    what its report page adds (the report's own list)."""
+    from .compare import BOUNCES, output_files
 
-    return output_files()
+    if not page:
+        return output_files()
+    from .report import page_files
 
-
-#: What a report page adds beside the comparison's files.
-PAGE_FILES = ("index.html", "images/global.png", "images/histogram.svg")
+    return output_files() + page_files(BOUNCES)
 
 
 def check_comparison_options(options: dict) -> None:
     """Every comparison option, before anything is loaded or rendered."""
-    from .validate import CLI_NAMES, check_comparison, check_seed
+    from .arguments import CLI_NAMES, check_comparison, check_seed
 
     check_comparison(spp=options["spp"], global_spp=options["global_spp"],
                      noise=options["noise"], names=CLI_NAMES)
     check_seed(options["seed"], "--seed")
     _resolution(options["res"])
+    scene_parameters(options["define"])
 
 
 def _prepare_output(out: Path, files: list[str]) -> None:
@@ -261,20 +342,13 @@ def run_comparison(scene: str, options: dict, progress: TerminalProgress):  # no
 
     cache = _cache_from_options(options["no_cache"], options["cache_dir"])
     loaded = load_scene(scene, res=_resolution(options["res"]), variant=options["variant"],
-                        materials=options["materials"])
+                        materials=options["materials"], sensor=options["sensor"],
+                        params=scene_parameters(options["define"]))
     comparison = compare(loaded, spp=options["spp"], global_spp=options["global_spp"],
                          noise=options["noise"], seed=options["seed"], cache=cache,
                          progress=progress)
     backend.after_render()  # Ctrl-C in one of Mitsuba's renders: partial images
     return comparison
-
-
-def _json(metrics: object) -> str:
-    """metrics.json's text: strict JSON, an undefined number is null with its reason."""
-    from .decompose import UNDEFINED_REASON
-    from .metrics import to_json
-
-    return to_json(metrics, {"decomposition": UNDEFINED_REASON}).rstrip("\n")
 
 
 @cli.command("compare")
@@ -292,7 +366,7 @@ def compare_command(scene: str, output: str | None, **options: object) -> None:
     comparison = run_comparison(scene, options, progress)
     comparison.save(out)
     if options["as_json"]:
-        click.echo(_json(comparison.metrics))
+        click.echo(comparison.to_json().rstrip("\n"))
     elif not options["quiet"]:
         _print_summary(comparison.metrics, out)
     if comparison.validation_passed is False:
@@ -378,19 +452,20 @@ def report_command(scenes: tuple[str, ...], output: str, **options: object) -> N
     folder, or a scene that failed to load or compare (the other scenes still get their
     pages; the index lists it).
     """
-    from .report import ReportWriter, regenerate_command
+    from .arguments import command_line
+    from .report import ReportWriter
     from .scenes import DEFAULT_SCENE
 
     scenes = scenes or (DEFAULT_SCENE,)
     progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
     out = Path(output)
     check_comparison_options(options)
-    files = comparison_files() + list(PAGE_FILES)
+    files = comparison_files(page=True)
     _prepare_output(out, ["index.html", *(f"{Path(s).stem}/{f}" for s in scenes
                                           for f in files)])
     _route_messages(progress)
-    writer = ReportWriter(out, n_scenes=len(scenes), command=regenerate_command(
-        scenes, output, _changed_options(click.get_current_context())))
+    writer = ReportWriter(out, n_scenes=len(scenes), command=command_line(
+        "report", scenes, {"o": output, **_changed_options(click.get_current_context())}))
     for scene in scenes:
         progress.scene = Path(scene).stem if len(scenes) > 1 else ""
         try:
@@ -421,8 +496,10 @@ def _finish_report(writer: object, scenes: tuple[str, ...], options: dict, out: 
         raise PhongkitError(messages.pop() if len(messages) == 1 else "no scene could be "
                             "compared: " + "; ".join(f"{s}: {e}" for s, e in failures.items()))
     if options["as_json"]:
+        from .compare import metrics_json
+
         metrics = [c.metrics for c in comparisons]
-        click.echo(_json(metrics[0] if len(scenes) == 1 else metrics))
+        click.echo(metrics_json(metrics[0] if len(scenes) == 1 else metrics).rstrip("\n"))
     else:
         if not options["quiet"]:
             for comparison, page in zip(comparisons, writer.pages):
@@ -480,6 +557,7 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
             raise PhongkitError(f"--param {name} is given twice; give all its values in one "
                                 f"--param, e.g. {name}=1,2,3")
         grid[name] = values
+    grid.update(_fixed_sweep_parameters(options, grid))
     if workers is not None:
         check_spp(workers, "--workers")
     if workers is not None and scheduler is not None:
@@ -513,6 +591,27 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
         progress.warn("validation failed at some points: local_shadowed does not match "
                       "Mitsuba's direct illumination (see sweep.csv)")
         sys.exit(EXIT_OVER_THRESHOLD)
+
+
+def _fixed_sweep_parameters(options: dict, grid: dict[str, list]) -> dict[str, list]:
+    """-D and --sensor for a sweep: one-value parameters of every point (the sweep loads
+    each point's scene with its parameters as load_scene's keywords)."""
+    from .scenes import LOAD_KEYWORDS
+
+    fixed: dict[str, list] = {}
+    for name, value in scene_parameters(options["define"]).items():
+        if name in LOAD_KEYWORDS:
+            raise PhongkitError(f"-D {name}=... cannot reach the scene through a sweep ({name} "
+                                f"is one of load_scene's own settings there); give the scene "
+                                f"a <default name=\"{name}\"> or rename the parameter")
+        fixed[name] = [value]
+    if options["sensor"]:
+        fixed["sensor"] = [options["sensor"]]
+    for name in fixed:
+        if name in grid:
+            raise PhongkitError(f"{name} is given both as --param and as "
+                                f"{'--sensor' if name == 'sensor' else '-D'}; give it once")
+    return fixed
 
 
 # ----------------------------------------------------------------------
