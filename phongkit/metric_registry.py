@@ -230,4 +230,29 @@ FORMULAS.update({
                 "squared samples (box filter: every sample belongs to one pixel)",
     "global_mrse": f"mean over pixels of sd(Y) / max(Y, {RSE_EPS:g}) of the global reference",
     "fractions": "sum of luminance Y (Rec. 709) of the term / sum Y(global)",
+    "fraction_se": "standard error of f = sum Y(T) / sum Y(G) by the delta method, pixels "
+                   "independent (box filter): se^2 = sum_pixels Var(Y(T - f G)) / "
+                   "(sum Y(G))^2, Var(T - f G) = Var T - 2 f Cov(T, G) + f^2 Var G per "
+                   "channel from the renders' per-sample second moments / (spp - 1); "
+                   "luminance with the channels taken as fully correlated, "
+                   "sd(Y) = sum_c w_c sd_c (an upper bound; exact for grey light). Exact "
+                   "moments: the image, direct (emission + k = 1) and indirect (k >= 2) of "
+                   "light_paths, the local renders' images; a term T inside such a parent P "
+                   "(0 <= T <= P per sample: bounces, lobes, lights, Whitted, emission, "
+                   "ambient, shadow leak) is given E[T^2] = (T/P) E[P^2] and E[T G] = "
+                   "(T/P) E[P G] per pixel: exact when each sample's contribution goes all "
+                   "to T or none of it, an upper bound when the share does not depend on "
+                   "the sample's size. Terms from different renders are independent",
+    "relmse_noise_removed": "mean(((x - r)^2 - Var x - Var r) / (r^2 + eps)), eps = "
+                            f"{RELMSE_EPS:g}: relMSE with the renders' noise removed from "
+                            "the numerator (E[(x - r)^2] = (x - y)^2 + Var x + Var r per "
+                            "pixel for independent unbiased x, r of true y); the denominator "
+                            "keeps the reference's noise (no exact identity: a first-order "
+                            "estimate, still high where the reference's relative noise is "
+                            "above ~10 %), clamped at 0",
+    "rmse_noise_removed": "sqrt(max(mean((x - r)^2 - Var x - Var r), 0)): RMSE with the "
+                          "renders' noise removed (same identity, exact in expectation)",
+    "mae_noise_floor": "mean(sqrt(2 / pi) sqrt(Var x + Var r)): MAE has no such identity "
+                       "(|.| is not linear in the noise), so this is its floor, the MAE of "
+                       "a perfect model against this noise (gaussian noise)",
 })

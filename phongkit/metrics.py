@@ -54,6 +54,8 @@ __all__ = [
     "luminance",
     "mae",
     "mean_relative_standard_error",
+    "noise_removed",
+    "ratio_standard_error",
     "psnr_db",
     "relmse",
     "relmse_map",
@@ -482,6 +484,50 @@ def mean_relative_standard_error(
     if not (math.isfinite(eps) and eps > 0):
         raise PhongkitError(f"relative-error epsilon must be a positive number, got {eps}")
     return float((sd_y / np.maximum(np.abs(y), eps)).mean())
+
+
+# ------------------------------------------------------------------ uncertainty
+
+
+def ratio_standard_error(part: np.ndarray, total: np.ndarray, var_part: np.ndarray,
+                         var_total: np.ndarray, cov: np.ndarray) -> float | None:
+    """Standard error of ``f = sum Y(part) / sum Y(total)`` (sums over pixels), by the
+    delta method with independent pixels (FORMULAS["fraction_se"]).
+
+    Every argument is HxWx3 per pixel and channel: the pixel means, the variances of the
+    two means and their covariance. Per channel ``Var(part - f total) = var_part -
+    2 f cov + f^2 var_total``; luminance takes the channels as fully correlated
+    (``sd(Y) = sum_c w_c sd_c``), an upper bound that is exact for grey light. ``None``
+    where ``sum Y(total)`` is not positive (the fraction is undefined).
+    """
+    part, total, var_part, var_total, cov = (np.asarray(a, dtype=np.float64) for a in
+                                             (part, total, var_part, var_total, cov))
+    sum_total = float((total @ LUMINANCE_WEIGHTS).sum())
+    if not sum_total > 0:
+        return None
+    f = float((part @ LUMINANCE_WEIGHTS).sum()) / sum_total
+    var_u = np.maximum(var_part - 2 * f * cov + f * f * var_total, 0.0)
+    sd_y = np.sqrt(var_u) @ LUMINANCE_WEIGHTS
+    return float(np.sqrt(np.square(sd_y).sum()) / sum_total)
+
+
+def noise_removed(x: np.ndarray, r: np.ndarray, var_x: np.ndarray, var_r: np.ndarray,
+                  eps: float = RELMSE_EPS) -> dict[str, float]:
+    """relMSE and RMSE of ``x`` against ``r`` with the part due to the renders' noise
+    removed, and MAE's noise floor (FORMULAS). ``var_x``, ``var_r``: the variances of the
+    pixel means (HxWx3) of two independent, unbiased renders; per pixel
+    ``E[(x - r)^2] = (x - y)^2 + Var x + Var r`` for the true ``y``: exact for RMSE;
+    relMSE's denominator keeps the reference's noise (to first order)."""
+    xa, ra = _pair(x, r)
+    var_x, var_r = (_variance(v, xa.shape, what) for v, what in
+                    ((var_x, "variance of the image"), (var_r, "variance of the reference")))
+    noise = var_x + var_r
+    squared = np.square(xa - ra) - noise
+    return {
+        "relmse_noise_removed": max(float((squared / (np.square(ra) + eps)).mean()), 0.0),
+        "rmse_noise_removed": math.sqrt(max(float(squared.mean()), 0.0)),
+        "mae_noise_floor": float((math.sqrt(2 / math.pi) * np.sqrt(noise)).mean()),
+    }
 
 
 # ------------------------------------------------------------------------ summary
