@@ -24,6 +24,10 @@ TECHNIQUES = {
     "global": "light_paths, max_depth=-1: the rendering equation, split by light path",
     "path": "Mitsuba's own path integrator, max_depth=-1 (to check light_paths against)",
 }
+#: The pipeline model, drawn with OpenGL rather than a Mitsuba integrator (deterministic,
+#: no spp): ``pk.render(scene, "raster", ...)`` (docs/design.md 3.7).
+RASTER_TECHNIQUE = ("raster", "OpenGL shaders: the pipeline model, flat/Gouraud/Phong "
+                              "shading, shadow maps")
 LOCAL_TECHNIQUES = ("local", "local_shadowed", "local_ao")
 #: The film formats phongkit reads: its images are linear RGB.
 FILM_CHANNELS = {"rgb": ("R", "G", "B"), "rgba": ("R", "G", "B", "A")}
@@ -47,6 +51,8 @@ class Image:
     aovs: dict[str, np.ndarray] = field(default_factory=dict)
     time_s: float = 0.0
     variance: np.ndarray | None = None
+    #: further provenance for the EXR header (str, int or float values)
+    extra: dict[str, object] = field(default_factory=dict)
 
     @property
     def resolution(self) -> tuple[int, int]:
@@ -57,7 +63,8 @@ class Image:
         """What the EXR header records about how this image was made."""
         return {"technique": self.technique, "spp": self.spp, "seed": self.seed,
                 "variant": self.variant, "scene": self.scene_name,
-                "scene_hash": self.scene_hash, "render_time_s": round(self.time_s, 4)}
+                "scene_hash": self.scene_hash, "render_time_s": round(self.time_s, 4),
+                **self.extra}
 
     def save(self, path: str | Path) -> Path:
         """Write an EXR (float32, lossless, AOVs and variance as layers, provenance)."""
@@ -113,16 +120,28 @@ def integrator_dict(scene: Scene, technique: str, light: int | None = None,
 
 def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
            seed: int = 0, light: int | None = None,
-           options: Mapping[str, object] | None = None) -> Image:
+           options: Mapping[str, object] | None = None, pixel_centre: bool = False,
+           **raster_options: object) -> Image:
     """Render ``scene`` with ``technique`` (one Dr.Jit kernel launch).
 
     ``light``: render a local technique with only that emitter (index in the scene);
     ``options``: further integrator properties (see :func:`integrator_dict`). Renders
     that write second moments (light_paths, local_phong with the ``moments`` AOVs) come
-    back with their ``variance``.
+    back with their ``variance``. ``pixel_centre``: one sample at the centre of every
+    pixel (deterministic; what the raster technique is checked against).
+    ``technique="raster"`` draws the scene with OpenGL instead; ``raster_options`` are
+    its ``shading``, ``shadows``, ``tessellation``, ``shadow_map``, ``shader``
+    (:func:`phongkit.raster.render_raster`).
     """
     backend.ensure_ready()
     validate.check_scene(scene, "render")
+    if technique == RASTER_TECHNIQUE[0]:
+        from .raster import render_raster
+
+        return render_raster(scene, **raster_options)
+    if raster_options:
+        raise PhongkitError(f"{', '.join(sorted(raster_options))} apply to technique "
+                            f"'raster' only, not {technique!r}")
     if scene.variant != mi.variant():
         raise PhongkitError(f"scene was loaded in variant {scene.variant} but "
                             f"{mi.variant()} is active; load it again after switching")
@@ -132,24 +151,56 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
         require_jit_variant(f"the {technique} technique")
     spp = scene.spp if spp is None else validate.check_spp(spp)
     seed = validate.check_seed(seed)
+    sensor = scene.mi_scene.sensors()[0]
+    if pixel_centre:
+        sensor, spp = pixel_centre_sensor(scene), 1
 
     integrator = mi.load_dict(config)
     validate.check_render_budget(scene.resolution, spp,
                                  channels=3 + len(integrator.aov_names()),
                                  what=f"rendering {technique}")
     start = time.perf_counter()
-    tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed)
+    tensor = mi.render(scene.mi_scene, integrator=integrator, sensor=sensor, spp=spp,
+                       seed=seed)
     backend.after_render()
     pixels = np.asarray(tensor, dtype=np.float32)
     elapsed = time.perf_counter() - start
 
-    names = film_channel_names(scene.mi_scene.sensors()[0].film(), returned_aovs(integrator))
+    names = film_channel_names(sensor.film(), returned_aovs(integrator))
     rgb, aovs = split_channels(pixels, names)
     m2 = aovs.get("m2.image", aovs.get("m2"))
     variance = None if m2 is None or spp < 2 else moment_variance(rgb, m2, spp)
     return Image(rgb=rgb, technique=technique, spp=spp, seed=seed, variant=mi.variant(),
                  scene_name=scene.name, scene_hash=scene.content_hash, aovs=aovs,
                  time_s=elapsed, variance=variance)
+
+
+def pixel_centre_sensor(scene: Scene) -> mi.Sensor:
+    """The scene's camera with one sample at the centre of every pixel: a stratified
+    sampler without jitter at 1 spp puts every 1D and 2D sample at 0.5, and a box filter
+    gives each sample to its own pixel only."""
+    sensor = scene.mi_scene.sensors()[0]
+    params = mi.traverse(sensor)
+    width, height = scene.resolution
+    common = {
+        "to_world": mi.ScalarTransform4f(
+            np.array(params["to_world"].matrix, dtype=np.float64).reshape(4, 4)),
+        "near_clip": float(params["near_clip"]), "far_clip": float(params["far_clip"]),
+        "film": {"type": "hdrfilm", "width": width, "height": height,
+                 "pixel_format": "rgb", "rfilter": {"type": "box"}},
+        "sampler": {"type": "stratified", "sample_count": 1, "jitter": False},
+    }
+    kind = str(sensor).split("[", 1)[0]
+    if kind == "PerspectiveCamera":
+        x_fov = float(np.ravel(params["x_fov"])[0])
+        return mi.load_dict({"type": "perspective", "fov": x_fov, "fov_axis": "x",
+                             **{k: float(np.ravel(params[k])[0]) for k in
+                                ("principal_point_offset_x", "principal_point_offset_y")},
+                             **common})
+    if kind == "OrthographicCamera":
+        return mi.load_dict({"type": "orthographic", **common})
+    raise PhongkitError(f"a pixel-centre render needs a perspective or orthographic camera; "
+                        f"the scene's sensor is a {kind}")
 
 
 def require_jit_variant(what: str) -> None:
