@@ -130,24 +130,44 @@ def _route_messages(progress: TerminalProgress) -> None:
 @click.option("--variant", default=None, help="Mitsuba variant (default: cuda, else llvm).")
 @click.option("--materials", type=click.Choice(["original", "phong"]), default="original",
               show_default=True, help="Keep the scene's BSDFs or use Phong stand-ins.")
+@click.option("--shading", type=click.Choice(["flat", "gouraud", "phong"]), default=None,
+              help="-t raster: per face, per vertex or per fragment (default: phong).")
+@click.option("--shadows", is_flag=True, help="-t raster: shadow maps.")
+@click.option("--tessellation", type=int, default=None,
+              help="-t raster: segments around a sphere, disk or cylinder (default: 64).")
+@click.option("--shadow-map", type=int, default=None,
+              help="-t raster: texels a side of each shadow-map face (default: 1024).")
+@click.option("--shader", type=click.Path(dir_okay=False), default=None,
+              help="-t raster: your GLSL fragment shader, graded against local_phong.")
 def render_command(scene: str, technique: str, max_depth: int | None, spp: int | None,
                    seed: int, res: str | None, output: str | None, variant: str | None,
-                   materials: str) -> None:
+                   materials: str, **raster_options: object) -> None:
     """Render SCENE with one TECHNIQUE and write a float32 EXR.
 
     `-t global` is light_paths (its channels as EXR layers, its variance from second
     moments); `-t path` is Mitsuba's own path tracer, bitwise the same image at the same
-    seed and spp.
+    seed and spp. `-t raster` draws the scene with OpenGL shaders and checks the frame
+    against a pixel-centre local_phong render (exit 1 when the check fails).
     """
     from . import backend
     from .files import check_output_tree
-    from .render import LOCAL_TECHNIQUES, TECHNIQUES, render
+    from .render import LOCAL_TECHNIQUES, RASTER_TECHNIQUE, TECHNIQUES, render
     from .scenes import load_scene
     from .validate import check_seed, check_spp
 
+    given = {k: v for k, v in raster_options.items() if v not in (None, False)}
+    if technique == RASTER_TECHNIQUE[0]:
+        if max_depth is not None or spp is not None:
+            raise PhongkitError("-t raster draws one deterministic frame: it takes no "
+                                "--max-depth or --spp")
+        _render_raster(scene, res, output, variant, materials, given)
+        return
+    if given:
+        raise PhongkitError(f"--{', --'.join(k.replace('_', '-') for k in given)} apply to "
+                            f"-t raster only, not -t {technique}")
     if technique not in TECHNIQUES:
         raise PhongkitError(f"unknown technique {technique!r}; use one of "
-                            f"{', '.join(TECHNIQUES)}")
+                            f"{', '.join([*TECHNIQUES, RASTER_TECHNIQUE[0]])}")
     options = {}
     if max_depth is not None:
         if technique in LOCAL_TECHNIQUES:
@@ -169,6 +189,52 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     written = image.save(out)
     click.echo(f"{written}  ({technique}, {image.resolution[0]}x{image.resolution[1]}, "
                f"{image.spp} spp, {image.time_s:.2f} s)")
+
+
+def _render_raster(scene: str, res: str | None, output: str | None, variant: str | None,
+                   materials: str, options: dict) -> None:
+    """-t raster: draw, validate, write; exit 1 when the frame fails its validation."""
+    from .files import check_output_tree
+    from .raster.context import gl_context
+    from .render import render
+    from .scenes import load_scene
+
+    resolution = _resolution(res)
+    out = Path(output) if output else Path(f"{Path(scene).stem}_raster.exr")
+    check_output_tree(out.parent, [out.name])
+    _route_messages(TerminalProgress())
+    gl_context()  # no EGL here: one line with the fix, before the scene loads
+    loaded = load_scene(scene, res=resolution, variant=variant, materials=materials)
+    image = render(loaded, "raster", **options)
+    written = image.save(out)
+    report = image.validation
+    click.echo(f"{written}  (raster, {image.extra['raster_shading']} shading, "
+               f"{image.resolution[0]}x{image.resolution[1]}, "
+               f"{image.extra['raster_frame_ms']:.2f} ms a frame)")
+    for line in _raster_lines(report):
+        click.echo(f"  {line}")
+    if report.get("passed") is False:
+        sys.exit(EXIT_OVER_THRESHOLD)
+
+
+def _raster_lines(report: dict) -> Iterator[str]:
+    """The validation report in words."""
+    def fmt(value: float | None) -> str:
+        return "n/a" if value is None else f"{value:.3g}"
+
+    verdict = {True: "PASS", False: "FAIL", None: "not judged"}[report.get("passed")]
+    yield (f"vs {report['reference']}: {verdict}" +
+           (f" ({report['reason']})" if report.get("reason") else ""))
+    yield (f"max relative error on {report['interior_pixels']} interior pixels: meshes "
+           f"{fmt(report['max_rel_error_meshes'])} (tolerance {report['tolerance']:g}), "
+           f"tessellated shapes {fmt(report['max_rel_error_tessellated'])} at "
+           f"{report['tessellation']} segments")
+    shadows = report["shadows"]
+    if shadows.get("checked"):
+        yield (f"shadow map {shadows['shadow_map']}^2 vs shadow rays: "
+               f"{fmt(None if shadows['agreement'] is None else 100 * shadows['agreement'])} % "
+               f"of {shadows['lit_pixel_lights']} lit pixels agree (need "
+               f"{100 * shadows['threshold']:g} %)")
 
 
 def _check_render_budget(scene: object, technique: str, spp: int, options: dict) -> None:

@@ -72,7 +72,7 @@ def frame_image(scene: object, frame: Frame, rasteriser: Rasteriser, shading: st
     from .pipeline import AOV_TARGETS
 
     extra = {"raster_renderer": renderer_string(), "raster_shading": shading,
-             "raster_shadows": shadows, "raster_tessellation": rasteriser.tessellation,
+             "raster_shadows": int(shadows), "raster_tessellation": rasteriser.tessellation,
              "raster_shadow_map": rasteriser.shadow_map if shadows else 0,
              "raster_frame_ms": round(frame.draw_ms, 3),
              "raster_readback_ms": round(frame.read_ms, 3),

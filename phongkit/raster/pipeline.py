@@ -93,6 +93,9 @@ class Rasteriser:
         self.vbo = self.ctx.buffer(self.geometry.vertices.tobytes())
         self._programs: dict[tuple, object] = {}
         self._atlas = None
+        self._warm: set[tuple] = set()
+        # Directional lights' shadow windows (u0, v0, u1, v1), fitted per frame.
+        self.windows = [(-1.0, -1.0, 1.0, 1.0)] * len(self.shading.lights)
         width, height = self.camera.resolution
         self.targets = [self.ctx.texture((width, height), 4, dtype="f4") for _ in TARGETS]
         for texture in self.targets:
@@ -147,6 +150,7 @@ class Rasteriser:
             "pk_light_specular_scale": [lt.specular_scale for lt in lights],
             "pk_light_u": [tuple(self._light_basis(lt)[0]) for lt in lights],
             "pk_light_v": [tuple(self._light_basis(lt)[1]) for lt in lights],
+            "pk_light_window": list(self.windows),
         }
         for name, value in values.items():
             if name in program:
@@ -171,6 +175,24 @@ class Rasteriser:
     # ------------------------------------------------------------------
     #  Shadow maps
     # ------------------------------------------------------------------
+
+    def fit_windows(self, visible: np.ndarray) -> None:
+        """Fit each directional light's shadow map to the visible surface: the (u, v)
+        extent of the drawn positions (any occluder of them projects inside it too)."""
+        centre = np.array(self.scene_sphere[:3])
+        radius = self.scene_sphere[3]
+        for i, light in enumerate(self.shading.lights):
+            if light.kind != DIRECTIONAL:
+                continue
+            if len(visible) == 0:
+                self.windows[i] = (-radius, -radius, radius, radius)
+                continue
+            u, v = self._light_basis(light)
+            q = visible - centre
+            uv = np.stack([q @ u, q @ v], axis=1)
+            low, high = uv.min(axis=0), uv.max(axis=0)
+            pad = 2.0 * max(float((high - low).max()), 1e-6 * radius) / self.shadow_map
+            self.windows[i] = (*(low - pad), *(high + pad))
 
     def draw_shadow_maps(self) -> float:
         """Draw every light's shadow map into the atlas; returns the milliseconds."""
@@ -206,6 +228,7 @@ class Rasteriser:
             if directional:
                 u, v = self._light_basis(light)
                 program["light_u"].value, program["light_v"].value = tuple(u), tuple(v)
+                program["window"].value = self.windows[i]
                 fbo.viewport = (0, i * n, n, n)
                 self._shadow_vao.render(moderngl.TRIANGLES)
                 continue
@@ -236,10 +259,24 @@ class Rasteriser:
         if shading not in SHADINGS:
             raise PhongkitError(f"shading must be one of {', '.join(SHADINGS)}, got "
                                 f"{shading!r}")
-        shadow_ms = self.draw_shadow_maps() if shadows and self.shading.lights else 0.0
-        fresh = (shading, fragment) not in self._programs
+        shadows = shadows and bool(self.shading.lights)
+        shadow_ms = 0.0
+        if shadows and any(lt.kind == DIRECTIONAL for lt in self.shading.lights):
+            # A depth pre-pass: where the camera sees, for the directional lights' maps.
+            start = time.perf_counter()
+            pre = self.draw(shading, shadows=False)
+            drawn = pre.targets["ids"][..., 0] > 0
+            self.fit_windows(pre.targets["position"][drawn][:, :3].astype(np.float64))
+            shadow_ms += 1000 * (time.perf_counter() - start)
+        if shadows:
+            if self._atlas is None:  # the first draw compiles the shadow program
+                self.draw_shadow_maps()
+            shadow_ms += self.draw_shadow_maps()
+        # The driver compiles a program (and a variant per state) at its first draw.
+        fresh = (shading, fragment, shadows) not in self._warm
+        self._warm.add((shading, fragment, shadows))
         program, vao = self.program(shading, fragment)
-        self._set_uniforms(program, shadows and bool(self.shading.lights))
+        self._set_uniforms(program, shadows)
         if self._atlas is not None:
             self._atlas.use(location=0)
         ctx = self.ctx
@@ -247,7 +284,7 @@ class Rasteriser:
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
         times = []
-        if fresh:  # the driver compiles a program at its first draw: not a frame's cost
+        if fresh:  # not a frame's cost
             vao.render(moderngl.TRIANGLES)
             ctx.finish()
         for _ in range(max(1, repeats)):

@@ -30,13 +30,15 @@ uniform vec3 pk_light_specular_scale[MAX_LIGHTS];  // Is_l / I_l (classic)
 // ---------------- shadow maps: one atlas row per light ----------------
 // Point, spot and area lights: six N x N tiles (a cube map of the distance to the light,
 // face = 2 axis + (negative side)); directional lights: one orthographic tile of the depth
-// along the light's direction, over the scene's bounding sphere.
+// along the light's direction over the window (u0, v0, u1, v1) across the light that the
+// camera sees (fitted to the visible surface each frame: the texels go where they show).
 uniform bool pk_shadows;
 uniform sampler2D pk_shadow_atlas;
 uniform int pk_shadow_size;
 uniform vec4 pk_scene_sphere;                  // centre, radius
 uniform vec3 pk_light_u[MAX_LIGHTS];           // directional: basis across the light
 uniform vec3 pk_light_v[MAX_LIGHTS];
+uniform vec4 pk_light_window[MAX_LIGHTS];
 
 // ---------------- geometry of one light ----------------
 
@@ -88,11 +90,12 @@ float visibility(int i, vec3 p, vec3 n) {
     float depth, texel_width;
     if (pk_light_kind[i] == DIRECTIONAL) {
         vec3 q = p - pk_scene_sphere.xyz;
-        float R = pk_scene_sphere.w;
-        uv = vec2(dot(q, pk_light_u[i]), dot(q, pk_light_v[i])) / R;
+        vec4 w = pk_light_window[i];
+        uv = 2.0 * (vec2(dot(q, pk_light_u[i]), dot(q, pk_light_v[i])) - w.xy) / (w.zw - w.xy)
+             - 1.0;
         tile = ivec2(0, i * N);
         depth = dot(q, pk_light_direction[i]);
-        texel_width = 2.0 * R / float(N);
+        texel_width = max(w.z - w.x, w.w - w.y) / float(N);
     } else {
         vec3 q = p - pk_light_position[i];
         vec3 a = abs(q);

@@ -8,14 +8,15 @@ uniform int axis;
 uniform float side;          // +1 or -1: which way along the axis
 uniform vec4 scene_sphere;   // centre, radius
 uniform vec3 light_direction, light_u, light_v;
+uniform vec4 window;         // directional: (u0, v0, u1, v1) across the light
 
 out vec3 q;  // from the light (or the scene's centre) to the vertex
 
 void main() {
     if (directional) {
         q = in_position - scene_sphere.xyz;
-        float R = scene_sphere.w;
-        gl_Position = vec4(dot(q, light_u) / R, dot(q, light_v) / R, 0.0, 1.0);
+        vec2 uv = vec2(dot(q, light_u), dot(q, light_v));
+        gl_Position = vec4(2.0 * (uv - window.xy) / (window.zw - window.xy) - 1.0, 0.0, 1.0);
     } else {
         q = in_position - light_position;
         // z = 0: no near or far plane; the nearest surface wins by min-blending.
