@@ -115,13 +115,78 @@ def _route_messages(progress: TerminalProgress) -> None:
 #  render
 # ----------------------------------------------------------------------
 
+class TechniqueChoice(click.Choice):
+    """``-t``'s choices: the techniques registered when the command runs (the registry,
+    :mod:`phongkit.techniques`, needs no Mitsuba)."""
+
+    def __init__(self) -> None:
+        super().__init__([])
+
+    @property
+    def choices(self) -> tuple[str, ...]:  # type: ignore[override]
+        from .techniques import TECHNIQUES
+
+        return tuple(TECHNIQUES)
+
+    @choices.setter
+    def choices(self, value: object) -> None:  # click's __init__ sets it; the registry rules
+        pass
+
+    def get_missing_message(self, param: click.Parameter,
+                            ctx: click.Context | None) -> str:
+        return "Choose one of " + ", ".join(self.choices)  # one line, as every error
+
+    def convert(self, value: object, param: click.Parameter | None,
+                ctx: click.Context | None) -> object:
+        from .techniques import TECHNIQUES, get
+
+        if value in TECHNIQUES:
+            return value
+        try:
+            get(value)  # type: ignore[arg-type]
+        except PhongkitError as e:
+            self.fail(str(e), param, ctx)
+        return value
+
+
+class TechniqueOption(click.Option):
+    """``-t``: its help lists every registered technique with its help line."""
+
+    @property
+    def help(self) -> str:  # type: ignore[override]
+        from .techniques import help_text
+
+        return "What renders the image: " + help_text() + "."
+
+    @help.setter
+    def help(self, value: object) -> None:
+        pass
+
+
+class MaxDepthOption(click.Option):
+    """``--max-depth``: its help names the techniques that trace paths."""
+
+    @property
+    def help(self) -> str:  # type: ignore[override]
+        return f"Longest path of {_path_techniques('or')} (-1: no limit)."
+
+    @help.setter
+    def help(self, value: object) -> None:
+        pass
+
+
+def _path_techniques(last: str = "and") -> str:
+    """The techniques that take ``max_depth``, as a list in words."""
+    from .techniques import TECHNIQUES
+
+    names = [t.name for t in TECHNIQUES.values() if t.has_paths]
+    return ", ".join(names[:-1]) + f" {last} " + names[-1] if len(names) > 1 else names[0]
+
+
 @cli.command("render")
 @click.argument("scene")
-@click.option("-t", "--technique", required=True,
-              help="local | local_shadowed | direct | global (light_paths) | path "
-                   "(Mitsuba's own path tracer)")
-@click.option("--max-depth", type=int, default=None,
-              help="Longest path of direct, global or path (-1: no limit).")
+@click.option("-t", "--technique", required=True, type=TechniqueChoice(), cls=TechniqueOption)
+@click.option("--max-depth", type=int, default=None, cls=MaxDepthOption)
 @click.option("--spp", type=int, default=None, help="Samples per pixel (default: the scene's).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Sampler seed.")
 @click.option("--res", default=None, metavar="WxH", help="Resolution, e.g. 128 or 320x240.")
@@ -149,30 +214,27 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     seed and spp. `-t raster` draws the scene with OpenGL shaders and checks the frame
     against a pixel-centre local_phong render (exit 1 when the check fails).
     """
-    from . import backend
+    from . import backend, techniques
     from .files import check_output_tree
-    from .render import LOCAL_TECHNIQUES, RASTER_TECHNIQUE, TECHNIQUES, render
+    from .render import render
     from .scenes import load_scene
     from .validate import check_seed, check_spp
 
     given = {k: v for k, v in raster_options.items() if v not in (None, False)}
-    if technique == RASTER_TECHNIQUE[0]:
+    if technique == "raster":
         if max_depth is not None or spp is not None:
             raise PhongkitError("-t raster draws one deterministic frame: it takes no "
                                 "--max-depth or --spp")
         _render_raster(scene, res, output, variant, materials, given)
         return
     if given:
-        raise PhongkitError(f"--{', --'.join(k.replace('_', '-') for k in given)} apply to "
-                            f"-t raster only, not -t {technique}")
-    if technique not in TECHNIQUES:
-        raise PhongkitError(f"unknown technique {technique!r}; use one of "
-                            f"{', '.join([*TECHNIQUES, RASTER_TECHNIQUE[0]])}")
+        raise PhongkitError(f"--{', --'.join(k.replace('_', '-') for k in given)}: options "
+                            f"of -t raster only, not of -t {technique}")
     options = {}
     if max_depth is not None:
-        if technique in LOCAL_TECHNIQUES:
-            raise PhongkitError(f"--max-depth applies to direct, global and path, not "
-                                f"{technique}: the local model has no paths")
+        if not techniques.get(technique).has_paths:
+            raise PhongkitError(f"--max-depth applies to {_path_techniques()}, not "
+                                f"{technique}: it traces no paths")
         if max_depth < -1:
             raise PhongkitError(f"--max-depth must be -1 (no limit) or >= 0, got {max_depth}")
         options["max_depth"] = max_depth
@@ -183,7 +245,6 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     check_output_tree(out.parent, [out.name])
     _route_messages(TerminalProgress())
     loaded = load_scene(scene, res=resolution, variant=variant, materials=materials)
-    _check_render_budget(loaded, technique, spp or loaded.spp, options)
     image = render(loaded, technique, spp=spp, seed=seed, options=options)
     backend.after_render()  # Ctrl-C in Mitsuba's render: a partial image
     written = image.save(out)
@@ -207,46 +268,36 @@ def _render_raster(scene: str, res: str | None, output: str | None, variant: str
     loaded = load_scene(scene, res=resolution, variant=variant, materials=materials)
     image = render(loaded, "raster", **options)
     written = image.save(out)
-    report = image.validation
     click.echo(f"{written}  (raster, {image.extra['raster_shading']} shading, "
                f"{image.resolution[0]}x{image.resolution[1]}, "
                f"{image.extra['raster_frame_ms']:.2f} ms a frame)")
-    for line in _raster_lines(report):
+    for line in _raster_lines(image.validation):
         click.echo(f"  {line}")
-    if report.get("passed") is False:
+    if image.validation.get("passed") is False:
         sys.exit(EXIT_OVER_THRESHOLD)
 
 
 def _raster_lines(report: dict) -> Iterator[str]:
-    """The validation report in words."""
+    """A raster frame's validation report in words."""
     def fmt(value: float | None) -> str:
         return "n/a" if value is None else f"{value:.3g}"
 
     verdict = {True: "PASS", False: "FAIL", None: "not judged"}[report.get("passed")]
-    yield (f"vs {report['reference']}: {verdict}" +
-           (f" ({report['reason']})" if report.get("reason") else ""))
+    yield (f"vs {report['reference']}: {verdict}"
+           + (f" ({report['reason']})" if report.get("reason") else ""))
     yield (f"max relative error on {report['interior_pixels']} interior pixels: meshes "
            f"{fmt(report['max_rel_error_meshes'])} (tolerance {report['tolerance']:g}), "
            f"tessellated shapes {fmt(report['max_rel_error_tessellated'])} at "
            f"{report['tessellation']} segments")
     shadows = report["shadows"]
     if shadows.get("checked"):
+        agreement = shadows["agreement"]
         yield (f"shadow map {shadows['shadow_map']}^2 vs shadow rays: "
-               f"{fmt(None if shadows['agreement'] is None else 100 * shadows['agreement'])} % "
-               f"of {shadows['lit_pixel_lights']} lit pixels agree (need "
+               f"{fmt(None if agreement is None else 100 * agreement)} % of "
+               f"{shadows['lit_pixel_lights']} lit pixels agree (need "
                f"{100 * shadows['threshold']:g} %)")
-
-
-def _check_render_budget(scene: object, technique: str, spp: int, options: dict) -> None:
-    """Refuse a render too big for Mitsuba or this machine's memory, before allocating."""
-    import mitsuba as mi
-
-    from .render import integrator_dict
-    from .validate import check_render_budget
-
-    aovs = mi.load_dict(integrator_dict(scene, technique, options=options)).aov_names()
-    check_render_budget(scene.resolution, spp, channels=3 + len(aovs),
-                        what=f"rendering {technique}")
+    if "shader" in report:
+        yield from report["shader"]["verdict"].splitlines()
 
 
 # ----------------------------------------------------------------------

@@ -11,24 +11,12 @@ from pathlib import Path
 import mitsuba as mi
 import numpy as np
 
-from . import backend, validate
+from . import backend, techniques, validate
 from .errors import PhongkitError
 from .scenes import Scene
 
-#: technique -> what renders it (DESIGN.md 3.3, 3.5).
-TECHNIQUES = {
-    "local": "local_phong as the scene configures it, shadows off",
-    "local_shadowed": "local_phong with shadow rays, ambient 0",
-    "local_ao": "local_phong with shadow rays and its ambient weighted by ambient occlusion",
-    "direct": "light_paths, max_depth=2: Mitsuba's path tracer, direct light only",
-    "global": "light_paths, max_depth=-1: the rendering equation, split by light path",
-    "path": "Mitsuba's own path integrator, max_depth=-1 (to check light_paths against)",
-}
-#: The pipeline model, drawn with OpenGL rather than a Mitsuba integrator (deterministic,
-#: no spp): ``pk.render(scene, "raster", ...)`` (docs/design.md 3.7).
-RASTER_TECHNIQUE = ("raster", "OpenGL shaders: the pipeline model, flat/Gouraud/Phong "
-                              "shading, shadow maps")
-LOCAL_TECHNIQUES = ("local", "local_shadowed", "local_ao")
+#: name -> Technique: what renders each (the registry, docs/design.md 3.3, 3.5).
+TECHNIQUES = techniques.TECHNIQUES
 #: The film formats phongkit reads: its images are linear RGB.
 FILM_CHANNELS = {"rgb": ("R", "G", "B"), "rgba": ("R", "G", "B", "A")}
 
@@ -87,31 +75,18 @@ def integrator_dict(scene: Scene, technique: str, light: int | None = None,
     ``light`` restricts a local technique to one emitter (its index in the scene);
     ``options`` are further properties of the integrator (e.g. ``{"aovs": "terms, ka"}``
     for local_phong, ``{"channels": "none"}`` for light_paths, ``{"max_depth": 2}`` for
-    path).
+    path). What each technique is: :data:`phongkit.techniques.TECHNIQUES`.
     """
-    if technique not in TECHNIQUES:
-        raise PhongkitError(f"unknown technique {technique!r}; use one of "
-                            f"{', '.join(TECHNIQUES)}")
-    local = {"type": "local_phong", **scene.local_config}
-    hide = bool(local.get("hide_emitters", False))
-    if light is not None:
-        if technique not in LOCAL_TECHNIQUES:
-            raise PhongkitError(f"only the local techniques can be restricted to one light, "
-                                f"not {technique!r}")
-        local["light"] = light
-    if technique == "local":
-        config = {**local, "shadows": False}
-    elif technique == "local_shadowed":
-        without_ambient = {k: v for k, v in local.items() if not k.startswith("Ia_")}
-        config = {**without_ambient, "shadows": True, "ambient": 0.0}
-    elif technique == "local_ao":
-        config = {**local, "shadows": True, "ambient_occlusion": True}
-    elif technique == "path":
-        config = {"type": "path", "max_depth": -1, "hide_emitters": hide}
-    else:
-        depth = 2 if technique == "direct" else -1
-        config = {"type": "light_paths", "max_depth": depth, "hide_emitters": hide}
-    return {**config, **dict(options or {})}
+    entry = techniques.get(technique)
+    _check_light_restriction(entry, light)
+    config = entry.integrator_dict(scene.local_config, options)
+    return config if light is None else {**config, "light": light}
+
+
+def _check_light_restriction(entry: techniques.Technique, light: int | None) -> None:
+    if light is not None and not entry.local:
+        raise PhongkitError(f"only the local techniques can be restricted to one light, "
+                            f"not {entry.name!r}")
 
 
 # ----------------------------------------------------------------------
@@ -121,7 +96,7 @@ def integrator_dict(scene: Scene, technique: str, light: int | None = None,
 def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
            seed: int = 0, light: int | None = None,
            options: Mapping[str, object] | None = None, pixel_centre: bool = False,
-           **raster_options: object) -> Image:
+           **technique_options: object) -> Image:
     """Render ``scene`` with ``technique`` (one Dr.Jit kernel launch).
 
     ``light``: render a local technique with only that emitter (index in the scene);
@@ -129,31 +104,32 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     that write second moments (light_paths, local_phong with the ``moments`` AOVs) come
     back with their ``variance``. ``pixel_centre``: one sample at the centre of every
     pixel (deterministic; what the raster technique is checked against).
-    ``technique="raster"`` draws the scene with OpenGL instead; ``raster_options`` are
-    its ``shading``, ``shadows``, ``tessellation``, ``shadow_map``, ``shader``
-    (:func:`phongkit.raster.render_raster`).
+    ``technique_options``: the options of a technique rendered by a Python function, as
+    keywords (``pk.render(scene, "raster", shading="gouraud")``), added to ``options``.
     """
     backend.ensure_ready()
     validate.check_scene(scene, "render")
-    if technique == RASTER_TECHNIQUE[0]:
-        from .raster import render_raster
-
-        return render_raster(scene, **raster_options)
-    if raster_options:
-        raise PhongkitError(f"{', '.join(sorted(raster_options))} apply to technique "
-                            f"'raster' only, not {technique!r}")
     if scene.variant != mi.variant():
         raise PhongkitError(f"scene was loaded in variant {scene.variant} but "
                             f"{mi.variant()} is active; load it again after switching")
     light = validate.check_light(light, len(scene.mi_scene.emitters()))
-    config = integrator_dict(scene, technique, light, options)
-    if config["type"] == "light_paths":
-        require_jit_variant(f"the {technique} technique")
+    entry = techniques.get(technique)
     spp = scene.spp if spp is None else validate.check_spp(spp)
     seed = validate.check_seed(seed)
+    if entry.renderer is not None:  # a technique rendered by a Python function
+        _check_light_restriction(entry, light)
+        return entry.render_function()(scene, entry, spp=spp, seed=seed, light=light,
+                                       options={**dict(options or {}), **technique_options})
+    if technique_options:
+        raise PhongkitError(f"{', '.join(sorted(technique_options))}: not an option of "
+                            f"technique {technique!r} (its integrator's properties go in "
+                            "options={...})")
+    config = integrator_dict(scene, technique, light, options)
     sensor = scene.mi_scene.sensors()[0]
     if pixel_centre:
         sensor, spp = pixel_centre_sensor(scene), 1
+    if entry.needs_jit:
+        require_jit_variant(f"the {technique} technique")
 
     integrator = mi.load_dict(config)
     validate.check_render_budget(scene.resolution, spp,

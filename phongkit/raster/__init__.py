@@ -15,7 +15,8 @@ Nothing here imports moderngl or creates a GL context until a frame is drawn
 
 from __future__ import annotations
 
-from .frontend import DEFAULTS, render_raster
+from .frontend import DEFAULTS, RasterImage, render_raster, render_technique
 from .pipeline import DEFAULT_SHADOW_MAP, SHADINGS
 
-__all__ = ["DEFAULTS", "DEFAULT_SHADOW_MAP", "SHADINGS", "render_raster"]
+__all__ = ["DEFAULTS", "DEFAULT_SHADOW_MAP", "SHADINGS", "RasterImage", "render_raster",
+           "render_technique"]

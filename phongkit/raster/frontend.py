@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import json
 import os
-from pathlib import Path
-
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from ..errors import PhongkitError
 from ..render import Image
@@ -116,3 +115,15 @@ def render_raster(scene: object, *, shading: str = "phong", shadows: bool = Fals
         image.validation = report
         image.extra["raster_validation"] = json.dumps(report, sort_keys=True)
     return image
+
+
+def render_technique(scene: object, technique: object, *, spp: int, seed: int,
+                     light: int | None, options: dict) -> RasterImage:
+    """The technique registry's entry point (``renderer``): ``options`` are the raster
+    options (:data:`DEFAULTS`); ``spp`` and ``seed`` do not apply (one deterministic
+    frame, the model at each fragment)."""
+    unknown = sorted(set(options) - set(DEFAULTS) - {"repeats"})
+    if unknown:
+        raise PhongkitError(f"{', '.join(unknown)}: not an option of technique 'raster'; "
+                            f"its options are {', '.join(DEFAULTS)}")
+    return render_raster(scene, **options)

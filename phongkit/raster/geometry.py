@@ -226,7 +226,8 @@ def scene_geometry(mi_scene: object, tessellation: int = DEFAULT_TESSELLATION) -
                     (n_faces, 3, 1)),
             _material_block(material, index + 1, face_id),
         ], axis=2)
-        chunks.append(np.concatenate([corners, vertex_n, per_face], axis=2).reshape(-1, VERTEX_FLOATS))
+        triangles = np.concatenate([corners, vertex_n, per_face], axis=2)
+        chunks.append(triangles.reshape(-1, VERTEX_FLOATS))
         names.append(name)
         tessellated.append(not shape.is_mesh())
     if not chunks:
