@@ -300,6 +300,7 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     direct = direct_of(global_)
     images = {"local": local, "local_shadowed": shadowed, "local_ao": occluded,
               "direct": direct, "global": global_}
+    frames, raster_check = timed("raster", lambda: _raster_frames(scene))
 
     # ---------------- the two validations ----------------
     form = scene.local_config.get("form", "physical")
@@ -308,6 +309,7 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
             scene, form, shadowed, direct, seed)),
         "light_paths_vs_path": timed("validation_light_paths", lambda: _validate_light_paths(
             scene, seed)),
+        "raster_vs_local": raster_check,
     }
     for name, check in validation.items():
         if check["passed"] is False:
@@ -321,7 +323,7 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     pair = metrics.ImagePair(local.rgb, global_.rgb)
     report = _metrics(scene, form, images, terms, validation, noise, pair)
     timings["metrics"] = time.perf_counter() - start
-    ladder = timed("ladder", lambda: _ladder(images, report, pair))
+    ladder = timed("ladder", lambda: _ladder(images, report, pair, frames))
     report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
     if cache is not None:
         report["cache"] = {"dir": str(cache.root), "hits": cache.hits, "misses": cache.misses}
@@ -374,7 +376,39 @@ def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
     }
 
 
-def _ladder(images: dict[str, Image], report: dict, pair: metrics.ImagePair) -> list[Rung]:
+def _raster_frames(scene: Scene) -> tuple[dict[str, Image], dict]:
+    """The pipeline's rungs (phongkit.ladder.RASTER_RUNGS), one OpenGL frame each, and
+    their validation against local_phong; none where OpenGL or the scene cannot be
+    drawn (the validation says why)."""
+    from .ladder import RASTER_RUNGS
+    from .raster.context import gl_available
+
+    available, reason = gl_available()
+    if not available:
+        return {}, {"passed": None, "method": "raster frames vs pixel-centre local_phong",
+                    "reason": reason}
+    from .raster.frontend import ladder_frames
+
+    try:
+        frames = ladder_frames(scene, {rung: options for rung, (_, options)
+                                       in RASTER_RUNGS.items()})
+    except PhongkitError as e:  # a scene the pipeline cannot draw (an environment light)
+        return {}, {"passed": None, "method": "raster frames vs pixel-centre local_phong",
+                    "reason": str(e)}
+    phong, shadow_map = frames["raster_phong"].validation, frames["raster_shadow_map"].validation
+    verdicts = [phong["passed"], shadow_map["shadows"].get("passed")]
+    return frames, {
+        "passed": False if False in verdicts else (True if True in verdicts else None),
+        "method": "raster frames vs pixel-centre local_phong (Phong shading: interior mesh "
+                  "pixels within the tolerance; shadow map vs shadow rays)",
+        "phong": phong, "shadow_map": shadow_map["shadows"],
+        "frames": {rung: frame.validation for rung, frame in frames.items()
+                   if rung not in ("raster_phong", "raster_shadow_map")},
+    }
+
+
+def _ladder(images: dict[str, Image], report: dict, pair: metrics.ImagePair,
+            frames: dict[str, Image] | None = None) -> list[Rung]:
     """The ladder of DESIGN.md 3.6, measured; its rows and fits go into ``report``. Its
     HDR-FLIP scores share ``pair``'s preprocessed global image."""
     local, shadowed, occluded, global_ = (images[t] for t in
@@ -384,7 +418,7 @@ def _ladder(images: dict[str, Image], report: dict, pair: metrics.ImagePair) -> 
     ladder = measure(rungs(local=local.rgb, ambient=local.aovs["ambient"], ka=local.aovs["ka"],
                            shadowed=shadowed.rgb, ambient_occlusion=occluded.rgb, ao=ao,
                            global_=global_.rgb, channels=global_.aovs, bounces=BOUNCES,
-                           fits=fits), global_.rgb,
+                           fits=fits, renders=frames), global_.rgb,
                     known_flip={"local": report["local_vs_global"]["flip"]},
                     flip_reference=pair.flip_reference)
     report["ladder"] = [rung.as_dict() for rung in ladder]

@@ -139,10 +139,26 @@ def _f64(x: np.ndarray) -> np.ndarray:
     return np.asarray(x, dtype=np.float64)
 
 
+#: The pipeline's rungs: rung (the key of its frame in ``LadderInputs.renders``) ->
+#: (label, the raster technique's options). Each is one OpenGL frame, with its time.
+RASTER_RUNGS: dict[str, tuple[str, dict[str, object]]] = {
+    "raster_flat": ("pipeline: flat shading (one colour per polygon)", {"shading": "flat"}),
+    "raster_gouraud": ("pipeline: Gouraud shading (colours per vertex)",
+                       {"shading": "gouraud"}),
+    "raster_phong": ("pipeline: Phong shading (normals per fragment)", {"shading": "phong"}),
+    "raster_shadow_map": ("pipeline: Phong shading + shadow map",
+                          {"shading": "phong", "shadows": True}),
+}
+
 #: The ladder from the local model up. Adding a rung is one entry (or one :func:`register`).
 RUNGS: list[RungSpec] = [
+    # The pipeline (docs/design.md 3.7): raster frames, each beside its ray-cast twin.
+    *(RungSpec(rung, label, technique=rung) for rung, (label, _) in RASTER_RUNGS.items()
+      if rung != "raster_shadow_map"),
     RungSpec("local", "local (Phong, constant ambient)", lambda r: r.local,
              page={"base": "unshadowed", "add": "ka", "times": "ambient"}),
+    RungSpec("raster_shadow_map", RASTER_RUNGS["raster_shadow_map"][0],
+             technique="raster_shadow_map"),
     RungSpec("shadows", "+ shadows", lambda r: _f64(r.shadowed) + r.ambient,
              page={"base": "shadowed", "add": "ka", "times": "ambient"}),
     RungSpec("ambient_occlusion", "+ ambient occlusion", lambda r: r.ambient_occlusion,

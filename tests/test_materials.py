@@ -9,6 +9,7 @@ import phongkit as pk
 from phongkit.cli import main
 from phongkit.exr import write_exr
 from phongkit.materials import exponent_from_roughness
+from phongkit.raster.context import gl_available
 
 OBJ_QUAD = """# a unit quad in the xz plane, facing +y
 v -1 0 -1
@@ -74,6 +75,8 @@ def test_independent_scene_renders_with_every_technique(independent_scene, mater
     scene = pk.load_scene(independent_scene(), materials=materials)
     assert scene.rfilter == "gaussian"  # the file asked for it
     for technique in pk.TECHNIQUES:
+        if technique == "raster" and (materials == "original" or not gl_available()[0]):
+            continue  # no shader for a conductor (tests/test_raster.py checks the refusal)
         rgb = pk.render(scene, technique, spp=4).rgb
         assert rgb.shape == (24, 32, 3) and np.isfinite(rgb).all() and rgb.mean() > 0.01
 

@@ -35,6 +35,7 @@ import phongkit as pk
 from phongkit.cli import main
 from phongkit.errors import ExrFileError, ImageMismatchError, PhongkitError
 from phongkit.exr import read_exr, write_exr
+from phongkit.raster.context import gl_available
 from phongkit.testing import (
     ImagesDifferError,
     ImageWarning,
@@ -330,24 +331,28 @@ def test_unbiased_needs_to_know_the_noise():
 DETERMINISM_SCRIPT = """
 import sys, phongkit as pk
 scene = pk.load_scene("cornell_box_area", res=16, spp=4)
-for technique in pk.TECHNIQUES:
+for technique in sys.argv[2:]:
     pk.render(scene, technique, seed=7).save(f"{sys.argv[1]}/{technique}.exr")
 """
 
 
 def test_renders_are_bit_identical_run_after_run(tmp_path):
     scene = pk.load_scene("cornell_box_area", res=16, spp=4)
-    subprocess.run([sys.executable, "-c", DETERMINISM_SCRIPT, str(tmp_path)], check=True,
-                   timeout=120)
-    for technique in pk.TECHNIQUES:
+    # raster draws with OpenGL where an EGL context can be made (tests/test_raster.py)
+    names = [t for t in pk.TECHNIQUES if t != "raster" or gl_available()[0]]
+    subprocess.run([sys.executable, "-c", DETERMINISM_SCRIPT, str(tmp_path), *names],
+                   check=True, timeout=120)
+    for technique in names:
         first = pk.render(scene, technique, seed=7)
         again = pk.render(scene, technique, seed=7)
         other_process = read_exr(tmp_path / f"{technique}.exr")
         assert first.rgb.tobytes() == again.rgb.tobytes(), technique
         assert first.rgb.tobytes() == other_process.rgb.tobytes(), technique
         assert other_process.attributes["variant"] == first.variant
-        # and the seed matters (an area light: every technique is noisy here)
-        assert not np.array_equal(first.rgb, pk.render(scene, technique, seed=8).rgb)
+        # and the seed matters (an area light: every Monte Carlo technique is noisy here;
+        # raster draws one deterministic frame)
+        if pk.TECHNIQUES[technique].renderer is None:
+            assert not np.array_equal(first.rgb, pk.render(scene, technique, seed=8).rgb)
 
 
 # ---------------------------------------------------------------- phongkit diff

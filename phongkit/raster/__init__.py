@@ -15,8 +15,18 @@ Nothing here imports moderngl or creates a GL context until a frame is drawn
 
 from __future__ import annotations
 
-from .frontend import DEFAULTS, RasterImage, render_raster, render_technique
-from .pipeline import DEFAULT_SHADOW_MAP, SHADINGS
+import importlib
 
-__all__ = ["DEFAULTS", "DEFAULT_SHADOW_MAP", "SHADINGS", "RasterImage", "render_raster",
-           "render_technique"]
+#: public name -> the submodule that defines it (imported on first use: importing
+#: ``phongkit.raster.context`` to ask whether GL works loads neither Mitsuba nor GL)
+_EXPORTS = {"DEFAULTS": "frontend", "RasterImage": "frontend", "render_raster": "frontend",
+            "render_technique": "frontend", "DEFAULT_SHADOW_MAP": "pipeline",
+            "SHADINGS": "pipeline", "check_shader": "user_shader"}
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str) -> object:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'phongkit.raster' has no attribute {name!r}")
+    return getattr(importlib.import_module(f".{module}", __name__), name)

@@ -82,7 +82,7 @@ def frame_image(scene: object, frame: Frame, rasteriser: Rasteriser, shading: st
     return RasterImage(rgb=frame.rgb("image"), technique="raster", spp=1, seed=0,
                  variant=mi.variant(), scene_name=scene.name, scene_hash=scene.content_hash,
                  aovs={name: frame.rgb(name) for name in AOV_TARGETS},
-                 time_s=(frame.draw_ms + frame.read_ms + frame.shadow_ms) / 1000, extra=extra,
+                 time_s=(frame.draw_ms + frame.shadow_ms) / 1000, extra=extra,
                        frame=frame, geometry=rasteriser.geometry)
 
 
@@ -90,20 +90,25 @@ def render_raster(scene: object, *, shading: str = "phong", shadows: bool = Fals
                   tessellation: int = DEFAULT_TESSELLATION,
                   shadow_map: int = DEFAULT_SHADOW_MAP,
                   shader: str | os.PathLike | None = None, validate: bool = True,
-                  repeats: int = 1) -> RasterImage:
+                  repeats: int = 1, rasteriser: Rasteriser | None = None,
+                  references: dict | None = None) -> RasterImage:
     """Draw ``scene`` with OpenGL and validate it against a pixel-centre local_phong.
 
     ``shader``: a user's fragment shader file (see shaders/user_interface.glsl) drawn in
     place of phongkit's model; the validation then grades it (``raster_validation`` in
     the image's metadata, :func:`phongkit.raster.user_shader.check_shader` for a verdict).
     ``repeats``: draw the frame that many times and keep the fastest time.
+    ``rasteriser`` (the scene already on the GPU, at this tessellation and map size) and
+    ``references`` (the pixel-centre renders by shadows, filled in) let several frames of
+    one scene share both.
     """
     from .validation import validate_frame
 
     shading, shadows, tessellation, shadow_map = check_options(shading, shadows,
                                                                tessellation, shadow_map)
     fragment = None if shader is None else read_shader(shader)
-    rasteriser = Rasteriser(scene, tessellation=tessellation, shadow_map=shadow_map)
+    if rasteriser is None:
+        rasteriser = Rasteriser(scene, tessellation=tessellation, shadow_map=shadow_map)
     frame = rasteriser.draw(shading, shadows, fragment, repeats=repeats)
     if fragment is not None:  # the ids and positions come from phongkit's own shader
         own = rasteriser.draw(shading, shadows)
@@ -111,7 +116,7 @@ def render_raster(scene: object, *, shading: str = "phong", shadows: bool = Fals
             frame.targets[name] = own.targets[name]
     image = frame_image(scene, frame, rasteriser, shading, shadows, shader)
     if validate:
-        report = validate_frame(scene, frame, rasteriser, shading, shadows)
+        report = validate_frame(scene, frame, rasteriser, shading, shadows, references)
         image.validation = report
         image.extra["raster_validation"] = json.dumps(report, sort_keys=True)
     return image
@@ -127,3 +132,13 @@ def render_technique(scene: object, technique: object, *, spp: int, seed: int,
         raise PhongkitError(f"{', '.join(unknown)}: not an option of technique 'raster'; "
                             f"its options are {', '.join(DEFAULTS)}")
     return render_raster(scene, **options)
+
+
+def ladder_frames(scene: object, rungs: dict[str, dict]) -> dict[str, RasterImage]:
+    """One validated frame per ladder rung (rung -> its raster options), all drawn from
+    one upload of the scene, the pixel-centre references shared."""
+    rasteriser = Rasteriser(scene)
+    references: dict = {}
+    return {rung: render_raster(scene, **options, rasteriser=rasteriser,
+                                references=references)
+            for rung, options in rungs.items()}

@@ -26,6 +26,9 @@ from .pipeline import Frame, Rasteriser
 
 PHONG_TOLERANCE = 1e-4
 SHADOW_AGREEMENT = 0.999
+#: Fewest (pixel, light) pairs a 99.9 % agreement is judged on: below it one pixel at a
+#: shadow edge is more than 0.1 % (a 64x64 frame), and the share is reported unjudged.
+MIN_SHADOW_PAIRS = 10000
 #: Relative-error floor, as a fraction of the reference's largest value.
 FLOOR_FRACTION = 1e-6
 
@@ -57,17 +60,21 @@ def _max_or_none(values: np.ndarray) -> float | None:
     return float(values.max()) if values.size else None
 
 
-def reference_renders(scene: object, shadows: bool, n_lights: int) -> tuple:
+def reference_renders(scene: object, shadows: bool, n_lights: int,
+                      cache: dict | None = None) -> tuple:
     """(local_phong as the frame is drawn, the same without shadow rays or None), both at
-    the pixel centres with per-light AOVs."""
+    the pixel centres with per-light AOVs; ``cache`` keeps them by shadows for the next
+    frame of the same scene."""
     from ..render import render
 
+    cache = {} if cache is None else cache
     options = {"area_lights": "point", "aovs": "terms,lights",
                "light_groups": max(n_lights, 1)}
-    drawn = render(scene, "local", pixel_centre=True, options={**options, "shadows": shadows})
-    unshadowed = (render(scene, "local", pixel_centre=True,
-                         options={**options, "shadows": False}) if shadows else None)
-    return drawn, unshadowed
+    for flag in {shadows, False}:
+        if flag not in cache:
+            cache[flag] = render(scene, "local", pixel_centre=True,
+                                 options={**options, "shadows": flag})
+    return cache[shadows], (cache[False] if shadows else None)
 
 
 def light_reach(image: object, keys: list[str]) -> np.ndarray:
@@ -77,13 +84,13 @@ def light_reach(image: object, keys: list[str]) -> np.ndarray:
 
 
 def validate_frame(scene: object, frame: Frame, rasteriser: Rasteriser, shading: str,
-                   shadows: bool) -> dict:
+                   shadows: bool, references: dict | None = None) -> dict:
     """The frame against local_phong: the report that goes into the image's metadata."""
     from ..plugins import light_keys
 
     lights = rasteriser.shading.lights
     shadows = shadows and bool(lights)
-    drawn, unshadowed = reference_renders(scene, shadows, len(lights))
+    drawn, unshadowed = reference_renders(scene, shadows, len(lights), references)
     ids = frame.targets["ids"]
     interior = interior_mask(ids)
 
@@ -105,10 +112,13 @@ def validate_frame(scene: object, frame: Frame, rasteriser: Rasteriser, shading:
             "checked": True, "lit_pixel_lights": n_judged,
             "agreement": fraction, "threshold": SHADOW_AGREEMENT,
             "shadow_map": rasteriser.shadow_map,
-            "passed": None if fraction is None else fraction >= SHADOW_AGREEMENT,
+            "passed": (fraction >= SHADOW_AGREEMENT if n_judged >= MIN_SHADOW_PAIRS
+                       else None),
         }
-        if fraction is None:
-            shadow_report["reason"] = "no interior pixel is reached by a light"
+        if n_judged < MIN_SHADOW_PAIRS:
+            shadow_report["reason"] = (f"{n_judged} lit pixels (and lights) are too few to "
+                                       f"judge {100 * SHADOW_AGREEMENT:g} % on (at least "
+                                       f"{MIN_SHADOW_PAIRS}: render a larger image)")
 
     # ---------------- the image against local_phong ----------------
     error = relative_error(frame.rgb("image"), drawn.rgb)
