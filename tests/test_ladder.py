@@ -10,9 +10,14 @@ from conftest import FLOOR_AND_BOX, POINT
 
 import phongkit as pk
 from phongkit.cli import main
+from phongkit.raster.context import gl_available
 
-RUNG_IDS = ["local", "shadows", "ambient_occlusion", "best_ambient", "best_ambient_occlusion",
-            "whitted", "bounce_1", "bounce_2", "bounce_3", "global"]
+RAY_CAST_RUNG_IDS = ["local", "shadows", "ambient_occlusion", "best_ambient",
+                     "best_ambient_occlusion", "whitted", "bounce_1", "bounce_2", "bounce_3",
+                     "global"]
+# The pipeline's rungs (an OpenGL frame each, with its time) where an EGL context works.
+RUNG_IDS = (["raster_flat", "raster_gouraud", "raster_phong", "local", "raster_shadow_map",
+             *RAY_CAST_RUNG_IDS[1:]] if gl_available()[0] else RAY_CAST_RUNG_IDS)
 LIGHT = POINT.format(id="key", pos="1, 3, 1", I="10")
 
 
@@ -25,8 +30,9 @@ def test_rungs_in_order_from_local_to_global(bundled):
     ladder = bundled.metrics["ladder"]
     assert [row["rung"] for row in ladder] == RUNG_IDS
     for row in ladder:
+        timed = {"time_ms"} if row["rung"].startswith("raster_") else set()
         assert set(row) == {"rung", "label", "image", "relmse", "flip", "mae",
-                            "missing_fraction"}
+                            "missing_fraction"} | timed
         assert row["image"] == f"ladder/{row['rung']}.exr"
     top = ladder[-1]
     assert top["relmse"] == top["flip"] == top["mae"] == top["missing_fraction"] == 0.0

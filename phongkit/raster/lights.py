@@ -35,6 +35,9 @@ class Light:
     diffuse_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)   # Id_l / I_l (classic)
     specular_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)  # Is_l / I_l (classic)
     name: str = ""
+    #: spot: world -> light space (Mitsuba's float32 inverse of to_world, 3x3), so the
+    #: falloff's cos(theta) rounds as Mitsuba's does (its cone edge is ill-conditioned)
+    frame: np.ndarray = field(default_factory=lambda: np.eye(3))
 
 
 @dataclass
@@ -118,8 +121,11 @@ def scene_lights(mi_scene: object, local_config: dict) -> list[Light]:
             if cutoff > math.pi:  # degrees (traverse gives radians in Mitsuba 3.9)
                 cutoff, beam = math.radians(cutoff), math.radians(beam)
             spot = (math.cos(cutoff), cutoff, math.cos(beam), 1.0 / (cutoff - beam))
+            inverse = np.array(params["to_world"].inverse().matrix,
+                               dtype=np.float64).reshape(4, 4)[:3, :3]
             light = Light(SPOT, to_world[:3, 3].copy(), axis,
-                          tuple(rgb_values(params["intensity.value"])), spot, name=name)
+                          tuple(rgb_values(params["intensity.value"])), spot, name=name,
+                          frame=inverse)
         elif kind == "DirectionalEmitter":
             to_world = np.array(params["to_world"].matrix, dtype=np.float64).reshape(4, 4)
             d = to_world[:3, 2] / np.linalg.norm(to_world[:3, 2])

@@ -151,6 +151,8 @@ class Rasteriser:
             "pk_light_u": [tuple(self._light_basis(lt)[0]) for lt in lights],
             "pk_light_v": [tuple(self._light_basis(lt)[1]) for lt in lights],
             "pk_light_window": list(self.windows),
+            # GLSL matrices are column-major: the transpose's rows are the columns
+            "pk_light_frame": [tuple(np.asarray(lt.frame).T.ravel()) for lt in lights],
         }
         for name, value in values.items():
             if name in program:

@@ -7,8 +7,10 @@ does (``area_lights=point``) and shadow rays where the frame has shadow maps.
 - **Phong agreement**: the relative error |raster - local| / max(|local|, floor) per
   pixel-channel over *interior* pixels, those whose 3x3 neighbourhood shows one shape and
   one face (silhouettes and polygon edges are where a pixel centre and a rasterised
-  fragment may see different surfaces); floor = 1e-6 of the reference's brightest
-  channel, so black pixels do not divide by zero. For meshes the ``phong`` shading must
+  fragment may see different surfaces); floor = 1e-3 of the reference's brightest
+  channel: pixels darker than that (a spot light's cone edge, where its falloff
+  subtracts two nearly equal angles) are held to 1e-7 of the brightest pixel, float32
+  rounding on either side. For meshes the ``phong`` shading must
   agree to :data:`PHONG_TOLERANCE`; for tessellated spheres, disks and cylinders the
   error of the stated tessellation is reported (it is the polygons', not a bug), as is
   every error of ``flat`` and ``gouraud`` shading.
@@ -30,7 +32,7 @@ SHADOW_AGREEMENT = 0.999
 #: shadow edge is more than 0.1 % (a 64x64 frame), and the share is reported unjudged.
 MIN_SHADOW_PAIRS = 10000
 #: Relative-error floor, as a fraction of the reference's largest value.
-FLOOR_FRACTION = 1e-6
+FLOOR_FRACTION = 1e-3
 
 
 def interior_mask(ids: np.ndarray) -> np.ndarray:

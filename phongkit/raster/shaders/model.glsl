@@ -24,6 +24,7 @@ uniform vec3 pk_light_position[MAX_LIGHTS];
 uniform vec3 pk_light_direction[MAX_LIGHTS];   // spot axis | travel direction | area normal
 uniform vec3 pk_light_intensity[MAX_LIGHTS];   // I | E | L_e A
 uniform vec4 pk_light_spot[MAX_LIGHTS];        // cos cutoff, cutoff, cos beam, 1/transition
+uniform mat3 pk_light_frame[MAX_LIGHTS];       // spot: world -> light space
 uniform vec3 pk_light_diffuse_scale[MAX_LIGHTS];   // Id_l / I_l (classic)
 uniform vec3 pk_light_specular_scale[MAX_LIGHTS];  // Is_l / I_l (classic)
 
@@ -55,6 +56,23 @@ float light_distance(int i, vec3 p) {
     return pk_light_kind[i] == DIRECTIONAL ? 0.0 : length(pk_light_position[i] - p);
 }
 
+// acos to float precision (Cephes' acosf): the GLSL built-in is only good to ~1e-4 rad
+// on llvmpipe, and a spot's falloff (cutoff - acos(cos theta)) / transition subtracts it
+// from a nearby angle.
+float asin_small(float z) {  // |z| <= 0.5
+    float z2 = z * z;
+    return ((((4.2163199048e-2 * z2 + 2.4181311049e-2) * z2 + 4.5470025998e-2) * z2
+             + 7.4953002686e-2) * z2 + 1.6666752422e-1) * z2 * z + z;
+}
+
+float accurate_acos(float x) {
+    if (x > 0.5)
+        return 2.0 * asin_small(sqrt(0.5 * (1.0 - x)));
+    if (x < -0.5)
+        return PI - 2.0 * asin_small(sqrt(0.5 * (1.0 + x)));
+    return 0.5 * PI - asin_small(x);
+}
+
 // E_l: the light's irradiance at p at normal incidence, unoccluded (Mitsuba's
 // Emitter.sample_direction; an area light collapsed to its centre).
 vec3 unshadowed_irradiance(int i, vec3 p) {
@@ -67,8 +85,8 @@ vec3 unshadowed_irradiance(int i, vec3 p) {
     float inv_d2 = 1.0 / (d * d);
     if (kind == SPOT) {
         vec4 s = pk_light_spot[i];
-        float cos_theta = dot(pk_light_direction[i], -l);
-        float falloff = cos_theta >= s.z ? 1.0 : (s.y - acos(cos_theta)) * s.w;
+        float cos_theta = normalize(pk_light_frame[i] * -l).z;
+        float falloff = cos_theta >= s.z ? 1.0 : (s.y - accurate_acos(cos_theta)) * s.w;
         return cos_theta > s.x ? I * (falloff * inv_d2) : vec3(0.0);
     }
     if (kind == AREA)
