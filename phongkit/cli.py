@@ -266,6 +266,20 @@ def _render_raster(scene: str, res: str | None, output: str | None, variant: str
     _route_messages(TerminalProgress())
     gl_context()  # no EGL here: one line with the fix, before the scene loads
     loaded = load_scene(scene, res=resolution, variant=variant, materials=materials)
+    if "shader" in options:  # a user's shader, graded: phongkit diff's verdict and code
+        from .raster.user_shader import check_shader
+
+        if options.get("shading", "phong") != "phong":
+            raise PhongkitError("--shader is a fragment shader: it runs with --shading "
+                                "phong (per fragment)")
+        options = {k: v for k, v in options.items() if k != "shading"}
+        diff_dir = out.with_name(out.stem + "_diff")
+        check = check_shader(loaded, options.pop("shader"), output_dir=diff_dir, **options)
+        written = check.image.save(out)
+        click.echo(f"{written}  (raster, your shader, {check.image.resolution[0]}x"
+                   f"{check.image.resolution[1]})")
+        click.echo(check.verdict)
+        sys.exit(check.exit_code)
     image = render(loaded, "raster", **options)
     written = image.save(out)
     click.echo(f"{written}  (raster, {image.extra['raster_shading']} shading, "
@@ -296,8 +310,6 @@ def _raster_lines(report: dict) -> Iterator[str]:
                f"{fmt(None if agreement is None else 100 * agreement)} % of "
                f"{shadows['lit_pixel_lights']} lit pixels agree (need "
                f"{100 * shadows['threshold']:g} %)")
-    if "shader" in report:
-        yield from report["shader"]["verdict"].splitlines()
 
 
 # ----------------------------------------------------------------------

@@ -43,6 +43,15 @@ Options:
     Where references live. Default: ``tests/references`` under pytest's rootdir (ini
     paths are relative to the ini file's folder).
 
+``phongkit_shader(scene, "my_phong.frag", **options)`` grades a GLSL fragment shader
+against ``local_phong`` (:func:`phongkit.raster.user_shader.check_shader`; ``scene`` is a
+loaded scene or a name, with ``res=`` then): it fails the test with the verdict, its
+hints and the error maps written to the test's temporary folder; it skips the test with
+one line where no OpenGL (EGL) context can be made::
+
+    def test_my_shader(phongkit_shader):
+        phongkit_shader("cornell_box", "my_phong.frag", res=64)
+
 A reference whose bytes do not match its ``.sha256`` (or that has none, or that is not
 a readable EXR) fails the test with a message that names the file and the command that
 regenerates it; a missing reference likewise. On a failed comparison the actual,
@@ -59,7 +68,7 @@ from pathlib import Path
 
 import pytest
 
-__all__ = ["DEFAULT_TOLERANCES", "ReferenceChecker", "phongkit_reference"]
+__all__ = ["DEFAULT_TOLERANCES", "ReferenceChecker", "phongkit_reference", "phongkit_shader"]
 
 #: What a reference without variance is compared with, unless a call says otherwise.
 DEFAULT_TOLERANCES = {"metric": "abs", "fail": 1e-4, "failpercent": 1.0}
@@ -265,6 +274,31 @@ def phongkit_reference(request: pytest.FixtureRequest,
     """Compare an image with ``tests/references/<name>.exr``:
     ``phongkit_reference(name, image)`` (see :mod:`phongkit.pytest_plugin`)."""
     return ReferenceChecker(request, tmp_path_factory)
+
+
+@pytest.fixture
+def phongkit_shader(tmp_path: Path):  # noqa: ANN201 - returns the grading function
+    """Grade a user's GLSL fragment shader against local_phong:
+    ``phongkit_shader(scene, shader, res=None, **options)``; returns the ShaderCheck."""
+    from .raster.context import gl_available
+
+    available, reason = gl_available()
+    if not available:
+        pytest.skip(reason)
+
+    def grade(scene: object, shader: str | Path, *, res: object = None, **options: object):
+        __tracebackhide__ = True
+        import phongkit as pk
+
+        from .raster.user_shader import check_shader
+
+        loaded = pk.load_scene(scene, res=res) if isinstance(scene, (str, Path)) else scene
+        check = check_shader(loaded, shader, output_dir=tmp_path / "shader-diff", **options)
+        if not check.passed:
+            pytest.fail(check.verdict, pytrace=False)
+        return check
+
+    return grade
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus: int,  # noqa: ANN001

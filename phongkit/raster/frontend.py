@@ -81,7 +81,9 @@ def frame_image(scene: object, frame: Frame, rasteriser: Rasteriser, shading: st
         extra["raster_shader"] = str(shader)
     return RasterImage(rgb=frame.rgb("image"), technique="raster", spp=1, seed=0,
                  variant=mi.variant(), scene_name=scene.name, scene_hash=scene.content_hash,
-                 aovs={name: frame.rgb(name) for name in AOV_TARGETS},
+                 # a user's shader writes the image only
+                 aovs={} if shader is not None else {name: frame.rgb(name)
+                                                      for name in AOV_TARGETS},
                  time_s=(frame.draw_ms + frame.shadow_ms) / 1000, extra=extra,
                        frame=frame, geometry=rasteriser.geometry)
 

@@ -47,8 +47,11 @@ def program_source(stage: str, shading: str, body: str | None = None) -> str:
         *(f"#define SHADING_{name.upper()} {code}" for name, code in SHADING_CODES.items()),
         f"#define SHADING {SHADING_CODES[shading]}",
         ""])
-    own = body if body is not None else shader_text(f"scene.{stage}")
-    return header + shader_text("model.glsl") + "\n#line 1 1\n" + own
+    # A user's shader comes after its interface, whose last line restarts the line count
+    # (the compiler's messages then give the lines of the user's file).
+    own = (shader_text(f"scene.{stage}") if body is None
+           else shader_text("user_interface.glsl") + body)
+    return header + shader_text("model.glsl") + own
 
 
 @dataclass
