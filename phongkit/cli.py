@@ -260,6 +260,10 @@ def _render_raster(scene: str, res: str | None, output: str | None, variant: str
     from .render import render
     from .scenes import load_scene
 
+    from .raster.frontend import DEFAULTS, check_options
+
+    check_options(*({**DEFAULTS, **options}[k] for k in ("shading", "shadows", "tessellation",
+                                                         "shadow_map")))
     resolution = _resolution(res)
     out = Path(output) if output else Path(f"{Path(scene).stem}_raster.exr")
     check_output_tree(out.parent, [out.name])
