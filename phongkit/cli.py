@@ -257,10 +257,9 @@ def _render_raster(scene: str, res: str | None, output: str | None, variant: str
     """-t raster: draw, validate, write; exit 1 when the frame fails its validation."""
     from .files import check_output_tree
     from .raster.context import gl_context
+    from .raster.frontend import DEFAULTS, check_options
     from .render import render
     from .scenes import load_scene
-
-    from .raster.frontend import DEFAULTS, check_options
 
     check_options(*({**DEFAULTS, **options}[k] for k in ("shading", "shadows", "tessellation",
                                                          "shadow_map")))
