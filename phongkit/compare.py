@@ -399,6 +399,7 @@ def _raster_frames(scene: Scene) -> tuple[dict[str, Image], dict]:
     verdicts = [phong["passed"], shadow_map["shadows"].get("passed")]
     return frames, {
         "passed": False if False in verdicts else (True if True in verdicts else None),
+        "renderer": frames["raster_phong"].extra["raster_renderer"],
         "method": "raster frames vs pixel-centre local_phong (Phong shading: interior mesh "
                   "pixels within the tolerance; shadow map vs shadow rays)",
         "phong": phong, "shadow_map": shadow_map["shadows"],

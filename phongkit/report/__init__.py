@@ -277,6 +277,7 @@ def _scene_context(comparison: Comparison, staging: Path) -> dict:
     pair = getattr(comparison, "pair", None) or mx.ImagePair(local.rgb, global_.rgb)
     de_mean, de_p95, de_map = pair.delta_e2000
     signed_y = im.luminance(comparison.terms.error)
+    ladder = _ladder_pictures(comparison, staging, pictures)
     im_src = {t: pictures.radiance(t, comparison.images[t].rgb) for t in comparison.images}
     terms, term_scale = _term_pictures(comparison, pictures)
     _write_text(staging / "images" / "histogram.svg", im.error_histogram_svg(
@@ -288,7 +289,8 @@ def _scene_context(comparison: Comparison, staging: Path) -> dict:
         "differences": _difference_pictures(comparison, pair, pictures),
         "terms": terms, "term_scale": term_scale,
         "phong": _phong_pictures(local, m.get("form"), pictures),
-        "ladder": _ladder_pictures(comparison, staging, pictures),
+        "ladder": ladder,
+        "shadings": _shading_pictures(ladder),
         "histogram": "images/histogram.svg", "files": _file_list(m),
         "materials": getattr(comparison.scene, "materials", "original"),
         "metric_rows": _metric_rows(), "formulas": mx.FORMULAS,
@@ -363,8 +365,19 @@ def _ladder_pictures(comparison: Comparison, staging: Path, pictures: _Pictures)
         return []
     _write_text(staging / "images" / "ladder.svg", im.ladder_svg(comparison.metrics["ladder"]))
     return [{"index": i, "id": rung.id, "label": rung.label,
-             "src": pictures.radiance(f"ladder_{rung.id}", rung.image)}
+             "src": pictures.radiance(f"ladder_{rung.id}", rung.image),
+             "time_ms": getattr(rung, "time_ms", None)}
             for i, rung in enumerate(comparison.ladder)]
+
+
+#: The pipeline's three shadings, shown side by side (docs/design.md 3.7).
+SHADING_RUNGS = ("raster_flat", "raster_gouraud", "raster_phong")
+
+
+def _shading_pictures(ladder: list[dict]) -> list[dict]:
+    """The flat, Gouraud and Phong frames (their ladder pictures), when they were drawn."""
+    by_id = {r["id"]: r for r in ladder}
+    return [by_id[r] for r in SHADING_RUNGS if r in by_id]
 
 
 def _file_list(m: dict) -> list[dict]:
@@ -383,6 +396,7 @@ def _metric_rows() -> list[dict]:
 VALIDATION_TITLES = {
     "local_shadowed_vs_direct": "local_shadowed vs Mitsuba direct",
     "light_paths_vs_path": "light_paths vs Mitsuba path",
+    "raster_vs_local": "raster (OpenGL) vs pixel-centre local_phong",
 }
 _STATES = {True: "passed", False: "failed", None: "not applicable"}
 
