@@ -89,8 +89,11 @@ def test_the_model_at_the_rendered_settings_is_the_comparison(two_lights):
     for name, value in expected.items():
         assert state.metrics[name] == pytest.approx(value, rel=1e-5), name
     assert state.best_ambient == pytest.approx(m["best_ambient"], rel=1e-5)
-    assert len(state.ladder) == len(m["ladder"])
-    for row, rendered in zip(state.ladder, m["ladder"]):
+    # rungs that are renders of their own (the raster frames, with time_ms) the page
+    # cannot recompose: it leaves them out
+    recomposed = [row for row in m["ladder"] if "time_ms" not in row]
+    assert len(state.ladder) == len(recomposed)
+    for row, rendered in zip(state.ladder, recomposed):
         assert row["id"] == rendered["rung"] and row["follows"]
         for key in ("relmse", "mae", "missing_fraction"):
             assert row[key] == pytest.approx(rendered[key], rel=1e-5, abs=1e-9), (row["id"], key)
