@@ -186,9 +186,9 @@ def _shape_triangles(shape: object, kind: str, tessellation: int
     local_pos, local_n, faces = TESSELLATORS[kind](tessellation)
     to_world = np.array(mi.traverse(shape)["to_world"].matrix, dtype=np.float64).reshape(4, 4)
     pos = local_pos @ to_world[:3, :3].T + to_world[:3, 3]
-    normals = local_n @ np.linalg.inv(to_world[:3, :3])  # inverse transpose, row vectors
-    if "flip_normals=true" in str(shape).replace(" ", "").lower():
-        normals = -normals
+    # Normals by the inverse transpose (row vectors). Mitsuba's flip_normals is not visible
+    # from Python: a flipped shape shows up as a failed validation, not a silent error.
+    normals = local_n @ np.linalg.inv(to_world[:3, :3])
     return pos, normals, faces
 
 

@@ -56,16 +56,16 @@ class ShaderCheck:
         return {"ok": 0, "warning": 1, "failure": 2}[self.comparison.verdict]
 
 
-def _reference(scene: object, shadows: bool, tessellation: int, shadow_map: int
+def _reference(scene: object, shadows: bool, rasteriser: object
                ) -> tuple[np.ndarray, np.ndarray, object]:
     """(reference image, judged mask, phongkit's own frame): local_phong on meshes,
     phongkit's shader on tessellated shapes."""
     from .frontend import render_raster
-
-    own = render_raster(scene, shading="phong", shadows=shadows, tessellation=tessellation,
-                        shadow_map=shadow_map, validate=False)
     from .validation import reference_renders
 
+    own = render_raster(scene, shading="phong", shadows=shadows, validate=False,
+                        tessellation=rasteriser.tessellation,
+                        shadow_map=rasteriser.shadow_map, rasteriser=rasteriser)
     local, _ = reference_renders(scene, shadows, len(scene.mi_scene.emitters()))
     ids = own.frame.targets["ids"]
     tessellated = np.isin(ids[..., 0].astype(np.int64), own.geometry.tessellated_ids)
@@ -117,13 +117,18 @@ def check_shader(scene: object, shader: str | os.PathLike, *, shadows: bool = Fa
     """Draw ``scene`` with the user's fragment ``shader`` and grade it against
     local_phong. On failure (and with ``output_dir``) writes actual.exr, reference.exr
     and difference.exr (the error map) as ``phongkit diff -o`` does."""
-    from .frontend import DEFAULTS, render_raster
+    from .frontend import DEFAULTS, check_options, render_raster
+    from .pipeline import Rasteriser
 
     tessellation = DEFAULTS["tessellation"] if tessellation is None else tessellation
     shadow_map = DEFAULTS["shadow_map"] if shadow_map is None else shadow_map
+    _, shadows, tessellation, shadow_map = check_options("phong", shadows, tessellation,
+                                                         shadow_map)
+    rasteriser = Rasteriser(scene, tessellation=tessellation, shadow_map=shadow_map)
     image = render_raster(scene, shading="phong", shadows=shadows, tessellation=tessellation,
-                          shadow_map=shadow_map, shader=shader, validate=False)
-    reference, judged, own = _reference(scene, shadows, tessellation, shadow_map)
+                          shadow_map=shadow_map, shader=shader, validate=False,
+                          rasteriser=rasteriser)
+    reference, judged, own = _reference(scene, shadows, rasteriser)
     # Pixels not judged (silhouettes, polygon edges, the background) agree by definition.
     actual = np.where(judged[..., None], image.rgb, reference).astype(np.float32)
     comparison = testing.compare_images(actual, reference.astype(np.float32), metric="rel",
