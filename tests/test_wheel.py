@@ -77,3 +77,9 @@ def test_case13_wheel_ships_the_scenes_and_runs_from_another_folder(installed, t
     teapots = _run([str(installed / "phongkit"), "render", "teapots", "-t", "local",
                     "--res", "8", "--spp", "1", "-o", "t.exr"], cwd=tmp_path, env=env)
     assert teapots.returncode == 0, teapots.stderr  # the mesh came with the wheel
+    from phongkit.raster.context import gl_available
+
+    if gl_available()[0]:  # the GLSL shaders came with the wheel too
+        frame = _run([str(installed / "phongkit"), "render", "cornell_box", "-t", "raster",
+                      "--res", "24", "-o", "r.exr"], cwd=tmp_path, env=env)
+        assert frame.returncode == 0 and "PASS" in frame.stdout, frame.stderr
