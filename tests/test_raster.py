@@ -108,6 +108,37 @@ def test_forms_and_lights_agree(make_scene, body, integrator):
     assert report["passed"] is True, report
 
 
+#: A Blinn-lobed cube and a two-sided phong card seen from its back.
+BLINN_AND_TWO_SIDED = """
+  <shape type="cube">
+    <transform name="to_world"><scale value="0.3"/><translate x="-0.8" y="0.3"/></transform>
+    <bsdf type="phong"><rgb name="diffuse_reflectance" value="0.3, 0.5, 0.6"/>
+      <rgb name="specular_reflectance" value="0.3"/><float name="exponent" value="25"/>
+      <string name="lobe" value="blinn"/></bsdf>
+  </shape>
+  <shape type="rectangle">
+    <transform name="to_world"><scale value="0.5"/><rotate y="1" angle="180"/>
+      <translate x="0.9" y="0.7" z="0.5"/></transform>
+    <bsdf type="phong"><rgb name="diffuse_reflectance" value="0.8, 0.3, 0.2"/>
+      <rgb name="specular_reflectance" value="0.15"/><boolean name="twosided" value="true"/></bsdf>
+  </shape>"""
+
+
+@needs_gl
+@pytest.mark.parametrize("form", ["physical", "classic"])
+def test_blinn_two_sided_and_per_light_overrides_agree(make_scene, form):
+    integrator = (f'<integrator type="local_phong"><string name="form" value="{form}"/>'
+                  '<rgb name="ambient" value="0.03"/>'
+                  + ('<rgb name="Is_key" value="30"/><rgb name="Id_key" value="6"/>'
+                     if form == "classic" else "") + "</integrator>")
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + BLINN_AND_TWO_SIDED + LIGHT, res=48,
+                                     integrator=integrator))
+    image = raster(scene)
+    assert image.validation["passed"] is True, image.validation
+    card = image.frame.targets["ids"][..., 0] == 4  # the card's back faces the camera
+    assert card.sum() > 20 and image.aovs["diffuse"][card].mean() > 0.01
+
+
 @needs_gl
 def test_flat_form_is_exactly_kd(make_scene):
     scene = pk.load_scene(make_scene(FLOOR_AND_BOX + LIGHT, res=32, integrator=(
