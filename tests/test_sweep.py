@@ -37,7 +37,9 @@ BIN = Path(sys.executable).parent  # the venv's phongkit and dask commands
 
 
 def reproducible(row: dict) -> dict:
-    return {k: v for k, v in row.items() if not k.startswith(NOT_REPRODUCIBLE)}
+    # the raster rungs' time per frame (ladder.K.time_ms) is a measurement too
+    return {k: v for k, v in row.items()
+            if not k.startswith(NOT_REPRODUCIBLE) and not k.endswith(".time_ms")}
 
 
 # ----------------------------------------------------------------------
