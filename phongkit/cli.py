@@ -43,6 +43,31 @@ def _resolution(value: str | None) -> tuple[int, int] | None:
     return None if value is None else parse_resolution(value)
 
 
+def scene_parameters(defines: tuple[str, ...]) -> dict[str, str]:
+    """``-D NAME=VALUE`` options (Mitsuba's convention) -> the scene's parameters."""
+    params: dict[str, str] = {}
+    for text in defines:
+        name, equals, value = text.partition("=")
+        name = name.strip()
+        if not equals or not name:
+            raise PhongkitError(f"-D {text} is not NAME=VALUE; give e.g. -D spp=16")
+        if name in params:
+            raise PhongkitError(f"-D {name} is given twice; give each parameter once")
+        params[name] = value
+    return params
+
+
+#: The options that set the scene's parameters and pick its sensor (every command that
+#: renders has them).
+DEFINE_OPTION = click.option(
+    "-D", "--define", "define", multiple=True, metavar="NAME=VALUE",
+    help="Set the scene's parameter $NAME (a <default>, or one it has no default for), "
+         "as Mitsuba's -D. Repeat for several.")
+SENSOR_OPTION = click.option(
+    "--sensor", type=int, default=0, show_default=True,
+    help="Which of the scene's sensors renders (its index, in file order).")
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="phongkit", prog_name="phongkit")
 def cli() -> None:
@@ -204,9 +229,12 @@ def _path_techniques(last: str = "and") -> str:
               help="-t raster: texels a side of each shadow-map face (default: 1024).")
 @click.option("--shader", type=click.Path(dir_okay=False), default=None,
               help="-t raster: your GLSL fragment shader, graded against local_phong.")
+@DEFINE_OPTION
+@SENSOR_OPTION
 def render_command(scene: str, technique: str, max_depth: int | None, spp: int | None,
                    seed: int, res: str | None, output: str | None, variant: str | None,
-                   materials: str, **raster_options: object) -> None:
+                   materials: str, define: tuple[str, ...], sensor: int,
+                   **raster_options: object) -> None:
     """Render SCENE with one TECHNIQUE and write a float32 EXR.
 
     `-t global` is light_paths (its channels as EXR layers, its variance from second
@@ -215,17 +243,18 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     against a pixel-centre local_phong render (exit 1 when the check fails).
     """
     from . import backend, techniques
+    from .arguments import check_seed, check_spp
     from .files import check_output_tree
     from .render import render
     from .scenes import load_scene
-    from .validate import check_seed, check_spp
 
     given = {k: v for k, v in raster_options.items() if v not in (None, False)}
     if technique == "raster":
         if max_depth is not None or spp is not None:
             raise PhongkitError("-t raster draws one deterministic frame: it takes no "
                                 "--max-depth or --spp")
-        _render_raster(scene, res, output, variant, materials, given)
+        _render_raster(scene, res, output, given, variant=variant, materials=materials,
+                       sensor=sensor, params=scene_parameters(define))
         return
     if given:
         raise PhongkitError(f"--{', --'.join(k.replace('_', '-') for k in given)}: options "
@@ -244,7 +273,8 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     out = Path(output) if output else Path(f"{Path(scene).stem}_{technique}.exr")
     check_output_tree(out.parent, [out.name])
     _route_messages(TerminalProgress())
-    loaded = load_scene(scene, res=resolution, variant=variant, materials=materials)
+    loaded = load_scene(scene, res=resolution, variant=variant, materials=materials,
+                        sensor=sensor, params=scene_parameters(define))
     image = render(loaded, technique, spp=spp, seed=seed, options=options)
     backend.after_render()  # Ctrl-C in Mitsuba's render: a partial image
     written = image.save(out)
@@ -252,9 +282,10 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
                f"{image.spp} spp, {image.time_s:.2f} s)")
 
 
-def _render_raster(scene: str, res: str | None, output: str | None, variant: str | None,
-                   materials: str, options: dict) -> None:
-    """-t raster: draw, validate, write; exit 1 when the frame fails its validation."""
+def _render_raster(scene: str, res: str | None, output: str | None, options: dict,
+                   **load: object) -> None:
+    """-t raster: draw, validate, write; exit 1 when the frame fails its validation.
+    ``load``: load_scene's keywords (variant, materials, sensor, params)."""
     from .files import check_output_tree
     from .raster.context import gl_context
     from .raster.frontend import DEFAULTS, check_options
@@ -268,7 +299,7 @@ def _render_raster(scene: str, res: str | None, output: str | None, variant: str
     check_output_tree(out.parent, [out.name])
     _route_messages(TerminalProgress())
     gl_context()  # no EGL here: one line with the fix, before the scene loads
-    loaded = load_scene(scene, res=resolution, variant=variant, materials=materials)
+    loaded = load_scene(scene, res=resolution, **load)
     if "shader" in options:  # a user's shader, graded: phongkit diff's verdict and code
         from .raster.user_shader import check_shader
 
@@ -341,6 +372,8 @@ def comparison_options(command):  # noqa: ANN001, ANN201 - a click decorator
                      default="original", show_default=True,
                      help="Keep the scene's BSDFs or replace them by Phong stand-ins."),
         click.option("--variant", default=None, help="Mitsuba variant."),
+        DEFINE_OPTION,
+        SENSOR_OPTION,
         click.option("--no-cache", is_flag=True, help="Do not read or write the reference cache."),
         click.option("--cache-dir", default=None, help="Reference cache folder "
                      "(default: $XDG_CACHE_HOME/phongkit)."),
@@ -355,25 +388,27 @@ def comparison_options(command):  # noqa: ANN001, ANN201 - a click decorator
 _DISPLAY_OPTIONS = ("output", "quiet", "as_json")
 
 
-def comparison_files() -> list[str]:
-    """What :meth:`Comparison.save` writes into a comparison's folder."""
-    from .compare import output_files
+def comparison_files(page: bool = False) -> list[str]:
+    """What :meth:`Comparison.save` writes into a comparison's folder, and with ``page``
+    what its report page adds (the report's own list)."""
+    from .compare import BOUNCES, output_files
 
-    return output_files()
+    if not page:
+        return output_files()
+    from .report import page_files
 
-
-#: What a report page adds beside the comparison's files.
-PAGE_FILES = ("index.html", "images/global.png", "images/histogram.svg")
+    return output_files() + page_files(BOUNCES)
 
 
 def check_comparison_options(options: dict) -> None:
     """Every comparison option, before anything is loaded or rendered."""
-    from .validate import CLI_NAMES, check_comparison, check_seed
+    from .arguments import CLI_NAMES, check_comparison, check_seed
 
     check_comparison(spp=options["spp"], global_spp=options["global_spp"],
                      noise=options["noise"], names=CLI_NAMES)
     check_seed(options["seed"], "--seed")
     _resolution(options["res"])
+    scene_parameters(options["define"])
 
 
 def _prepare_output(out: Path, files: list[str]) -> None:
@@ -393,20 +428,13 @@ def run_comparison(scene: str, options: dict, progress: TerminalProgress):  # no
 
     cache = _cache_from_options(options["no_cache"], options["cache_dir"])
     loaded = load_scene(scene, res=_resolution(options["res"]), variant=options["variant"],
-                        materials=options["materials"])
+                        materials=options["materials"], sensor=options["sensor"],
+                        params=scene_parameters(options["define"]))
     comparison = compare(loaded, spp=options["spp"], global_spp=options["global_spp"],
                          noise=options["noise"], seed=options["seed"], cache=cache,
                          progress=progress)
     backend.after_render()  # Ctrl-C in one of Mitsuba's renders: partial images
     return comparison
-
-
-def _json(metrics: object) -> str:
-    """metrics.json's text: strict JSON, an undefined number is null with its reason."""
-    from .decompose import UNDEFINED_REASON
-    from .metrics import to_json
-
-    return to_json(metrics, {"decomposition": UNDEFINED_REASON}).rstrip("\n")
 
 
 @cli.command("compare")
@@ -424,7 +452,7 @@ def compare_command(scene: str, output: str | None, **options: object) -> None:
     comparison = run_comparison(scene, options, progress)
     comparison.save(out)
     if options["as_json"]:
-        click.echo(_json(comparison.metrics))
+        click.echo(comparison.to_json().rstrip("\n"))
     elif not options["quiet"]:
         _print_summary(comparison.metrics, out)
     if comparison.validation_passed is False:
@@ -510,19 +538,20 @@ def report_command(scenes: tuple[str, ...], output: str, **options: object) -> N
     folder, or a scene that failed to load or compare (the other scenes still get their
     pages; the index lists it).
     """
-    from .report import ReportWriter, regenerate_command
+    from .arguments import command_line
+    from .report import ReportWriter
     from .scenes import DEFAULT_SCENE
 
     scenes = scenes or (DEFAULT_SCENE,)
     progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
     out = Path(output)
     check_comparison_options(options)
-    files = comparison_files() + list(PAGE_FILES)
+    files = comparison_files(page=True)
     _prepare_output(out, ["index.html", *(f"{Path(s).stem}/{f}" for s in scenes
                                           for f in files)])
     _route_messages(progress)
-    writer = ReportWriter(out, n_scenes=len(scenes), command=regenerate_command(
-        scenes, output, _changed_options(click.get_current_context())))
+    writer = ReportWriter(out, n_scenes=len(scenes), command=command_line(
+        "report", scenes, {"o": output, **_changed_options(click.get_current_context())}))
     for scene in scenes:
         progress.scene = Path(scene).stem if len(scenes) > 1 else ""
         try:
@@ -553,8 +582,10 @@ def _finish_report(writer: object, scenes: tuple[str, ...], options: dict, out: 
         raise PhongkitError(messages.pop() if len(messages) == 1 else "no scene could be "
                             "compared: " + "; ".join(f"{s}: {e}" for s, e in failures.items()))
     if options["as_json"]:
+        from .compare import metrics_json
+
         metrics = [c.metrics for c in comparisons]
-        click.echo(_json(metrics[0] if len(scenes) == 1 else metrics))
+        click.echo(metrics_json(metrics[0] if len(scenes) == 1 else metrics).rstrip("\n"))
     else:
         if not options["quiet"]:
             for comparison, page in zip(comparisons, writer.pages):
@@ -612,6 +643,7 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
             raise PhongkitError(f"--param {name} is given twice; give all its values in one "
                                 f"--param, e.g. {name}=1,2,3")
         grid[name] = values
+    grid.update(_fixed_sweep_parameters(options, grid))
     if workers is not None:
         check_spp(workers, "--workers")
     if workers is not None and scheduler is not None:
@@ -645,6 +677,27 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
         progress.warn("validation failed at some points: local_shadowed does not match "
                       "Mitsuba's direct illumination (see sweep.csv)")
         sys.exit(EXIT_OVER_THRESHOLD)
+
+
+def _fixed_sweep_parameters(options: dict, grid: dict[str, list]) -> dict[str, list]:
+    """-D and --sensor for a sweep: one-value parameters of every point (the sweep loads
+    each point's scene with its parameters as load_scene's keywords)."""
+    from .scenes import LOAD_KEYWORDS
+
+    fixed: dict[str, list] = {}
+    for name, value in scene_parameters(options["define"]).items():
+        if name in LOAD_KEYWORDS:
+            raise PhongkitError(f"-D {name}=... cannot reach the scene through a sweep ({name} "
+                                f"is one of load_scene's own settings there); give the scene "
+                                f"a <default name=\"{name}\"> or rename the parameter")
+        fixed[name] = [value]
+    if options["sensor"]:
+        fixed["sensor"] = [options["sensor"]]
+    for name in fixed:
+        if name in grid:
+            raise PhongkitError(f"{name} is given both as --param and as "
+                                f"{'--sensor' if name == 'sensor' else '-D'}; give it once")
+    return fixed
 
 
 # ----------------------------------------------------------------------

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -11,9 +12,9 @@ from pathlib import Path
 import mitsuba as mi
 import numpy as np
 
-from . import backend, techniques, validate
+from . import arguments, backend, techniques
 from .errors import PhongkitError
-from .scenes import Scene
+from .scenes import Scene, check_scene
 
 #: name -> Technique: what renders each (the registry, docs/design.md 3.3, 3.5).
 TECHNIQUES = techniques.TECHNIQUES
@@ -79,7 +80,10 @@ def integrator_dict(scene: Scene, technique: str, light: int | None = None,
     """
     entry = techniques.get(technique)
     _check_light_restriction(entry, light)
-    config = entry.integrator_dict(scene.local_config, options)
+    # -t global renders the scene's own <integrator type="light_paths"> if it has one:
+    # its settings, under the caller's options (compare's reference overrides them all).
+    own = scene.global_config if technique == "global" else {}
+    config = entry.integrator_dict(scene.local_config, {**own, **dict(options or {})})
     return config if light is None else {**config, "light": light}
 
 
@@ -106,16 +110,20 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     pixel (deterministic; what the raster technique is checked against).
     ``technique_options``: the options of a technique rendered by a Python function, as
     keywords (``pk.render(scene, "raster", shading="gouraud")``), added to ``options``.
+
+    Thread-safe: renders of one scene from several threads run one after the other
+    (Mitsuba aborts the process, or hangs, when one scene is rendered from two threads
+    at once, its own ``path`` integrator too); renders of different scenes are not held.
     """
     backend.ensure_ready()
-    validate.check_scene(scene, "render")
+    check_scene(scene, "render")
     if scene.variant != mi.variant():
         raise PhongkitError(f"scene was loaded in variant {scene.variant} but "
                             f"{mi.variant()} is active; load it again after switching")
-    light = validate.check_light(light, len(scene.mi_scene.emitters()))
+    light = arguments.check_light(light, len(scene.mi_scene.emitters()))
     entry = techniques.get(technique)
-    spp = scene.spp if spp is None else validate.check_spp(spp)
-    seed = validate.check_seed(seed)
+    spp = scene.spp if spp is None else arguments.check_spp(spp)
+    seed = arguments.check_seed(seed)
     if entry.renderer is not None:  # a technique rendered by a Python function
         _check_light_restriction(entry, light)
         return entry.render_function()(scene, entry, spp=spp, seed=seed, light=light,
@@ -125,22 +133,23 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
                             f"technique {technique!r} (its integrator's properties go in "
                             "options={...})")
     config = integrator_dict(scene, technique, light, options)
-    sensor = scene.mi_scene.sensors()[0]
+    sensor = scene.mi_sensor
     if pixel_centre:
         sensor, spp = pixel_centre_sensor(scene), 1
     if entry.needs_jit:
         require_jit_variant(f"the {technique} technique")
 
     integrator = mi.load_dict(config)
-    validate.check_render_budget(scene.resolution, spp,
+    arguments.check_render_budget(scene.resolution, spp,
                                  channels=3 + len(integrator.aov_names()),
                                  what=f"rendering {technique}")
-    start = time.perf_counter()
-    tensor = mi.render(scene.mi_scene, integrator=integrator, sensor=sensor, spp=spp,
-                       seed=seed)
-    backend.after_render()
-    pixels = np.asarray(tensor, dtype=np.float32)
-    elapsed = time.perf_counter() - start
+    with _scene_lock(scene.mi_scene):
+        start = time.perf_counter()
+        tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed,
+                           sensor=sensor)
+        backend.after_render()
+        pixels = np.asarray(tensor, dtype=np.float32)
+        elapsed = time.perf_counter() - start
 
     names = film_channel_names(sensor.film(), returned_aovs(integrator))
     rgb, aovs = split_channels(pixels, names)
@@ -155,7 +164,7 @@ def pixel_centre_sensor(scene: Scene) -> mi.Sensor:
     """The scene's camera with one sample at the centre of every pixel: a stratified
     sampler without jitter at 1 spp puts every 1D and 2D sample at 0.5, and a box filter
     gives each sample to its own pixel only."""
-    sensor = scene.mi_scene.sensors()[0]
+    sensor = scene.mi_sensor
     params = mi.traverse(sensor)
     width, height = scene.resolution
     common = {
@@ -177,6 +186,18 @@ def pixel_centre_sensor(scene: Scene) -> mi.Sensor:
         return mi.load_dict({"type": "orthographic", **common})
     raise PhongkitError(f"a pixel-centre render needs a perspective or orthographic camera; "
                         f"the scene's sensor is a {kind}")
+
+
+#: A lock per loaded scene (by the mi.Scene's id; mi.Scene takes no weak references): an
+#: id reused after a scene is freed shares its lock, which costs nothing but a wait.
+_SCENE_LOCKS: dict[int, threading.Lock] = {}
+_SCENE_LOCKS_GUARD = threading.Lock()
+
+
+def _scene_lock(mi_scene: mi.Scene) -> threading.Lock:
+    """The lock that keeps two threads from rendering ``mi_scene`` at once."""
+    with _SCENE_LOCKS_GUARD:
+        return _SCENE_LOCKS.setdefault(id(mi_scene), threading.Lock())
 
 
 def require_jit_variant(what: str) -> None:

@@ -42,9 +42,9 @@ def _matrix(transform: object) -> np.ndarray:
     return np.array(transform.matrix, dtype=np.float64).reshape(4, 4)
 
 
-def scene_camera(mi_scene: object, sensor_index: int = 0,
-                 depth_range: tuple[float, float] | None = None) -> Camera:
-    """The OpenGL camera of the scene's sensor: perspective or orthographic.
+def scene_camera(sensor: object, depth_range: tuple[float, float] | None = None) -> Camera:
+    """The OpenGL camera of a Mitsuba sensor (the scene's: ``scene.mi_sensor``):
+    perspective or orthographic.
 
     ``depth_range`` (nearest, farthest depth of the geometry along the view) tightens the
     clip planes where that clips nothing Mitsuba would draw: the depth buffer then
@@ -52,7 +52,6 @@ def scene_camera(mi_scene: object, sensor_index: int = 0,
     """
     import mitsuba as mi
 
-    sensor = mi_scene.sensors()[sensor_index]
     kind = str(sensor).split("[", 1)[0]
     params = mi.traverse(sensor)
     film = sensor.film()

@@ -32,7 +32,7 @@ class RasterImage(Image):
 
 def check_options(shading: object, shadows: object, tessellation: object,
                   shadow_map: object) -> tuple[str, bool, int, int]:
-    from ..validate import _integer
+    from ..arguments import _integer
 
     if shading not in SHADINGS:
         raise PhongkitError(f"shading must be one of {', '.join(SHADINGS)}, got {shading!r}")

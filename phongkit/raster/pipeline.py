@@ -80,10 +80,10 @@ class Rasteriser:
         if self.shading.form not in FORM_CODES:
             raise PhongkitError(f"-t raster: unknown local_phong form {self.shading.form!r}")
         positions = self.geometry.vertices[:, :3].astype(np.float64)
-        probe = scene_camera(mi_scene)
+        probe = scene_camera(scene.mi_sensor)
         eye_z = -(positions @ probe.view[:3, :3].T + probe.view[:3, 3])[:, 2]
-        self.camera: Camera = scene_camera(mi_scene, depth_range=(float(eye_z.min()),
-                                                                  float(eye_z.max())))
+        self.camera: Camera = scene_camera(scene.mi_sensor, depth_range=(
+            float(eye_z.min()), float(eye_z.max())))
         sphere = mi_scene.bbox().bounding_sphere()
         self.scene_sphere = (*(float(v) for v in np.ravel(sphere.center)),
                              1.01 * float(np.ravel(sphere.radius)[0]))

@@ -1,4 +1,5 @@
-"""What phongkit accepts: one check per kind of argument, for the CLI and the Python API.
+"""Argument checks: what phongkit accepts, one check per kind of argument, for the CLI and
+the Python API. (Not the physics checks of a comparison, "validation" in metrics.json.)
 
 Each check returns the value normalised (numpy integers become ``int``) or raises
 :class:`~phongkit.errors.InvalidValueError` / :class:`~phongkit.errors.InvalidTypeError`
@@ -12,7 +13,8 @@ from __future__ import annotations
 import math
 import numbers
 import os
-from collections.abc import Mapping
+import shlex
+from collections.abc import Mapping, Sequence
 
 from .errors import InvalidTypeError, InvalidValueError
 
@@ -26,9 +28,9 @@ __all__ = [
     "check_light",
     "check_noise",
     "check_render_budget",
-    "check_scene",
     "check_seed",
     "check_spp",
+    "command_line",
     "render_memory",
 ]
 
@@ -120,20 +122,6 @@ def check_light(light: object, n_emitters: int) -> int | None:
     return value
 
 
-def check_scene(scene: object, function: str = "render") -> object:
-    """A loaded :class:`~phongkit.scenes.Scene` (not a name or a path)."""
-    from .scenes import Scene
-
-    if isinstance(scene, Scene):
-        return scene
-    if isinstance(scene, (str, os.PathLike)):
-        raise InvalidTypeError(f"{function}() needs a loaded Scene, got the "
-                               f"{type(scene).__name__} {str(scene)!r}; load it first: "
-                               f"pk.{function}(pk.load_scene({str(scene)!r}), ...)")
-    raise InvalidTypeError(f"{function}() needs a Scene from pk.load_scene(), got "
-                           f"{type(scene).__name__}")
-
-
 def check_cache(cache: object) -> object:
     """``None`` or a :class:`~phongkit.cache.ReferenceCache`."""
     from .cache import ReferenceCache
@@ -197,3 +185,26 @@ def check_render_budget(resolution: tuple[int, int], spp: int, channels: int,
     raise InvalidValueError(f"{what} at {width}x{height} and {spp} spp is too big: "
                             f"{' and '.join(problems)}; lower the resolution (--res) or the "
                             "samples (--spp)")
+
+
+# ------------------------------------------------------------------ the command line
+
+
+def command_line(command: str, positional: Sequence[object],
+                 options: Mapping[str, object]) -> str:
+    """THE builder of the ``phongkit`` command lines that the pages show (the command
+    that regenerates a report, runs or resumes a sweep), quoted for a POSIX shell.
+
+    ``options`` maps option names as the CLI spells them without the dashes
+    (``global_spp`` for ``--global-spp``, ``o`` for ``-o``) to values: ``None`` and
+    ``False`` are left out, ``True`` is a bare flag, a list repeats the option per item.
+    """
+    args = ["phongkit", command, *(str(p) for p in positional)]
+    for name, value in options.items():
+        if value is None or value is False:
+            continue
+        flag = f"-{name}" if len(name) == 1 else "--" + name.replace("_", "-")
+        values = value if isinstance(value, (list, tuple)) else [value]
+        for item in values:
+            args += [flag] if item is True else [flag, str(item)]
+    return shlex.join(args)
