@@ -154,12 +154,12 @@ RASTER_RUNGS: dict[str, tuple[str, dict[str, object]]] = {
 #: The ladder from the local model up. Adding a rung is one entry (or one :func:`register`).
 RUNGS: list[RungSpec] = [
     # The pipeline (docs/design.md 3.7): raster frames, each beside its ray-cast twin.
-    *(RungSpec(rung, label, technique=rung) for rung, (label, _) in RASTER_RUNGS.items()
-      if rung != "raster_shadow_map"),
+    *(RungSpec(rung, label, technique=rung, follows="fixed")
+      for rung, (label, _) in RASTER_RUNGS.items() if rung != "raster_shadow_map"),
     RungSpec("local", "local (Phong, constant ambient)", lambda r: r.local,
              page={"base": "unshadowed", "add": "ka", "times": "ambient"}),
     RungSpec("raster_shadow_map", RASTER_RUNGS["raster_shadow_map"][0],
-             technique="raster_shadow_map"),
+             technique="raster_shadow_map", follows="fixed"),
     RungSpec("shadows", "+ shadows", lambda r: _f64(r.shadowed) + r.ambient,
              page={"base": "shadowed", "add": "ka", "times": "ambient"}),
     RungSpec("ambient_occlusion", "+ ambient occlusion", lambda r: r.ambient_occlusion,

@@ -106,7 +106,8 @@ def test_the_technique_table_needs_no_renderer():
 
 
 def test_the_validations_of_metrics_json_are_the_tables():
-    assert techniques.validations() == ["local_shadowed_vs_direct", "light_paths_vs_path"]
+    assert techniques.validations() == ["local_shadowed_vs_direct", "light_paths_vs_path",
+                                        "raster_vs_local"]
 
 
 # ======================================================================
