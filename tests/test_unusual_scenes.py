@@ -62,7 +62,10 @@ def test_compare_runs_on_a_scene_without_shapes(tmp_path, capsys):
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
     decomposition = metrics["decomposition"]
     assert decomposition["indirect_fraction"] is None and "black" in decomposition["undefined"]
-    assert all(check["passed"] for check in metrics["validation"].values())
+    checks = dict(metrics["validation"])
+    # nothing to draw: the raster frames are left out, their check not applicable
+    assert checks.pop("raster_vs_local")["passed"] is None
+    assert all(check["passed"] for check in checks.values())
 
 
 # ----------------------------------------------------------------------
