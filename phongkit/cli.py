@@ -218,16 +218,27 @@ def _path_techniques(last: str = "and") -> str:
 @click.option("--variant", default=None, help="Mitsuba variant (default: cuda, else llvm).")
 @click.option("--materials", type=click.Choice(["original", "phong"]), default="original",
               show_default=True, help="Keep the scene's BSDFs or use Phong stand-ins.")
+@click.option("--shading", type=click.Choice(["flat", "gouraud", "phong"]), default=None,
+              help="-t raster: per face, per vertex or per fragment (default: phong).")
+@click.option("--shadows", is_flag=True, help="-t raster: shadow maps.")
+@click.option("--tessellation", type=int, default=None,
+              help="-t raster: segments around a sphere, disk or cylinder (default: 64).")
+@click.option("--shadow-map", type=int, default=None,
+              help="-t raster: texels a side of each shadow-map face (default: 1024).")
+@click.option("--shader", type=click.Path(dir_okay=False), default=None,
+              help="-t raster: your GLSL fragment shader, graded against local_phong.")
 @DEFINE_OPTION
 @SENSOR_OPTION
 def render_command(scene: str, technique: str, max_depth: int | None, spp: int | None,
                    seed: int, res: str | None, output: str | None, variant: str | None,
-                   materials: str, define: tuple[str, ...], sensor: int) -> None:
+                   materials: str, define: tuple[str, ...], sensor: int,
+                   **raster_options: object) -> None:
     """Render SCENE with one TECHNIQUE and write a float32 EXR.
 
     `-t global` is light_paths (its channels as EXR layers, its variance from second
     moments); `-t path` is Mitsuba's own path tracer, bitwise the same image at the same
-    seed and spp.
+    seed and spp. `-t raster` draws the scene with OpenGL shaders and checks the frame
+    against a pixel-centre local_phong render (exit 1 when the check fails).
     """
     from . import backend, techniques
     from .arguments import check_seed, check_spp
@@ -235,6 +246,17 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     from .render import render
     from .scenes import load_scene
 
+    given = {k: v for k, v in raster_options.items() if v not in (None, False)}
+    if technique == "raster":
+        if max_depth is not None or spp is not None:
+            raise PhongkitError("-t raster draws one deterministic frame: it takes no "
+                                "--max-depth or --spp")
+        _render_raster(scene, res, output, given, variant=variant, materials=materials,
+                       sensor=sensor, params=scene_parameters(define))
+        return
+    if given:
+        raise PhongkitError(f"--{', --'.join(k.replace('_', '-') for k in given)}: options "
+                            f"of -t raster only, not of -t {technique}")
     options = {}
     if max_depth is not None:
         if not techniques.get(technique).has_paths:
@@ -256,6 +278,70 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     written = image.save(out)
     click.echo(f"{written}  ({technique}, {image.resolution[0]}x{image.resolution[1]}, "
                f"{image.spp} spp, {image.time_s:.2f} s)")
+
+
+def _render_raster(scene: str, res: str | None, output: str | None, options: dict,
+                   **load: object) -> None:
+    """-t raster: draw, validate, write; exit 1 when the frame fails its validation.
+    ``load``: load_scene's keywords (variant, materials, sensor, params)."""
+    from .files import check_output_tree
+    from .raster.context import gl_context
+    from .raster.frontend import DEFAULTS, check_options
+    from .render import render
+    from .scenes import load_scene
+
+    check_options(*({**DEFAULTS, **options}[k] for k in ("shading", "shadows", "tessellation",
+                                                         "shadow_map")))
+    resolution = _resolution(res)
+    out = Path(output) if output else Path(f"{Path(scene).stem}_raster.exr")
+    check_output_tree(out.parent, [out.name])
+    _route_messages(TerminalProgress())
+    gl_context()  # no EGL here: one line with the fix, before the scene loads
+    loaded = load_scene(scene, res=resolution, **load)
+    if "shader" in options:  # a user's shader, graded: phongkit diff's verdict and code
+        from .raster.user_shader import check_shader
+
+        if options.get("shading", "phong") != "phong":
+            raise PhongkitError("--shader is a fragment shader: it runs with --shading "
+                                "phong (per fragment)")
+        options = {k: v for k, v in options.items() if k != "shading"}
+        diff_dir = out.with_name(out.stem + "_diff")
+        check = check_shader(loaded, options.pop("shader"), output_dir=diff_dir, **options)
+        written = check.image.save(out)
+        click.echo(f"{written}  (raster, your shader, {check.image.resolution[0]}x"
+                   f"{check.image.resolution[1]})")
+        click.echo(check.verdict)
+        sys.exit(check.exit_code)
+    image = render(loaded, "raster", **options)
+    written = image.save(out)
+    click.echo(f"{written}  (raster, {image.extra['raster_shading']} shading, "
+               f"{image.resolution[0]}x{image.resolution[1]}, "
+               f"{image.extra['raster_frame_ms']:.2f} ms a frame)")
+    for line in _raster_lines(image.validation):
+        click.echo(f"  {line}")
+    if image.validation.get("passed") is False:
+        sys.exit(EXIT_OVER_THRESHOLD)
+
+
+def _raster_lines(report: dict) -> Iterator[str]:
+    """A raster frame's validation report in words."""
+    def fmt(value: float | None) -> str:
+        return "n/a" if value is None else f"{value:.3g}"
+
+    verdict = {True: "PASS", False: "FAIL", None: "not judged"}[report.get("passed")]
+    yield (f"vs {report['reference']}: {verdict}"
+           + (f" ({report['reason']})" if report.get("reason") else ""))
+    yield (f"max relative error on {report['interior_pixels']} interior pixels: meshes "
+           f"{fmt(report['max_rel_error_meshes'])} (tolerance {report['tolerance']:g}), "
+           f"tessellated shapes {fmt(report['max_rel_error_tessellated'])} at "
+           f"{report['tessellation']} segments")
+    shadows = report["shadows"]
+    if shadows.get("checked"):
+        agreement = shadows["agreement"]
+        yield (f"shadow map {shadows['shadow_map']}^2 vs shadow rays: "
+               f"{fmt(None if agreement is None else 100 * agreement)} % of "
+               f"{shadows['lit_pixel_lights']} lit pixels agree (need "
+               f"{100 * shadows['threshold']:g} %)")
 
 
 # ----------------------------------------------------------------------

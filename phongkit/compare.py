@@ -375,6 +375,7 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     direct = direct_of(global_)
     images = {"local": local, "local_shadowed": shadowed, "local_ao": occluded,
               "direct": direct, "global": global_}
+    frames, raster_check = timed("raster", lambda: _raster_frames(scene))
 
     for image in images.values():
         check_moments(image)
@@ -386,6 +387,7 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
             scene, form, shadowed, direct, seed, {"aovs": LOCAL_AOVS["local_shadowed"]})),
         "light_paths_vs_path": timed("validation_light_paths", lambda: validate_light_paths(
             scene, seed + GLOBAL_SEED_OFFSET, reference_options(scene))),
+        "raster_vs_local": raster_check,
     }
     for name, check in validation.items():
         if check["passed"] is False:
@@ -399,7 +401,7 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     pair = metrics.ImagePair(local.rgb, global_.rgb)
     numbers = _metrics(scene, form, images, terms, validation, noise, pair)
     timings["metrics"] = time.perf_counter() - start
-    ladder = timed("ladder", lambda: _ladder(images, numbers, pair))
+    ladder = timed("ladder", lambda: _ladder({**images, **frames}, numbers, pair))
     numbers["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
     numbers["reference"] = provenance
     if cache is not None:
@@ -520,6 +522,38 @@ def check_moments(image: Image) -> None:
                 f"float32 although the render is finite (radiance up to {peak:.3g}; squares "
                 "above 3.4e38): scale every light's intensity down by the same factor, e.g. "
                 "1e-20; the fractions do not change")
+
+
+def _raster_frames(scene: Scene) -> tuple[dict[str, Image], dict]:
+    """The pipeline's rungs (phongkit.ladder.RASTER_RUNGS), one OpenGL frame each, and
+    their validation against local_phong; none where OpenGL or the scene cannot be
+    drawn (the validation says why)."""
+    from .ladder import RASTER_RUNGS
+    from .raster.context import gl_available
+
+    available, reason = gl_available()
+    if not available:
+        return {}, {"passed": None, "method": "raster frames vs pixel-centre local_phong",
+                    "reason": reason}
+    from .raster.frontend import ladder_frames
+
+    try:
+        frames = ladder_frames(scene, {rung: options for rung, (_, options)
+                                       in RASTER_RUNGS.items()})
+    except PhongkitError as e:  # a scene the pipeline cannot draw (an environment light)
+        return {}, {"passed": None, "method": "raster frames vs pixel-centre local_phong",
+                    "reason": str(e)}
+    phong, shadow_map = frames["raster_phong"].validation, frames["raster_shadow_map"].validation
+    verdicts = [phong["passed"], shadow_map["shadows"].get("passed")]
+    return frames, {
+        "passed": False if False in verdicts else (True if True in verdicts else None),
+        "renderer": frames["raster_phong"].extra["raster_renderer"],
+        "method": "raster frames vs pixel-centre local_phong (Phong shading: interior mesh "
+                  "pixels within the tolerance; shadow map vs shadow rays)",
+        "phong": phong, "shadow_map": shadow_map["shadows"],
+        "frames": {rung: frame.validation for rung, frame in frames.items()
+                   if rung not in ("raster_phong", "raster_shadow_map")},
+    }
 
 
 def _ladder(images: dict[str, Image], numbers: dict, pair: metrics.ImagePair) -> list[Rung]:

@@ -40,6 +40,8 @@ class Image:
     aovs: dict[str, np.ndarray] = field(default_factory=dict)
     time_s: float = 0.0
     variance: np.ndarray | None = None
+    #: further provenance for the EXR header (str, int or float values)
+    extra: dict[str, object] = field(default_factory=dict)
 
     @property
     def resolution(self) -> tuple[int, int]:
@@ -50,7 +52,8 @@ class Image:
         """What the EXR header records about how this image was made."""
         return {"technique": self.technique, "spp": self.spp, "seed": self.seed,
                 "variant": self.variant, "scene": self.scene_name,
-                "scene_hash": self.scene_hash, "render_time_s": round(self.time_s, 4)}
+                "scene_hash": self.scene_hash, "render_time_s": round(self.time_s, 4),
+                **self.extra}
 
     def save(self, path: str | Path) -> Path:
         """Write an EXR (float32, lossless, AOVs and variance as layers, provenance)."""
@@ -96,13 +99,17 @@ def _check_light_restriction(entry: techniques.Technique, light: int | None) -> 
 
 def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
            seed: int = 0, light: int | None = None,
-           options: Mapping[str, object] | None = None) -> Image:
+           options: Mapping[str, object] | None = None, pixel_centre: bool = False,
+           **technique_options: object) -> Image:
     """Render ``scene`` with ``technique`` (one Dr.Jit kernel launch).
 
     ``light``: render a local technique with only that emitter (index in the scene);
     ``options``: further integrator properties (see :func:`integrator_dict`). Renders
     that write second moments (light_paths, local_phong with the ``moments`` AOVs) come
-    back with their ``variance``.
+    back with their ``variance``. ``pixel_centre``: one sample at the centre of every
+    pixel (deterministic; what the raster technique is checked against).
+    ``technique_options``: the options of a technique rendered by a Python function, as
+    keywords (``pk.render(scene, "raster", shading="gouraud")``), added to ``options``.
 
     Thread-safe: renders of one scene from several threads run one after the other
     (Mitsuba aborts the process, or hangs, when one scene is rendered from two threads
@@ -120,8 +127,15 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     if entry.renderer is not None:  # a technique rendered by a Python function
         _check_light_restriction(entry, light)
         return entry.render_function()(scene, entry, spp=spp, seed=seed, light=light,
-                                       options=dict(options or {}))
+                                       options={**dict(options or {}), **technique_options})
+    if technique_options:
+        raise PhongkitError(f"{', '.join(sorted(technique_options))}: not an option of "
+                            f"technique {technique!r} (its integrator's properties go in "
+                            "options={...})")
     config = integrator_dict(scene, technique, light, options)
+    sensor = scene.mi_sensor
+    if pixel_centre:
+        sensor, spp = pixel_centre_sensor(scene), 1
     if entry.needs_jit:
         require_jit_variant(f"the {technique} technique")
 
@@ -132,18 +146,46 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     with _scene_lock(scene.mi_scene):
         start = time.perf_counter()
         tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed,
-                           sensor=scene.mi_sensor)
+                           sensor=sensor)
         backend.after_render()
         pixels = np.asarray(tensor, dtype=np.float32)
         elapsed = time.perf_counter() - start
 
-    names = film_channel_names(scene.mi_sensor.film(), returned_aovs(integrator))
+    names = film_channel_names(sensor.film(), returned_aovs(integrator))
     rgb, aovs = split_channels(pixels, names)
     m2 = aovs.get("m2.image", aovs.get("m2"))
     variance = None if m2 is None or spp < 2 else moment_variance(rgb, m2, spp)
     return Image(rgb=rgb, technique=technique, spp=spp, seed=seed, variant=mi.variant(),
                  scene_name=scene.name, scene_hash=scene.content_hash, aovs=aovs,
                  time_s=elapsed, variance=variance)
+
+
+def pixel_centre_sensor(scene: Scene) -> mi.Sensor:
+    """The scene's camera with one sample at the centre of every pixel: a stratified
+    sampler without jitter at 1 spp puts every 1D and 2D sample at 0.5, and a box filter
+    gives each sample to its own pixel only."""
+    sensor = scene.mi_sensor
+    params = mi.traverse(sensor)
+    width, height = scene.resolution
+    common = {
+        "to_world": mi.ScalarTransform4f(
+            np.array(params["to_world"].matrix, dtype=np.float64).reshape(4, 4)),
+        "near_clip": float(params["near_clip"]), "far_clip": float(params["far_clip"]),
+        "film": {"type": "hdrfilm", "width": width, "height": height,
+                 "pixel_format": "rgb", "rfilter": {"type": "box"}},
+        "sampler": {"type": "stratified", "sample_count": 1, "jitter": False},
+    }
+    kind = str(sensor).split("[", 1)[0]
+    if kind == "PerspectiveCamera":
+        x_fov = float(np.ravel(params["x_fov"])[0])
+        return mi.load_dict({"type": "perspective", "fov": x_fov, "fov_axis": "x",
+                             **{k: float(np.ravel(params[k])[0]) for k in
+                                ("principal_point_offset_x", "principal_point_offset_y")},
+                             **common})
+    if kind == "OrthographicCamera":
+        return mi.load_dict({"type": "orthographic", **common})
+    raise PhongkitError(f"a pixel-centre render needs a perspective or orthographic camera; "
+                        f"the scene's sensor is a {kind}")
 
 
 #: A lock per loaded scene (by the mi.Scene's id; mi.Scene takes no weak references): an

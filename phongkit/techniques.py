@@ -167,6 +167,10 @@ for _technique in (
     Technique("path", "Mitsuba's own path integrator, max_depth=-1 (to check light_paths "
               "against)", integrator="path", properties={"max_depth": -1},
               validation="light_paths_vs_path"),
+
+    Technique("raster", "OpenGL shaders, the pipeline model: flat, Gouraud or Phong shading, "
+              "shadow maps; checked against a pixel-centre local_phong",
+              renderer="phongkit.raster:render_technique", validation="raster_vs_local"),
 ):
     register(_technique)
 del _technique

@@ -158,6 +158,20 @@ CASES = [pytest.param(scene, materials, want, id=_case_id(scene, materials),
 #  Running one case (in a worker process)
 # ----------------------------------------------------------------------
 
+#: The checks every comparison must pass exactly: the local model against Mitsuba's path
+#: tracer, and light_paths against Mitsuba's path (docs/design.md 3.9). The pipeline's check
+#: (raster_vs_local) may also be "not applicable" (None, with its reason: a scene OpenGL
+#: cannot draw, such as an environment light), never failed.
+PHYSICS_CHECKS = ("local_shadowed_vs_direct", "light_paths_vs_path")
+
+
+def _check_ok(name: str, check: dict) -> bool:
+    if name in PHYSICS_CHECKS:
+        return check.get("passed") is True
+    return check.get("passed") is True or (check.get("passed") is None
+                                           and bool(check.get("reason")))
+
+
 @dataclass
 class Outcome:
     """What compare did: ``ran`` (validations passed), ``validation failed``, ``refused``
@@ -203,7 +217,7 @@ def run_case(scene: str, materials: str) -> Outcome:
         else:
             checks = comparison.metrics["validation"]
             failed = {name: check.get("method") for name, check in checks.items()
-                      if check.get("passed") is not True}
+                      if not _check_ok(name, check)}
             outcome = Outcome("validation failed" if failed else "ran",
                               "; ".join(f"{k} passed={checks[k].get('passed')} ({v})"
                                         for k, v in failed.items()),
@@ -323,4 +337,4 @@ def test_cli_runs(args: tuple[str, ...], may_refuse: bool, tmp_path: Path) -> No
         return
     assert result.returncode == 0, result.stderr
     checks = json.loads((tmp_path / "out" / "metrics.json").read_text())["validation"]
-    assert all(check["passed"] is True for check in checks.values()), checks
+    assert all(_check_ok(name, check) for name, check in checks.items()), checks
