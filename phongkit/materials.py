@@ -160,6 +160,11 @@ def _major(element: ET.Element) -> int:
 #  BSDFs
 # ----------------------------------------------------------------------
 
+#: Shapes that take no BSDF of their own: a shapegroup holds shapes (which get theirs), an
+#: instance refers to a shapegroup (Mitsuba refuses a BSDF in either).
+SHAPES_WITHOUT_BSDF = ("shapegroup", "instance")
+
+
 def _convert_children(element: ET.Element, conversion: Conversion) -> None:
     """Replace the BSDFs below ``element``; shapes without one get Mitsuba's implicit
     diffuse as a phong."""
@@ -168,7 +173,8 @@ def _convert_children(element: ET.Element, conversion: Conversion) -> None:
             element[index] = _stand_in(child, conversion)
         else:
             _convert_children(child, conversion)
-    if element.tag == "shape" and not any(c.tag in ("bsdf", "ref") for c in element):
+    if (element.tag == "shape" and element.get("type") not in SHAPES_WITHOUT_BSDF
+            and not any(c.tag in ("bsdf", "ref") for c in element)):
         element.append(_phong(None, {"diffuse_reflectance": _float(0.5),
                                      "specular_reflectance": _float(0.0)}))
 

@@ -720,7 +720,12 @@ def _hash_parameters(digest: hashlib._Hash, params: mi.SceneParameters) -> None:
         # Objects without an id are keyed by their address: number them instead.
         stable = re.sub(r"object_\d+", lambda m: anonymous.setdefault(
             m.group(0), f"object#{len(anonymous)}"), key)
-        array = _as_array(params[key])
+        try:
+            value = params[key]
+        except TypeError:  # a parameter without a value (hair's sigma_a, set by pigments)
+            digest.update(f"{stable}\0unset\0".encode())
+            continue
+        array = _as_array(value)
         digest.update(f"{stable}\0{array.dtype.str}{array.shape}\0".encode())
         digest.update(np.ascontiguousarray(array).tobytes())
 

@@ -72,6 +72,11 @@ def refused(reason: str) -> Want:
     return Want(ran=False, refused=reason)
 
 
+#: A known false "validation failed", left for its own issue: under a mask BSDF,
+#: local_shadowed differs from Mitsuba's path at max_depth=2 on a few pixels of the masked
+#: shape (7 of 256 at 16x16, path lower by 0.01-0.04); the cause is not found yet.
+MASK_MISMATCH = "mask BSDF: local_shadowed differs from path at max_depth=2 (own issue)"
+
 #: (scene, materials) -> (desired outcome, the issue-17 item that delivers it where it is
 #: not delivered today, else None).
 EXPECTED: dict[tuple[str, str], tuple[Want, str | None]] = {
@@ -80,37 +85,36 @@ EXPECTED: dict[tuple[str, str], tuple[Want, str | None]] = {
         "diffuse", "dielectric", "thindielectric", "roughdielectric", "conductor",
         "roughconductor", "plastic", "roughplastic", "pplastic", "principled",
         "principledthin", "phong")},
-    ("bsdf_hair", "original"): (RAN, "not in issue 17: hair's sigma_a is None in mi.traverse "
-                                     "and scenes._content_hash raises TypeError"),
+    ("bsdf_hair", "original"): (RAN, None),
     # In an RGB variant Mitsuba's polarizer is a plain attenuator: running is honest too.
     ("bsdf_polarizer", "original"): (Want(refused="_polarized"), None),
     # ---------------- wrappers, two deep ----------------
     ("wrap_twosided_bumpmap", "original"): (RAN, None),
     ("wrap_normalmap_twosided", "original"): (RAN, None),
-    ("wrap_mask_twosided", "original"): (RAN, "not in issue 17: local_shadowed differs from "
-                                              "path max_depth=2 under a mask BSDF"),
+    ("wrap_mask_twosided", "original"): (RAN, MASK_MISMATCH),
     ("wrap_blendbsdf_twosided", "original"): (RAN, None),
     ("wrap_twosided_two_sides", "original"): (RAN, None),
     ("include_bsdf", "original"): (RAN, None),
     # ---------------- --materials phong: wrappers convert, the rest is kept ----------------
-    **{(f"wrap_{name}", "phong"): (RAN, "issue 17 item 5") for name in (
-        "twosided_bumpmap", "normalmap_twosided", "mask_twosided", "blendbsdf_twosided",
-        "twosided_two_sides")},
+    **{(f"wrap_{name}", "phong"): (RAN, None) for name in (
+        "twosided_bumpmap", "normalmap_twosided", "blendbsdf_twosided", "twosided_two_sides")},
+    ("wrap_mask_twosided", "phong"): (RAN, MASK_MISMATCH),
     ("include_bsdf", "phong"): (RAN, None),
-    **{(f"bsdf_{name}", "phong"): (Want(records='"kept"'), "issue 17 item 5") for name in (
+    **{(f"bsdf_{name}", "phong"): (Want(records='"kept"'), None) for name in (
         "dielectric", "thindielectric", "pplastic", "principled", "hair")},
-    ("shape_instance", "phong"): (RAN, "not in issue 17: --materials phong gives the "
-                                       "shapegroup itself a BSDF, which Mitsuba rejects"),
+    ("shape_instance", "phong"): (RAN, None),
     # ---------------- emitters ----------------
     **{(f"emitter_{name}", "original"): (RAN, None) for name in (
         "spot", "directional", "area", "constant", "envmap", "projector", "directionalarea")},
     # (a point light: every bsdf_* scene; the independent sampler: every scene but sampler_*)
-    **{(f"emitter_only_{name}", "original"): (Want(refused="no shapes"), "issue 17 item 8")
+    **{(f"emitter_only_{name}", "original"): (Want(refused="no shapes"), None)
        for name in ("point", "constant")},
-    ("lights_nine_with_other", "original"): (RAN, "issue 17 item 9"),
-    ("lights_dotted_ids", "original"): (Want(records='"light_keys": ["a.b", "a_b", "a b"]'),
-                                        "issue 17 item 9"),
-    ("light_very_bright", "original"): (Want(refused="overflow"), "issue 17 item 11"),
+    ("lights_nine_with_other", "original"): (RAN, None),
+    # An id keeps its key where it can be a channel name; a dot is escaped, so no key can
+    # collide with another light's exact id (plugins.light_key).
+    ("lights_dotted_ids", "original"): (Want(records='"light_keys": ["a%2Eb", "a_b", "a b"]'),
+                                        None),
+    ("light_very_bright", "original"): (Want(refused="overflow"), None),
     # ---------------- sensors ----------------
     ("sensor_orthographic", "original"): (RAN, None),
     ("sensor_thinlens", "original"): (RAN, None),
@@ -124,24 +128,21 @@ EXPECTED: dict[tuple[str, str], tuple[Want, str | None]] = {
         "bitmap", "checkerboard", "mesh_attribute")},
     # ---------------- filters: the validations must not depend on them ----------------
     ("filter_box", "original"): (RAN, None),
-    **{(f"filter_{name}", "original"): (RAN, "issue 17 item 1 (a false validation failure "
-                                              "in some runs: splats race at 2 threads)")
+    **{(f"filter_{name}", "original"): (RAN, None)
        for name in ("gaussian", "tent", "lanczos", "mitchell", "catmullrom")},
     # ---------------- samplers ----------------
     **{(f"sampler_{name}", "original"): (RAN, None) for name in (
         "stratified", "multijitter", "orthogonal", "ldsampler")},
     # ---------------- media: refused naming the medium, or rendered with volpath -------------
-    ("medium_in_dielectric", "original"): (Want(refused="medium", records="volpath"),
-                                           "issue 17 item 3"),
-    ("medium_sensor", "original"): (Want(refused="medium", records="volpath"),
-                                    "issue 17 item 3"),
+    ("medium_in_dielectric", "original"): (Want(refused="medium", records="volpath"), None),
+    ("medium_sensor", "original"): (Want(refused="medium", records="volpath"), None),
     # ---------------- variants: name the one that loads the scene ----------------
-    ("polarized_stokes", "original"): (refused("_polarized"), "issue 17 item 4"),
+    ("polarized_stokes", "original"): (refused("_polarized"), None),
     # ---------------- parameters and the scene's own integrator ----------------
-    ("param_spp_no_default", "original"): (refused("-D spp="), "issue 17 item 2"),
+    ("param_spp_no_default", "original"): (refused("-D spp="), None),
     ("integrator_path", "original"): (RAN, None),
     ("integrator_local_phong", "original"): (RAN, None),
-    ("integrator_light_paths", "original"): (Want(warns="max_depth"), "issue 17 item 10"),
+    ("integrator_light_paths", "original"): (Want(warns="max_depth"), None),
 }
 
 
@@ -304,10 +305,8 @@ def _phongkit(*args: str, out: Path) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize(("scene", "names"), [
-    pytest.param("param_spp_no_default", "-D spp=",
-                 marks=pytest.mark.xfail(reason="issue 17 item 2", strict=False)),
-    pytest.param("polarized_stokes", "_polarized",
-                 marks=pytest.mark.xfail(reason="issue 17 item 4", strict=False)),
+    pytest.param("param_spp_no_default", "-D spp="),
+    pytest.param("polarized_stokes", "_polarized"),
 ])
 def test_cli_refuses_in_one_line(scene: str, names: str, tmp_path: Path) -> None:
     result = _phongkit(str(CORPUS / f"{scene}.xml"), out=tmp_path / "out")
@@ -318,14 +317,10 @@ def test_cli_refuses_in_one_line(scene: str, names: str, tmp_path: Path) -> None
 
 
 @pytest.mark.parametrize(("args", "may_refuse"), [
-    pytest.param(("emitter_only_point",), True, id="emitter_only",
-                 marks=pytest.mark.xfail(reason="issue 17 item 8", strict=False)),
-    pytest.param(("param_spp_no_default", "-D", "spp=2"), False, id="define_spp",
-                 marks=pytest.mark.xfail(reason="issue 17 item 2", strict=False)),
-    pytest.param(("sensors_several", "--sensor", "1"), False, id="second_sensor",
-                 marks=pytest.mark.xfail(reason="issue 17 item 7", strict=False)),
-    pytest.param(("filter_gaussian",), False, id="gaussian",
-                 marks=pytest.mark.xfail(reason="issue 17 item 1", strict=False)),
+    pytest.param(("emitter_only_point",), True, id="emitter_only"),
+    pytest.param(("param_spp_no_default", "-D", "spp=2"), False, id="define_spp"),
+    pytest.param(("sensors_several", "--sensor", "1"), False, id="second_sensor"),
+    pytest.param(("filter_gaussian",), False, id="gaussian"),
 ])
 def test_cli_runs(args: tuple[str, ...], may_refuse: bool, tmp_path: Path) -> None:
     """Exit 0 with a metrics.json whose validations passed (or, where refusing is honest,
