@@ -25,7 +25,7 @@ import timing
 from timing import timed_render
 
 import phongkit as pk
-from phongkit.render import integrator_dict
+from phongkit.rendering import integrator_dict
 
 #: (label, ratio numerator, denominator, minimum)
 TARGETS = [

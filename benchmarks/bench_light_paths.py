@@ -27,7 +27,7 @@ import timing
 from timing import timed_render
 
 import phongkit as pk
-from phongkit.render import integrator_dict
+from phongkit.rendering import integrator_dict
 
 TARGETS = {"light_paths (all channels)": 1.2, "light_paths (no channels)": 1.05}
 COMPARE_TARGET = 1.15

@@ -21,7 +21,7 @@ from timing import parser, timed_render
 import phongkit as pk
 from phongkit.raster.context import renderer_string
 from phongkit.raster.pipeline import Rasteriser
-from phongkit.render import integrator_dict
+from phongkit.rendering import integrator_dict
 
 
 def main() -> int:

@@ -7,7 +7,7 @@ with ``--shared-reference``, what a sweep over the local model alone costs again
                                      [--res N] [--spp N] [--global-spp N] [--workers 2]
 
 Both runs do the same work per point: load the scene, compare, write the point's EXRs,
-metrics.json and report page (``phongkit.sweep.run_point``). The sequential run calls it
+metrics.json and report page (``phongkit.sweeps.run_point``). The sequential run calls it
 in this process, with Dr.Jit on every core; the sweep (``pk.sweep``) starts a
 LocalCluster of ``--workers`` process workers, each with cores / workers Dr.Jit threads,
 and its time includes starting and closing the cluster. One point is rendered first and
@@ -39,7 +39,7 @@ import drjit as dr
 
 import phongkit as pk
 
-sw = importlib.import_module("phongkit.sweep")
+sw = importlib.import_module("phongkit.sweeps")
 TARGET = 0.9
 #: The shared-reference sweep may cost this much more than one comparison.
 SHARED_TARGET = 1.2

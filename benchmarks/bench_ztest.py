@@ -20,8 +20,8 @@ import textwrap
 from pathlib import Path
 
 import phongkit as pk
-from phongkit.compare import GLOBAL_SEED_OFFSET, direct_of, render_reference
-from phongkit.render import Image
+from phongkit.comparison import GLOBAL_SEED_OFFSET, direct_of, render_reference
+from phongkit.rendering import Image
 from phongkit.validation import validate_local
 
 SCENE = """<scene version="3.0.0">

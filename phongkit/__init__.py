@@ -8,21 +8,22 @@
     rows = pk.sweep("integrating_sphere", {"rho": [0.2, 0.5, 0.8]}, out_dir="sweep/")
 
 The names below are imported on first use: ``import phongkit`` (and the pytest plugin,
-and the command line before it parses its arguments) does not load Mitsuba.
+and the command line before it parses its arguments) does not load Mitsuba. The functions
+live in modules of other names (``pk.render`` in :mod:`phongkit.rendering`, ``pk.compare``
+in :mod:`phongkit.comparison`, ``pk.sweep`` in :mod:`phongkit.sweeps`), so importing a
+module never shadows a function.
 """
 
 from __future__ import annotations
 
 import importlib
-import sys
-import types
 
 #: public name -> the module that defines it
 _EXPORTS = {
     "init": "backend", "load_scene": "scenes", "bundled_scenes": "scenes", "Scene": "scenes",
-    "render": "render", "Image": "render", "TECHNIQUES": "render",
-    "compare": "compare", "Comparison": "compare", "PhongkitError": "errors",
-    "sweep": "sweep",
+    "render": "rendering", "Image": "rendering", "TECHNIQUES": "techniques",
+    "compare": "comparison", "Comparison": "comparison", "PhongkitError": "errors",
+    "sweep": "sweeps",
 }
 __all__ = [*_EXPORTS, "__version__"]
 
@@ -50,17 +51,3 @@ def __getattr__(name: str) -> object:
 
 def __dir__() -> list[str]:
     return sorted({*globals(), *_EXPORTS})
-
-
-class _Package(types.ModuleType):
-    """``pk.render``, ``pk.compare`` and ``pk.sweep`` are functions that live in modules of
-    the same name; importing those modules must not replace the functions by the modules
-    (the import system sets the package attribute of every submodule it loads)."""
-
-    def __setattr__(self, name: str, value: object) -> None:
-        if name in ("render", "compare", "sweep") and isinstance(value, types.ModuleType):
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package

@@ -4,7 +4,7 @@ Keys hash everything a reference depends on and nothing else: the scene without 
 integrator (:func:`phongkit.scenes.reference_hash`: the parsed shapes, BSDFs, emitters,
 sensors and films, the files they read, their loaded parameters), the sensor, the
 reference's own recipe (technique, spp or noise target, seed, filter, resolution, variant,
-:data:`phongkit.compare.REFERENCE_RECIPE`) and the versions of phongkit, Mitsuba and
+:data:`phongkit.comparison.REFERENCE_RECIPE`) and the versions of phongkit, Mitsuba and
 Dr.Jit. The local model's settings (``ambient``, ``form``, ``Ia_KEY``...) are not in it: a
 sweep over them renders its reference once. Each entry is ``KEY.exr`` (RGB plus any named
 AOV layers, e.g. ``variance``; its header says which run made it, ``made_by``) and

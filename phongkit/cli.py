@@ -243,7 +243,7 @@ def render_command(scene: str, technique: str, max_depth: int | None, spp: int |
     from . import backend, techniques
     from .arguments import check_seed, check_spp
     from .files import check_output_tree
-    from .render import render
+    from .rendering import render
     from .scenes import load_scene
 
     given = {k: v for k, v in raster_options.items() if v not in (None, False)}
@@ -287,7 +287,7 @@ def _render_raster(scene: str, res: str | None, output: str | None, options: dic
     from .files import check_output_tree
     from .raster.context import gl_context
     from .raster.frontend import DEFAULTS, check_options
-    from .render import render
+    from .rendering import render
     from .scenes import load_scene
 
     check_options(*({**DEFAULTS, **options}[k] for k in ("shading", "shadows", "tessellation",
@@ -389,7 +389,7 @@ _DISPLAY_OPTIONS = ("output", "quiet", "as_json")
 def comparison_files(page: bool = False) -> list[str]:
     """What :meth:`Comparison.save` writes into a comparison's folder, and with ``page``
     what its report page adds (the report's own list)."""
-    from .compare import BOUNCES, output_files
+    from .comparison import BOUNCES, output_files
 
     if not page:
         return output_files()
@@ -421,7 +421,7 @@ def _prepare_output(out: Path, files: list[str]) -> None:
 def run_comparison(scene: str, options: dict, progress: TerminalProgress):  # noqa: ANN201
     """Load SCENE and compare it with the shared options; returns the Comparison."""
     from . import backend
-    from .compare import compare
+    from .comparison import compare
     from .scenes import load_scene
 
     cache = _cache_from_options(options["no_cache"], options["cache_dir"])
@@ -580,7 +580,7 @@ def _finish_report(writer: object, scenes: tuple[str, ...], options: dict, out: 
         raise PhongkitError(messages.pop() if len(messages) == 1 else "no scene could be "
                             "compared: " + "; ".join(f"{s}: {e}" for s, e in failures.items()))
     if options["as_json"]:
-        from .compare import metrics_json
+        from .comparison import metrics_json
 
         metrics = [c.metrics for c in comparisons]
         click.echo(metrics_json(metrics[0] if len(scenes) == 1 else metrics).rstrip("\n"))
@@ -631,7 +631,7 @@ def sweep_command(scenes: tuple[str, ...], params: tuple[str, ...], output: str 
     """
     import json
 
-    from .sweep import CLI_NAMES, DEFAULT_OUT_DIR, SweepInterrupted, parse_param, sweep
+    from .sweeps import CLI_NAMES, DEFAULT_OUT_DIR, SweepInterrupted, parse_param, sweep
 
     progress = TerminalProgress(quiet=bool(options["quiet"]) or bool(options["as_json"]))
     _route_messages(progress)

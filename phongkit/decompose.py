@@ -1,6 +1,6 @@
 """The decomposition of local - global into the terms the local model ignores.
 
-Numpy only: it works on finished images (DESIGN.md 3.3, 3.5). With linear RGB images
+Numpy only: it works on finished images (docs/design.md 3.3, 3.5). With linear RGB images
 
     ambient          A = ka Ia                        (the local render's ambient AOV)
     shadow           S = (local - A) - local_shadowed (light let through occluders)
@@ -56,7 +56,7 @@ class Terms:
 def decompose(local: np.ndarray, ambient: np.ndarray, local_shadowed: np.ndarray,
               direct: np.ndarray, global_: np.ndarray,
               interreflection: np.ndarray | None = None) -> Terms:
-    """The terms of DESIGN.md 3.3, in float64 so that E = S + A - R + M holds to rounding.
+    """The terms of docs/design.md 3.3, in float64 so that E = S + A - R + M holds to rounding.
 
     ``interreflection``: R from the k >= 2 channels of the global render (default
     ``global_ - direct``, for two separate renders).

@@ -1,6 +1,6 @@
 """OpenEXR reading and writing for phongkit images (numpy only; no renderer needed).
 
-File layout (DESIGN.md 4.3):
+File layout (docs/design.md 4.3):
 
 - pixels are 32-bit float, ZIP (lossless) compression, scanline storage;
 - the image is the channels ``R``, ``G``, ``B``;

@@ -1,6 +1,6 @@
 """Image metrics on linear-RGB float images (numpy only; no renderer needed).
 
-Conventions (DESIGN.md 3.4): every function takes the image under test ``x`` first and
+Conventions (docs/design.md 3.4): every function takes the image under test ``x`` first and
 the reference ``r`` second, both HxWx3 linear (Rec. 709 / sRGB primaries) arrays of the
 same shape. Inputs are validated: a shape mismatch raises
 :class:`~phongkit.errors.ImageMismatchError`, NaN or infinite values raise

@@ -9,9 +9,9 @@ so any project's tests can use the fixture without a conftest::
 
     def test_path_traced(phongkit_reference):
         scene = pk.load_scene("cornell_box", res=16)
-        if phongkit_reference.updating:            # make a low-noise reference + variance
-            mean, var = render_passes(scene, "global", spp=1024, passes=32, seed=0)
-            phongkit_reference("cornell_box_global", mean, variance=var)
+        if phongkit_reference.updating:            # a low-noise reference + its variance
+            ref = pk.render(scene, "global", spp=8192, seed=0)   # ref.variance: moments
+            phongkit_reference("cornell_box_global", ref.rgb, variance=ref.variance)
         else:                                      # an independent render, other seeds
             phongkit_reference("cornell_box_global",
                                pk.render(scene, "global", spp=1024, seed=1_000_003))

@@ -1,15 +1,15 @@
 """The techniques: one table of what renders each, what checks it and what it writes.
 
-Every place that names a technique reads :data:`TECHNIQUES`: :func:`phongkit.render.
-render` and :func:`~phongkit.render.integrator_dict` (how it renders), ``phongkit render
--t`` (its choices and help), :meth:`phongkit.compare.Comparison.save` (the file it is
+Every place that names a technique reads :data:`TECHNIQUES`: :func:`phongkit.rendering.
+render` and :func:`~phongkit.rendering.integrator_dict` (how it renders), ``phongkit render
+-t`` (its choices and help), :meth:`phongkit.comparison.Comparison.save` (the file it is
 saved as) and the validations of metrics.json (docs/design.md 3.3, 3.5). Adding a
 technique is one :func:`register` call (or one entry below).
 
 A technique is rendered either by a Mitsuba integrator (``integrator`` and its
 ``properties``) or by a Python function (``renderer``, a dotted path imported on first
 use: ``"phongkit.raster:render"``), called as ``renderer(scene, technique, spp=, seed=,
-light=, options=)`` and returning a :class:`phongkit.render.Image`.
+light=, options=)`` and returning a :class:`phongkit.rendering.Image`.
 
 Dependency-free (no Mitsuba, no Dr.Jit, no numpy): the command line builds its choices
 and help from this table before it loads anything.

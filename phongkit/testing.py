@@ -72,11 +72,12 @@ pixel fails). A warning is issued as an :class:`ImageWarning`.
 ==============================================================
 
 Two Monte Carlo estimates of the same image differ by noise. Mitsuba 3's render tests
-(DESIGN.md 2) accept an image when, per pixel-channel, ``z = |a - r| / sqrt(var_a +
+(docs/design.md 2) accept an image when, per pixel-channel, ``z = |a - r| / sqrt(var_a +
 var_r)`` is small: two-sided p-values against the Sidak-corrected level ``1 - (1 -
 alpha)^(1/n)`` (n pixel-channels, alpha 0.01), and at least 99.75 % of the
 pixel-channels pass (:func:`phongkit.metrics.z_test`). ``var_r`` is the variance of the
-reference's pixel means (e.g. from :func:`phongkit.render.render_passes`); ``var_a``
+reference's pixel means (e.g. a render's ``pk.Image.variance``, from its per-sample
+second moments); ``var_a``
 is given, or derived from the reference's noise: a render of ``spp`` samples has the
 per-sample variance ``var_r * reference_spp`` divided by ``spp``. The variances are
 floored at Mitsuba's ``1e-4 / spp`` (a per-sample variance of 1e-4) so pixels whose
@@ -88,7 +89,7 @@ Measured in ``tests/test_testing.py`` (16x16x3 = 768 pixel-channels, alpha 0.01)
 Gaussian noise with exact variances Mitsuba's rule fails 0 of 400 seeds; the plain Sidak
 rule (``pass_fraction=1``: every pixel-channel must pass) fails 0.65 % of 2000 seeds,
 i.e. its family-wise rate alpha = 1 % as designed; with the reference's variance
-estimated from 32 passes (as :func:`~phongkit.render.render_passes` makes it) Mitsuba's
+estimated from 32 independent passes Mitsuba's
 rule fails 0.2 % of 1000 seeds. A uniform 5 % bias on noise of relative standard
 deviation 1 per sample is caught in 20 of 20 seeds at 2048 spp, 11 of 20 at 1024 and 0
 of 20 at 512: below that the bias hides in the noise. On the bundled Cornell box
@@ -863,7 +864,7 @@ def assert_unbiased(
         actual: the image under test (array, ``pk.Image``, ``ExrImage`` or EXR path).
         reference: the reference estimate, rendered with other seeds.
         reference_variance: the variance of the reference's pixel means (HxWx3 or HxW,
-            e.g. the second result of :func:`phongkit.render.render_passes`); ``None``
+            e.g. ``pk.Image.variance`` of the reference render); ``None``
             reads the reference EXR's ``variance`` layer.
         spp: the actual's samples per pixel (default: ``actual.spp`` / its EXR header).
         reference_spp: the reference's total samples per pixel (default likewise).

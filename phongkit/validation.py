@@ -27,7 +27,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from . import metrics
-from .render import Image, render
+from .rendering import Image, render
 from .scenes import Scene
 
 __all__ = ["CHECK_SPP", "LOCAL_CHECK_SPP", "bitwise", "validate_light_paths",

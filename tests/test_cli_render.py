@@ -100,7 +100,7 @@ def test_bad_input_is_one_line_exit_2(make_scene, tmp_path, capsys, args, needle
 def test_interrupted_render_leaves_no_file(make_scene, tmp_path, capsys, monkeypatch):
     import importlib
 
-    render_module = importlib.import_module("phongkit.render")  # the module, not pk.render
+    render_module = importlib.import_module("phongkit.rendering")  # the module, not pk.render
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
@@ -232,7 +232,7 @@ def test_report_checks_every_page_file_before_rendering(make_scene, tmp_path, ca
     """The CLI checked 3 of the page's ~30 files; now the report's own list (issue 19)."""
     import importlib
 
-    compare_module = importlib.import_module("phongkit.compare")  # not pk.compare
+    compare_module = importlib.import_module("phongkit.comparison")  # not pk.compare
     scene = make_scene(FLOOR_AND_BOX + LIGHT, res=8)
     out = tmp_path / "report"
     (out / Path(scene).stem / "images" / "ladder_whitted.png").mkdir(parents=True)

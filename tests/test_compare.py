@@ -13,7 +13,7 @@ import phongkit as pk
 from phongkit import metrics
 from phongkit.cache import PhongkitWarning, ReferenceCache
 from phongkit.cli import main
-from phongkit.compare import compare
+from phongkit.comparison import compare
 from phongkit.exr import read_exr
 
 LIGHT = POINT.format(id="key", pos="1, 3, 1", I="10")
@@ -144,7 +144,7 @@ def test_noise_target_is_reached_and_falls_like_one_over_sqrt_spp(make_scene):
 def _renders_counted(monkeypatch) -> list[str]:
     import importlib
 
-    compare_module = importlib.import_module("phongkit.compare")
+    compare_module = importlib.import_module("phongkit.comparison")
     rendered: list[str] = []
     original = compare_module.render
 
@@ -273,8 +273,8 @@ def test_shadow_term_split_per_light(make_scene):
 def test_moment_validation_passes_clean_renders_and_catches_a_bias(make_scene):
     """The z-test with moment variances (benchmarks/bench_ztest.py measures it over 300
     seeds: 100 % of clean renders pass, 90 % of 5 % biased ones fail)."""
-    from phongkit.compare import GLOBAL_SEED_OFFSET, direct_of, render_reference
-    from phongkit.render import Image
+    from phongkit.comparison import GLOBAL_SEED_OFFSET, direct_of, render_reference
+    from phongkit.rendering import Image
     from phongkit.validation import validate_local
 
     scene = pk.load_scene(make_scene(FLOOR_AND_BOX + AREA + LIGHT, res=24))

@@ -287,8 +287,8 @@ def test_corpus_scene(scene: str, materials: str, want: Want,
         return
     assert want.ran, f"{scene} must be refused ({want}), but it ran"
     if want.records:
-        assert want.records in outcome.metrics_json, (f"{scene}: metrics.json must record "
-                                                      f"{want.records!r}")
+        compact = json.dumps(json.loads(outcome.metrics_json))  # lists on one line
+        assert want.records in compact, f"{scene}: metrics.json must record {want.records!r}"
     if want.warns:
         assert any(want.warns in w for w in outcome.warnings), (
             f"{scene}: expected a warning naming {want.warns!r}, got {outcome.warnings}")

@@ -1,7 +1,7 @@
 """Issue 10, case by case: no number silently wrong, no file destroyed, one-line errors.
 
 Each test is named after its case (``test_caseNN_...``) and failed before the fix. Tests
-of checks that ``phongkit.render`` / ``phongkit.compare`` must still call (the rendering
+of checks that ``phongkit.rendering`` / ``phongkit.comparison`` must still call (the rendering
 core's modules) are marked ``xfail(strict=True)`` until they are wired; the validators
 themselves are tested directly here.
 """
@@ -254,7 +254,7 @@ def test_case05_the_one_writer_refuses_fifos_sockets_and_folders(fifo, tmp_path)
 
 def test_case06_sigterm_during_save_exits_143_and_leaves_nothing(make_scene, tmp_path, capsys,
                                                               monkeypatch):
-    compare_module = importlib.import_module("phongkit.compare")  # not pk.compare, a function
+    compare_module = importlib.import_module("phongkit.comparison")  # not pk.compare, a function
     real_write, calls = compare_module.write_exr, []
 
     def write_then_terminate(*args, **kwargs):
@@ -813,7 +813,7 @@ def test_the_report_takes_its_formulas_from_the_metric_table():
 def test_metrics_json_formulas_are_the_metric_table():
     from phongkit import metrics
 
-    compare = importlib.import_module("phongkit.compare")
+    compare = importlib.import_module("phongkit.comparison")
     assert compare.FORMULAS is metrics.FORMULAS
 
 

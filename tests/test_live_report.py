@@ -1,4 +1,4 @@
-"""The live report (DESIGN.md 4.1, issue 12): the page relights the comparison and re-tunes
+"""The live report (docs/design.md 4.1, issue 12): the page relights the comparison and re-tunes
 its ambient in the browser, and every number follows.
 
 Two halves: the numpy reference (``phongkit.report.live.LiveModel``) against real renders,

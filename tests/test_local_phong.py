@@ -42,7 +42,7 @@ PLANE = f"""
 
 
 def closed_form_radiance(form: str, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """DESIGN.md 3.1/3.2 on the plane z=0 with v = n = (0, 0, 1): r.l = n.l = cos."""
+    """docs/design.md 3.1/3.2 on the plane z=0 with v = n = (0, 0, 1): r.l = n.l = cos."""
     d2 = x**2 + y**2 + H**2
     cos = H / np.sqrt(d2)
     if form == "physical":

@@ -51,7 +51,7 @@ def test_fragments_sit_at_mitsubas_pixel_centres(make_scene, width, height, orth
     import mitsuba as mi
 
     from phongkit.raster.validation import interior_mask
-    from phongkit.render import pixel_centre_sensor
+    from phongkit.rendering import pixel_centre_sensor
 
     path = make_scene(FLOOR_AND_BOX + LIGHT)
     if ortho:

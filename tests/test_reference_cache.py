@@ -19,7 +19,7 @@ import pytest
 import phongkit as pk
 from phongkit.cache import ReferenceCache
 
-compare_module = importlib.import_module("phongkit.compare")  # pk.compare is its function
+compare_module = importlib.import_module("phongkit.comparison")  # pk.compare is its function
 
 QUAD = "v -1 0 -1\nv 1 0 -1\nv 1 0 1\nv -1 0 1\nvn 0 1 0\nf 1//1 4//1 3//1\nf 1//1 3//1 2//1\n"
 

@@ -26,7 +26,7 @@ from test_live_report import (  # noqa: F401 - pytest fixtures
 import phongkit as pk
 from phongkit import ladder, techniques
 from phongkit.cli import main
-from phongkit.compare import output_files
+from phongkit.comparison import output_files
 from phongkit.exr import read_exr
 from phongkit.metrics import relmse
 from phongkit.report import write_report
@@ -209,7 +209,7 @@ def test_the_page_recomposes_a_registered_rung_from_its_metadata(browser, with_t
 
 
 def test_the_page_writes_only_files_the_cli_checks_first(with_test_rung):
-    from phongkit.compare import BOUNCES
+    from phongkit.comparison import BOUNCES
     from phongkit.report import page_files
 
     folder = with_test_rung["page"].parent
@@ -217,3 +217,20 @@ def test_the_page_writes_only_files_the_cli_checks_first(with_test_rung):
     listed = set(output_files()) | set(page_files(BOUNCES))
     assert written <= listed, written - listed
     assert "images/ladder_test_no_ambient.png" in written
+
+
+def test_no_module_shadows_a_function_of_the_package():
+    """``pk.render``, ``pk.compare`` and ``pk.sweep`` are functions; their modules have other
+    names, so importing a module gives the module and leaves the function in place."""
+    import importlib
+    import types
+
+    import phongkit as pk
+
+    for function, module in (("render", "rendering"), ("compare", "comparison"),
+                             ("sweep", "sweeps")):
+        loaded = importlib.import_module(f"phongkit.{module}")
+        assert isinstance(loaded, types.ModuleType)
+        assert getattr(pk, function) is getattr(loaded, function)
+        assert callable(getattr(pk, function))
+        assert not isinstance(getattr(pk, function), types.ModuleType)

@@ -342,7 +342,7 @@ def test_write_report_never_renders(comparison, tmp_path, monkeypatch):
     def no_rendering(*args, **kwargs):
         raise AssertionError("the report must not render")
 
-    render_module, compare_module = sys.modules["phongkit.render"], sys.modules["phongkit.compare"]
+    render_module, compare_module = sys.modules["phongkit.rendering"], sys.modules["phongkit.comparison"]
     for module, name in ((mi, "render"), (render_module, "render"),
                          (compare_module, "render"), (compare_module, "render_reference"),
                          (compare_module, "compare")):

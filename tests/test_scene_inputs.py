@@ -20,7 +20,7 @@ from phongkit.validation import validate_light_paths, validate_local
 
 LIGHT = POINT.format(id="key", pos="1, 3, 1", I="10")
 FILTERS = ("gaussian", "tent", "lanczos", "mitchell", "catmullrom")
-compare_module = importlib.import_module("phongkit.compare")
+compare_module = importlib.import_module("phongkit.comparison")
 
 
 def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
@@ -161,7 +161,7 @@ def test_cli_defines_reach_the_scene_and_metrics_json(tmp_path, capsys):
 
 
 def test_sweep_takes_defines_and_sensor_as_fixed_parameters(tmp_path, capsys, monkeypatch):
-    sweep_module = importlib.import_module("phongkit.sweep")
+    sweep_module = importlib.import_module("phongkit.sweeps")
     seen = {}
 
     def fake_sweep(scenes, grid, **kwargs):

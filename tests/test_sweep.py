@@ -27,7 +27,7 @@ from phongkit.errors import PhongkitError
 from phongkit.exr import read_exr
 from phongkit.metrics import LUMINANCE_WEIGHTS
 
-sw = importlib.import_module("phongkit.sweep")  # the module; pk.sweep is its function
+sw = importlib.import_module("phongkit.sweeps")  # the module; pk.sweep is its function
 cluster = importlib.import_module("phongkit.cluster")
 RHOS = [0.2, 0.5, 0.8]
 SMALL = {"res": 16, "spp": 16, "global_spp": 256}
@@ -533,7 +533,7 @@ def test_sweep_exits_1_when_any_validation_fails(tmp_path, monkeypatch, capsys):
 
 
 def test_the_verdict_in_metrics_is_the_comparisons(sphere_sweep):
-    from phongkit.compare import validation_verdict
+    from phongkit.comparison import validation_verdict
 
     out, rows, _ = sphere_sweep
     for row in rows:

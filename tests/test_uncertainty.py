@@ -18,7 +18,7 @@ from phongkit.decompose import decompose, fractions
 from phongkit.errors import PhongkitError
 from phongkit.report import _metric_function, format_error, standard_error_of
 
-cm = importlib.import_module("phongkit.compare")  # the module (pk.compare is the function)
+cm = importlib.import_module("phongkit.comparison")  # the module (pk.compare is the function)
 POINT_LIGHT = POINT.format(id="key", pos="1, 3, 1", I="{I}")
 
 

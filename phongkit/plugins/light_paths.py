@@ -7,7 +7,7 @@ import mitsuba as mi
 
 from . import OTHER_KEY, film_scatter_as_without_aovs, light_keys, padded_aov_names, parse_groups
 
-#: The channel groups, in the order their AOVs are written (DESIGN.md 3.5).
+#: The channel groups, in the order their AOVs are written (docs/design.md 3.5).
 GROUPS = ("emission", "lobes", "bounces", "lights", "whitted", "moments")
 LOBES = ("diffuse", "glossy", "transmission")
 #: ``max_depth = -1`` is "no limit": path.cpp stores it as the largest uint32.

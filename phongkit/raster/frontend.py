@@ -1,4 +1,4 @@
-"""``pk.render(scene, "raster", ...)``: one frame as a :class:`phongkit.render.Image`."""
+"""``pk.render(scene, "raster", ...)``: one frame as a :class:`phongkit.rendering.Image`."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import PhongkitError
-from ..render import Image
+from ..rendering import Image
 from .geometry import DEFAULT_TESSELLATION, Geometry
 from .pipeline import DEFAULT_SHADOW_MAP, SHADINGS, Frame, Rasteriser
 
@@ -22,7 +22,7 @@ MAX_SHADOW_MAP = 2730  # 6 faces side by side within a 16384-texel texture
 
 @dataclass
 class RasterImage(Image):
-    """A raster frame as an :class:`~phongkit.render.Image`, with what drew it: the frame's
+    """A raster frame as an :class:`~phongkit.rendering.Image`, with what drew it: the frame's
     targets (position, ids), the triangles and the validation report."""
 
     frame: Frame | None = field(default=None, repr=False)

@@ -67,7 +67,7 @@ def reference_renders(scene: object, shadows: bool, n_lights: int,
     """(local_phong as the frame is drawn, the same without shadow rays or None), both at
     the pixel centres with per-light AOVs; ``cache`` keeps them by shadows for the next
     frame of the same scene."""
-    from ..render import render
+    from ..rendering import render
 
     cache = {} if cache is None else cache
     options = {"area_lights": "point", "aovs": "terms,lights",

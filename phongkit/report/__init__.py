@@ -1,8 +1,8 @@
 """The comparison as an HTML page: ``write_report(comparisons, out_dir)``.
 
-The report presents finished comparisons and never renders (DESIGN.md 5). For each
+The report presents finished comparisons and never renders (docs/design.md 5). For each
 comparison it writes ``out_dir/<scene>/``: the comparison's own files
-(:meth:`~phongkit.compare.Comparison.save`: the EXRs, ``terms/*.exr``, ``metrics.json``),
+(:meth:`~phongkit.comparison.Comparison.save`: the EXRs, ``terms/*.exr``, ``metrics.json``),
 ``images/*.png`` and ``*.svg`` made from them, and ``index.html``. With more than one scene
 (or a failed one) it also writes ``out_dir/index.html`` linking the pages, with a bar plot
 of every scene's energy fractions and the scenes that failed with their errors.
@@ -37,7 +37,7 @@ from . import images as im
 from . import live
 
 if TYPE_CHECKING:  # the report only reads finished comparisons
-    from ..compare import Comparison
+    from ..comparison import Comparison
 
 __all__ = ["ReportWriter", "comparison_command", "page_files", "unique_names", "write_index",
            "write_page", "write_report", "write_scene_page"]
@@ -95,7 +95,7 @@ DIFFERENCE_KEYS = ("abs", "signed", "flip", "de2000")
 
 def page_files(bounces: int) -> list[str]:
     """Every file :func:`write_scene_page` may write into a scene's folder beside the
-    comparison's own (:func:`phongkit.compare.output_files`), relative to it: what the
+    comparison's own (:func:`phongkit.comparison.output_files`), relative to it: what the
     CLI checks before the first render. ``bounces``: the comparison's bounce channels."""
     from ..ladder import rung_ids
     from ..techniques import TECHNIQUES
@@ -193,7 +193,7 @@ def write_scene_page(comparison: Comparison, directory: str | os.PathLike, *,
 def write_page(comparison: Comparison, directory: str | os.PathLike, *,
                command: str | None = None, index_href: str | None = None) -> Path:
     """Write the page of ``comparison``, saved into ``directory`` already
-    (:meth:`~phongkit.compare.Comparison.save`); returns the page."""
+    (:meth:`~phongkit.comparison.Comparison.save`); returns the page."""
     out = Path(directory)
     m = comparison.metrics
     command = command or comparison_command([comparison], out.parent)

@@ -1,7 +1,7 @@
 // phongkit live report: relight the comparison and re-tune its ambient in the browser.
 //
 // Every image of a comparison is linear in the light scales s_k and the ambient Ia
-// (DESIGN.md 3.3):
+// (docs/design.md 3.3):
 //   global(s)    = emission_g + sum_k s_k (direct_k + indirect_k)
 //   local(s, Ia) = emission_l + ka Ia + sum_k s_k local_k      (shadowed_k with shadows on)
 // The page embeds those layers per light as the terms they make (direct, indirect, the

@@ -1,7 +1,7 @@
 """The live report: the comparison as layers that are linear in the lights and the ambient.
 
 Numpy only (the report never renders). Every image of a comparison is a linear
-combination of layers that the renders already wrote (DESIGN.md 3.3, 3.5), with the
+combination of layers that the renders already wrote (docs/design.md 3.3, 3.5), with the
 scale ``s_k`` of each light ``k`` and the ambient intensity ``Ia`` (RGB) as coefficients:
 
     global(s)      = emission_g + sum_k s_k (light.k.direct + light.k.indirect)
@@ -11,7 +11,7 @@ scale ``s_k`` of each light ``k`` and the ambient intensity ``Ia`` (RGB) as coef
 
 with ``local_k`` = (diffuse + specular).k of ``local`` and ``shadowed_k`` the same of
 ``local_shadowed``. With the page's shadows switch on, the local model is
-``shadowed(s) + ka Ia``. The terms and numbers of DESIGN.md 3.3 and the ladder of 3.6
+``shadowed(s) + ka Ia``. The terms and numbers of docs/design.md 3.3 and the ladder of 3.6
 follow from these images. The ambient-occlusion rung weighs Ia by the local_ao render's
 own per-pixel mean of ka AO (its ``ambient`` AOV / Ia); the best fit with occlusion by
 ka AO of the means, as :mod:`phongkit.ladder` does. Path-traced channels without a
@@ -48,7 +48,7 @@ from ..ladder import LadderInputs, RungSpec, fit_ambients, rung_specs, rungs
 from . import images as im
 
 if TYPE_CHECKING:  # the report only reads finished comparisons
-    from ..compare import Comparison
+    from ..comparison import Comparison
 
 __all__ = ["LIVE_METRICS", "LiveModel", "LiveSettings", "LiveState", "pack", "panel"]
 
@@ -56,7 +56,7 @@ HERE = Path(__file__).resolve().parent
 SCRIPT = HERE / "live.js"
 STYLE = HERE / "live.css"
 
-#: The live numbers of the page (``data-metric`` in its live panel), DESIGN.md 4.1.
+#: The live numbers of the page (``data-metric`` in its live panel), docs/design.md 4.1.
 LIVE_METRICS = ("relmse", "mae", "indirect_fraction", "shadow_leak_fraction",
                 "ambient_fraction")
 #: The light sliders run from 0 to this scale of the rendered intensity.

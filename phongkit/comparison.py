@@ -9,7 +9,7 @@ comparison: ``local_shadowed`` against ``direct`` (the local model against Mitsu
 path tracer: bitwise for one delta light, a per-pixel z-test otherwise) and
 ``light_paths`` against Mitsuba's own ``path`` at the same seed on a 1-spp render
 (bitwise); both are in :mod:`phongkit.validation`. Then the terms and metrics of
-DESIGN.md 3.3-3.5.
+docs/design.md 3.3-3.5.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ from .exr import write_exr
 from .ladder import Rung, fit_ambients, measure, rung_ids, rungs
 from .plugins import light_group_keys
 from .progress import Progress, silent
-from .render import Image, combine, moment_variance, render, require_jit_variant
+from .rendering import Image, combine, moment_variance, render, require_jit_variant
 from .scenes import Scene
 from .techniques import TECHNIQUES
 from .validation import validate_light_paths, validate_local
@@ -412,7 +412,7 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
 
 def _metrics(scene: Scene, form: str, images: dict[str, Image], terms: Terms,
              validation: dict, noise: float | None, pair: metrics.ImagePair) -> dict:
-    """metrics.json (DESIGN.md 4.1) of a finished comparison."""
+    """metrics.json (docs/design.md 4.1) of a finished comparison."""
     local, shadowed, direct, global_ = (images[t] for t in
                                         ("local", "local_shadowed", "direct", "global"))
     fit = best_ambient(local.rgb, local.aovs["ambient"], local.aovs["ka"], global_.rgb)
@@ -557,7 +557,7 @@ def _raster_frames(scene: Scene) -> tuple[dict[str, Image], dict]:
 
 
 def _ladder(images: dict[str, Image], numbers: dict, pair: metrics.ImagePair) -> list[Rung]:
-    """The ladder of DESIGN.md 3.6, measured; its rows and fits go into ``numbers`` (what
+    """The ladder of docs/design.md 3.6, measured; its rows and fits go into ``numbers`` (what
     metrics.json holds). Its HDR-FLIP scores share ``pair``'s preprocessed global image.
     A rung that is a technique's render (``RungSpec.technique``) is on it when ``images``
     holds that render."""

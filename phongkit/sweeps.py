@@ -2,7 +2,7 @@
 
 ``sweep(scenes, params={"rho": [0.2, 0.5, 0.8]}, ...)`` takes the cartesian product of the
 scenes and the values of their XML ``<default>`` parameters (and of ``res`` and ``spp``),
-runs :func:`~phongkit.compare.compare` once per point and writes, under ``out_dir``:
+runs :func:`~phongkit.comparison.compare` once per point and writes, under ``out_dir``:
 
 * ``<scene>/<name>=<value>,.../``: the point's comparison (EXRs, ``terms/``,
   ``metrics.json``), ``point.json`` (what was rendered, for resuming) and, unless
@@ -256,7 +256,7 @@ def run_point(point: Point, settings: Settings, out_dir: str, cache_dir: str | N
     """Load, compare, save and publish one point (its page too, with ``page``); returns
     its metrics (or the error that stopped it) and the warnings it raised, which the
     client re-issues. ``run`` names the sweep in the references it makes."""
-    from .compare import compare
+    from .comparison import compare
 
     out = Path(out_dir)
     staging: Path | None = None
