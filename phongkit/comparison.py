@@ -88,8 +88,25 @@ FORMULAS = metrics.FORMULAS
 class Comparison:
     """The images (with their variances), the terms, the ladder and the metrics of one scene.
 
-    ``pair`` is local against global with its HDR-FLIP and CIEDE2000 maps, evaluated once
-    for metrics.json and reused by the report.
+    Made by :func:`compare`.
+
+    Parameters
+    ----------
+    scene
+        The scene compared.
+    images
+        The renders by technique (``local``, ``local_shadowed``, ``global``, ...).
+    terms
+        The decomposition's terms.
+    metrics
+        The numbers of metrics.json (:meth:`to_json`).
+    ladder
+        The ladder's rungs.
+    pair
+        Local against global with its HDR-FLIP and CIEDE2000 maps, evaluated once for
+        metrics.json and reused by the report.
+    files
+        What :meth:`save` wrote: image name -> its path relative to the folder.
     """
 
     scene: Scene
@@ -112,6 +129,21 @@ class Comparison:
         Everything is written into a staging folder inside it first and moved into place
         when complete (metrics.json last), so an interrupted save leaves no half-written
         file; every destination is checked before the first render is written.
+
+        Parameters
+        ----------
+        directory
+            The folder to write into.
+
+        Returns
+        -------
+        Path
+            ``directory``.
+
+        Raises
+        ------
+        PhongkitError
+            A destination cannot be written (checked before anything is).
         """
         out = Path(directory)
         files.check_output_tree(out, output_files(BOUNCES))
@@ -135,7 +167,13 @@ class Comparison:
         return out
 
     def to_json(self) -> str:
-        """metrics.json's text (see :func:`metrics_json`)."""
+        """metrics.json's text (see :func:`metrics_json`).
+
+        Returns
+        -------
+        str
+            Strict JSON, an undefined number null with its reason.
+        """
         return metrics_json(self.metrics)
 
 
@@ -157,7 +195,18 @@ def validation_verdict(validation: dict) -> bool | None:
 
 def output_files(bounces: int = BOUNCES) -> list[str]:
     """Every file :meth:`Comparison.save` writes, relative to its folder: what the CLI
-    checks before the first render (the renders' files are the technique registry's)."""
+    checks before the first render (the renders' files are the technique registry's).
+
+    Parameters
+    ----------
+    bounces
+        The number of interreflection bounces the ladder has rungs for.
+
+    Returns
+    -------
+    list[str]
+        Paths relative to the comparison's folder, metrics.json last.
+    """
     return ([t.file for t in TECHNIQUES.values() if t.file is not None]
             + [f"terms/{name}.exr" for name in TERM_NAMES]
             + [f"ladder/{rung}.exr" for rung in rung_ids(bounces)] + ["metrics.json"])
@@ -184,6 +233,28 @@ def render_reference(scene: Scene, *, spp: int | None = None, noise: float | Non
     mean relative standard error of the image to reach ``noise`` (at most ``max_spp``).
     Rendered in chunks (one kernel launch each, seeds ``seed``, ``seed + 1``, ...) whose
     means and second moments are combined.
+
+    Parameters
+    ----------
+    scene
+        A loaded scene.
+    spp
+        Exactly this many samples per pixel.
+    noise
+        The mean relative standard error the image must reach.
+    seed
+        The first chunk's seed.
+    max_spp
+        The most samples per pixel ``noise`` may take.
+    cache
+        A reference cache to read the image from, or store it in.
+    progress
+        Called as the chunks are rendered (:mod:`phongkit.progress`).
+
+    Returns
+    -------
+    Image
+        The reference, with its ``variance``.
     """
     return reference(scene, spp=spp, noise=noise, seed=seed, max_spp=max_spp, cache=cache,
                      progress=progress)[0]
@@ -329,6 +400,37 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     ``spp`` is the local renders' sample count (default: the scene's), ``global_spp``
     the reference's (default 16x spp, at most 65536), or ``noise`` the mean relative
     standard error the reference must reach. Both are honoured exactly.
+
+    Parameters
+    ----------
+    scene
+        A scene from :func:`phongkit.load_scene`, with at least one light.
+    spp
+        The local renders' sample count (default: the scene's).
+    global_spp
+        The reference's sample count (default 16x spp, at most 65536).
+    noise
+        The mean relative standard error the reference must reach (instead of
+        ``global_spp``).
+    seed
+        The local renders' seed.
+    max_global_spp
+        The most samples per pixel ``noise`` may take.
+    cache
+        A reference cache (:class:`phongkit.cache.ReferenceCache`).
+    progress
+        Called as the work advances (:mod:`phongkit.progress`).
+
+    Returns
+    -------
+    Comparison
+        The images, terms, ladder and metrics.
+
+    Raises
+    ------
+    PhongkitError
+        Bad sample settings (``global_spp`` and ``noise`` together, ``spp=0``), a bad
+        seed or cache, or a scene without lights.
     """
     progress = progress or silent
     require_jit_variant("compare")

@@ -26,8 +26,31 @@ FILM_CHANNELS = {"rgb": ("R", "G", "B"), "rgba": ("R", "G", "B", "A")}
 class Image:
     """A rendered image: linear RGB float32 (H, W, 3), its AOVs and provenance.
 
-    ``variance`` is the per-pixel-channel variance of ``rgb`` as an estimate of the
-    pixel's mean, when the render measured it (second moments; see :func:`moment_variance`).
+    Parameters
+    ----------
+    rgb
+        Linear RGB, float32, (H, W, 3).
+    technique
+        The technique that rendered it.
+    spp
+        Samples per pixel.
+    seed
+        The sampler's seed.
+    variant
+        The Mitsuba variant it was rendered in.
+    scene_name
+        The scene's name.
+    scene_hash
+        The scene's ``content_hash``.
+    aovs
+        The integrator's AOVs by name, (H, W, C) each.
+    time_s
+        The render's wall time in seconds.
+    variance
+        The per-pixel-channel variance of ``rgb`` as an estimate of the pixel's mean,
+        when the render measured it (second moments; see :func:`moment_variance`).
+    extra
+        Further provenance for the EXR header (str, int or float values).
     """
 
     rgb: np.ndarray
@@ -73,10 +96,30 @@ def integrator_dict(scene: Scene, technique: str, light: int | None = None,
                     options: Mapping[str, object] | None = None) -> dict:
     """The integrator that renders ``technique`` on ``scene``, as a load_dict mapping.
 
-    ``light`` restricts a local technique to one emitter (its index in the scene);
-    ``options`` are further properties of the integrator (e.g. ``{"aovs": "terms, ka"}``
-    for local_phong, ``{"channels": "none"}`` for light_paths, ``{"max_depth": 2}`` for
-    path). What each technique is: :data:`phongkit.techniques.TECHNIQUES`.
+    What each technique is: :data:`phongkit.techniques.TECHNIQUES`.
+
+    Parameters
+    ----------
+    scene
+        A loaded scene.
+    technique
+        A technique's name.
+    light
+        Restricts a local technique to one emitter (its index in the scene).
+    options
+        Further properties of the integrator (e.g. ``{"aovs": "terms, ka"}`` for
+        local_phong, ``{"channels": "none"}`` for light_paths, ``{"max_depth": 2}`` for
+        path).
+
+    Returns
+    -------
+    dict
+        A mapping for ``mi.load_dict``.
+
+    Raises
+    ------
+    PhongkitError
+        An unknown technique, or ``light`` given for a technique that is not local.
     """
     entry = techniques.get(technique)
     _check_light_restriction(entry, light)
@@ -103,14 +146,41 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
            **technique_options: object) -> Image:
     """Render ``scene`` with ``technique`` (one Dr.Jit kernel launch).
 
-    ``light``: render a local technique with only that emitter (index in the scene);
-    ``options``: further integrator properties (see :func:`integrator_dict`). Renders
-    that write second moments (light_paths, local_phong with the ``moments`` AOVs) come
-    back with their ``variance``. ``pixel_centre``: one sample at the centre of every
-    pixel (deterministic; what the raster technique is checked against).
-    ``technique_options``: the options of a technique rendered by a Python function, as
-    keywords (``pk.render(scene, "raster", shading="gouraud")``), added to ``options``.
+    Parameters
+    ----------
+    scene
+        A scene from :func:`phongkit.load_scene`.
+    technique
+        A technique's name (:data:`phongkit.techniques.TECHNIQUES`).
+    spp
+        Samples per pixel (default: the scene's).
+    seed
+        The sampler's seed.
+    light
+        Render a local technique with only that emitter (index in the scene).
+    options
+        Further integrator properties (see :func:`integrator_dict`).
+    pixel_centre
+        One sample at the centre of every pixel (deterministic; what the raster
+        technique is checked against).
+    **technique_options
+        The options of a technique rendered by a Python function, as keywords
+        (``pk.render(scene, "raster", shading="gouraud")``), added to ``options``.
 
+    Returns
+    -------
+    Image
+        The render. Renders that write second moments (light_paths, local_phong with
+        the ``moments`` AOVs) come back with their ``variance``.
+
+    Raises
+    ------
+    PhongkitError
+        Not a loaded scene, a scene loaded in another variant, an unknown technique or
+        option, a bad ``spp``, ``seed`` or ``light``, or a render over the budget.
+
+    Notes
+    -----
     Thread-safe: renders of one scene from several threads run one after the other
     (Mitsuba aborts the process, or hangs, when one scene is rendered from two threads
     at once, its own ``path`` integrator too); renders of different scenes are not held.
@@ -254,7 +324,27 @@ def split_channels(pixels: np.ndarray, names: list[str]
 def moment_variance(mean: np.ndarray, m2: np.ndarray, spp: int) -> np.ndarray:
     """Variance of a pixel mean of ``spp`` independent samples from their moments:
     (m2 - mean^2) / (spp - 1), in float64 and clamped at 0 (rounding can go below).
-    Needs spp >= 2: one sample says nothing about its variance."""
+
+    Parameters
+    ----------
+    mean
+        The samples' mean per pixel channel.
+    m2
+        The samples' second moment (mean of the squares) per pixel channel.
+    spp
+        The number of samples; needs spp >= 2: one sample says nothing about its
+        variance.
+
+    Returns
+    -------
+    numpy.ndarray
+        The variance, float32, shaped like ``mean``.
+
+    Raises
+    ------
+    PhongkitError
+        ``spp < 2``.
+    """
     if spp < 2:
         raise PhongkitError(f"a variance needs at least 2 samples per pixel, got {spp}")
     mean64 = np.asarray(mean, dtype=np.float64)
@@ -264,7 +354,19 @@ def moment_variance(mean: np.ndarray, m2: np.ndarray, spp: int) -> np.ndarray:
 
 def combine(images: list[Image]) -> Image:
     """Independent renders of one technique (other seeds) -> one render of all their
-    samples: rgb and every AOV (second moments included) averaged with weights spp."""
+    samples: rgb and every AOV (second moments included) averaged with weights spp.
+
+    Parameters
+    ----------
+    images
+        Renders of one technique of one scene, with the same AOVs.
+
+    Returns
+    -------
+    Image
+        One image of ``sum(spp)`` samples, with the first image's seed and their total
+        render time.
+    """
     total = sum(img.spp for img in images)
 
     def mean(arrays: list[np.ndarray]) -> np.ndarray:

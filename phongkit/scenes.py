@@ -91,7 +91,32 @@ SCENES_DIR = bundled_scenes_dir()
 
 @dataclass
 class Scene:
-    """A loaded scene and what every technique needs to render it."""
+    """A loaded scene and what every technique needs to render it.
+
+    Made by :func:`load_scene`, not by hand.
+
+    Parameters
+    ----------
+    name
+        The scene file's stem (``cornell_box``).
+    path
+        The resolved path of the scene file.
+    mi_scene
+        The loaded ``mi.Scene``.
+    resolution
+        The chosen sensor's film size, (W, H).
+    spp
+        The chosen sensor's sample count.
+    rfilter
+        The reconstruction filter renders use.
+    local_config
+        The settings of the scene's ``local_phong`` integrator (``{}`` without one).
+    params
+        The file parameters it was loaded with (``-D name=value``).
+    content_hash
+        sha256 over the files Mitsuba read, the loaded scene's parameters and the
+        settings phongkit applied: what every render of it depends on.
+    """
 
     name: str
     path: Path
@@ -155,7 +180,13 @@ def check_scene(scene: object, function: str = "render") -> Scene:
 # ----------------------------------------------------------------------
 
 def bundled_scenes() -> dict[str, str]:
-    """Bundled scene names and the one-line description each file opens with."""
+    """Bundled scene names and the one-line description each file opens with.
+
+    Returns
+    -------
+    dict[str, str]
+        Scene name -> the first line of the comment its XML file opens with.
+    """
     scenes = {}
     for path in sorted(SCENES_DIR.glob("*.xml")):
         scenes[path.stem] = scene_description(path)
@@ -182,6 +213,21 @@ def resolve_scene_path(name_or_path: str | os.PathLike) -> Path:
     A bare name (no ``.xml``, no folder) is a bundled scene first, so a folder called
     ``cornell_box`` in the working directory does not hide the bundled one; write
     ``./cornell_box`` for a file of that name.
+
+    Parameters
+    ----------
+    name_or_path
+        A bundled scene name (``phongkit scenes`` lists them) or a path to an XML file.
+
+    Returns
+    -------
+    Path
+        The scene file's path (resolved, for a file that is not bundled).
+
+    Raises
+    ------
+    PhongkitError
+        The path is a folder or does not exist, or the name is not a bundled scene.
     """
     text = str(name_or_path)
     is_path = _looks_like_a_path(name_or_path)
@@ -216,16 +262,43 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
                params: Mapping[str, object] | None = None, **overrides: object) -> Scene:
     """Load a bundled scene or a Mitsuba XML file.
 
-    ``res`` (N or (W, H)) and ``spp`` override the chosen sensor's film and sampler;
-    other keyword arguments (or ``params``, for names that are keywords here, e.g.
-    ``params={"spp": 8}`` for a ``$spp``) set the file's parameters, as Mitsuba's
-    ``-D name=value``: a ``<default>`` or a ``$name`` the file uses without one.
-    ``rfilter`` forces a reconstruction filter (default: the file's, else box).
-    ``materials="phong"`` replaces every BSDF by its Phong stand-in
-    (:mod:`phongkit.materials`), for the local and the global renders alike.
-    ``sensor`` picks which of the scene's sensors renders (default: the first).
-    Refused here, before any render, with one line: emitters with negative or NaN
-    intensities, participating media, plugins that need another Mitsuba variant.
+    Parameters
+    ----------
+    name_or_path
+        A bundled scene name or a path to a Mitsuba XML file
+        (see :func:`resolve_scene_path`).
+    res
+        N or (W, H): overrides the chosen sensor's film size.
+    spp
+        Overrides the chosen sensor's sampler's sample count.
+    rfilter
+        Forces a reconstruction filter (default: the file's, else box).
+    variant
+        The Mitsuba variant to load it in (default: keep the active one if phongkit
+        supports it, else the best; :func:`phongkit.backend.init`).
+    materials
+        ``"phong"`` replaces every BSDF by its Phong stand-in
+        (:mod:`phongkit.materials`), for the local and the global renders alike.
+    sensor
+        Which of the scene's sensors renders (default: the first).
+    params
+        The file's parameters, for names that are keywords here, e.g.
+        ``params={"spp": 8}`` for a ``$spp``.
+    **overrides
+        Set the file's parameters, as Mitsuba's ``-D name=value``: a ``<default>`` or a
+        ``$name`` the file uses without one.
+
+    Returns
+    -------
+    Scene
+        The loaded scene.
+
+    Raises
+    ------
+    PhongkitError
+        Refused here, before any render, with one line: emitters with negative or NaN
+        intensities, participating media, plugins that need another Mitsuba variant;
+        also bad arguments (an unknown scene, ``materials`` or parameter, ``res=0``).
     """
     backend.init(variant)
     if materials not in MATERIAL_MODES:
