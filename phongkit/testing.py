@@ -328,7 +328,25 @@ def load_image(value: ImageLike,
                what: str = "image") -> tuple[np.ndarray, dict[str, object], dict]:
     """(rgb float64 HxWx3, metadata, aovs) of an array, an image object or an EXR path.
 
-    An HxW gray array becomes HxWx3; ``what`` names the image in error messages."""
+    Parameters
+    ----------
+    value
+        An array (an HxW gray array becomes HxWx3), a ``pk.Image`` / ``ExrImage`` or an
+        EXR path.
+    what
+        Names the image in error messages.
+
+    Returns
+    -------
+    tuple[numpy.ndarray, dict, dict]
+        The RGB pixels, the image's metadata and its AOVs by name.
+
+    Raises
+    ------
+    PhongkitError
+        An unreadable file (:class:`~phongkit.errors.ExrFileError`) or a value that is
+        not an image.
+    """
     loaded = _load(value, what)
     return loaded.rgb, loaded.meta, loaded.aovs
 
@@ -368,7 +386,23 @@ def _layer_list(channels: list[str]) -> str:
 
 def resolve_metric(metric: str) -> str:
     """A metric name or alias (``psnr_db``, ``ciede2000``, ...) -> its name in
-    :data:`phongkit.metric_registry.METRICS`."""
+    :data:`phongkit.metric_registry.METRICS`.
+
+    Parameters
+    ----------
+    metric
+        A metric's name or one of its aliases.
+
+    Returns
+    -------
+    str
+        The metric's name.
+
+    Raises
+    ------
+    PhongkitError
+        An unknown metric (the message lists the known ones).
+    """
     return metric_registry.resolve(metric).name
 
 
@@ -542,20 +576,34 @@ def compare_images(
 ) -> ImageComparison:
     """Compare ``actual`` with ``reference`` (module docstring: the metrics and the rule).
 
-    Args:
-        actual, reference: arrays, ``pk.Image`` / ``ExrImage`` objects or EXR paths.
-        tolerances: a :class:`Tolerances`; the keywords ``metric``, ``fail``,
-            ``failpercent``, ``hardfail``, ``warn``, ``warnpercent`` and ``hardwarn``
-            replace its fields (``compare_images(a, r, metric="abs", fail=1e-3)``).
-        ignore_extra_layers: layers (AOVs) that only one image has are ignored instead
-            of being a channel mismatch. The channels both have besides R, G, B must
-            agree to :data:`OTHER_CHANNELS_FAIL`.
+    Only the metric asked for is computed.
 
-    Returns an :class:`ImageComparison` with the verdict; raises only for bad input
-    (:class:`~phongkit.errors.ExrFileError` for an unreadable file,
-    :class:`~phongkit.errors.ImageMismatchError` for different sizes or channels,
-    :class:`~phongkit.errors.PhongkitError` for bad arguments). Only the metric asked
-    for is computed.
+    Parameters
+    ----------
+    actual, reference
+        Arrays, ``pk.Image`` / ``ExrImage`` objects or EXR paths.
+    tolerances
+        A :class:`Tolerances`.
+    ignore_extra_layers
+        Layers (AOVs) that only one image has are ignored instead of being a channel
+        mismatch. The channels both have besides R, G, B must agree to
+        :data:`OTHER_CHANNELS_FAIL`.
+    **keywords
+        ``metric``, ``fail``, ``failpercent``, ``hardfail``, ``warn``, ``warnpercent``
+        and ``hardwarn`` replace the fields of ``tolerances``
+        (``compare_images(a, r, metric="abs", fail=1e-3)``).
+
+    Returns
+    -------
+    ImageComparison
+        The verdict, its reasons and the error map.
+
+    Raises
+    ------
+    PhongkitError
+        Only for bad input: :class:`~phongkit.errors.ExrFileError` for an unreadable
+        file, :class:`~phongkit.errors.ImageMismatchError` for different sizes or
+        channels, :class:`~phongkit.errors.PhongkitError` for bad arguments.
     """
     tol = Tolerances.of(tolerances, **keywords).checked()
     a, r = _load(actual, "actual image"), _load(reference, "reference image")
@@ -654,7 +702,27 @@ def _judge_per_pixel(result: ImageComparison) -> None:
 def diff_images(reference: ImageLike, test: ImageLike, tolerances: Tolerances | None = None,
                 *, ignore_extra_layers: bool = False) -> ImageComparison:
     """What ``phongkit diff REFERENCE TEST`` decides: :func:`compare_images` of ``test``
-    against ``reference`` with idiff's warn default (:meth:`Tolerances.like_idiff`)."""
+    against ``reference`` with idiff's warn default (:meth:`Tolerances.like_idiff`).
+
+    Parameters
+    ----------
+    reference, test
+        Arrays, ``pk.Image`` / ``ExrImage`` objects or EXR paths (idiff's order).
+    tolerances
+        A :class:`Tolerances` (default: the defaults).
+    ignore_extra_layers
+        As in :func:`compare_images`.
+
+    Returns
+    -------
+    ImageComparison
+        The verdict, its reasons and the error map.
+
+    Raises
+    ------
+    PhongkitError
+        For bad input, as :func:`compare_images`.
+    """
     tol = Tolerances.of(tolerances).like_idiff()
     return compare_images(test, reference, tol, ignore_extra_layers=ignore_extra_layers)
 
@@ -672,8 +740,18 @@ def write_difference_images(
 ) -> dict[str, Path]:
     """Write ``actual.exr``, ``reference.exr`` and ``difference.exr`` of a comparison.
 
-    Returns name -> path and records them in ``result.files``. ``output_dir=None`` makes
-    a ``phongkit-diff-*`` folder in the temporary directory.
+    Parameters
+    ----------
+    result
+        A comparison from :func:`compare_images`.
+    output_dir
+        The folder to write into; ``None`` makes a ``phongkit-diff-*`` folder in the
+        temporary directory.
+
+    Returns
+    -------
+    dict[str, Path]
+        Name -> path; also recorded in ``result.files``.
     """
     folder = _output_folder(output_dir)
     a, r = result.actual, result.reference
@@ -704,13 +782,29 @@ def assert_images_close(
 ) -> ImageComparison:
     """Assert that ``actual`` matches ``reference`` within tolerances (idiff semantics).
 
-    The arguments are :func:`compare_images`'s (a :class:`Tolerances` or its seven
-    keywords: ``assert_images_close(img, ref, metric="rel", fail=0.005)``). Passes
-    silently, issues an :class:`ImageWarning` on a warning, and on failure writes the
-    actual, reference and difference EXRs (into ``output_dir``, else a temporary
-    folder) and raises :class:`ImagesDifferError` whose message says which metric, by
-    how much, where the worst pixel is and where the files are. Returns the
-    :class:`ImageComparison` when it passes.
+    Passes silently, issues an :class:`ImageWarning` on a warning, and on failure writes
+    the actual, reference and difference EXRs and raises :class:`ImagesDifferError`.
+
+    Parameters
+    ----------
+    actual, reference, tolerances, ignore_extra_layers, **keywords
+        As in :func:`compare_images` (a :class:`Tolerances` or its seven keywords:
+        ``assert_images_close(img, ref, metric="rel", fail=0.005)``).
+    output_dir
+        Where the EXRs go on failure (else a temporary folder).
+
+    Returns
+    -------
+    ImageComparison
+        When it passes.
+
+    Raises
+    ------
+    ImagesDifferError
+        On failure; its message says which metric, by how much, where the worst pixel
+        is and where the files are.
+    PhongkitError
+        For bad input, as :func:`compare_images`.
     """
     __tracebackhide__ = True
     result = compare_images(actual, reference, tolerances,
@@ -798,7 +892,26 @@ def unbiased_test(
     min_var: float | None = None,
 ) -> UnbiasedResult:
     """Mitsuba's per-pixel z-test of two Monte Carlo estimates; returns, never raises
-    for a failed test (see :func:`assert_unbiased` for the arguments)."""
+    for a failed test.
+
+    Parameters
+    ----------
+    actual, reference, reference_variance, spp, reference_spp, actual_variance
+        As in :func:`assert_unbiased`.
+    alpha, pass_fraction, min_var
+        As in :func:`assert_unbiased`.
+
+    Returns
+    -------
+    UnbiasedResult
+        Whether it passed, and where it failed.
+
+    Raises
+    ------
+    PhongkitError
+        For bad input: no reference variance, no way to know the actual's noise, a
+        ``spp`` that is not a positive integer, images of different sizes.
+    """
     loaded_a, loaded_r = _load(actual, "actual image"), _load(reference, "reference image")
     check_same_shape(loaded_a.rgb, loaded_r.rgb, names=(loaded_a.name, loaded_r.name))
     (a, meta_a), (r, meta_r) = (loaded_a.rgb, loaded_a.meta), (loaded_r.rgb, loaded_r.meta)
@@ -860,23 +973,42 @@ def assert_unbiased(
 ) -> UnbiasedResult:
     """Assert that two Monte Carlo estimates of one image differ only by noise.
 
-    Args:
-        actual: the image under test (array, ``pk.Image``, ``ExrImage`` or EXR path).
-        reference: the reference estimate, rendered with other seeds.
-        reference_variance: the variance of the reference's pixel means (HxWx3 or HxW,
-            e.g. ``pk.Image.variance`` of the reference render); ``None``
-            reads the reference EXR's ``variance`` layer.
-        spp: the actual's samples per pixel (default: ``actual.spp`` / its EXR header).
-        reference_spp: the reference's total samples per pixel (default likewise).
-        actual_variance: the variance of the actual's pixel means, if known; default
-            ``reference_variance * reference_spp / spp`` (same per-sample variance).
-        alpha, pass_fraction: Mitsuba's 0.01 and 0.9975.
-        min_var: floor on ``var_a + var_r`` (default ``1e-4 / spp``, Mitsuba's floor on
-            the per-sample variance).
-        output_dir: where to write actual/reference/difference EXRs on failure.
+    Parameters
+    ----------
+    actual
+        The image under test (array, ``pk.Image``, ``ExrImage`` or EXR path).
+    reference
+        The reference estimate, rendered with other seeds.
+    reference_variance
+        The variance of the reference's pixel means (HxWx3 or HxW, e.g.
+        ``pk.Image.variance`` of the reference render); ``None`` reads the reference
+        EXR's ``variance`` layer.
+    spp
+        The actual's samples per pixel (default: ``actual.spp`` / its EXR header).
+    reference_spp
+        The reference's total samples per pixel (default likewise).
+    actual_variance
+        The variance of the actual's pixel means, if known; default
+        ``reference_variance * reference_spp / spp`` (same per-sample variance).
+    alpha, pass_fraction
+        Mitsuba's 0.01 and 0.9975.
+    min_var
+        Floor on ``var_a + var_r`` (default ``1e-4 / spp``, Mitsuba's floor on the
+        per-sample variance).
+    output_dir
+        Where to write actual/reference/difference EXRs on failure.
 
-    Raises :class:`ImagesDifferError` (an AssertionError) with the fraction of failing
-    pixel-channels and the worst z; returns the :class:`UnbiasedResult` on success.
+    Returns
+    -------
+    UnbiasedResult
+        On success.
+
+    Raises
+    ------
+    ImagesDifferError
+        An AssertionError, with the fraction of failing pixel-channels and the worst z.
+    PhongkitError
+        For bad input, as :func:`unbiased_test`.
     """
     __tracebackhide__ = True
     result = unbiased_test(actual, reference, reference_variance, spp=spp,
