@@ -184,7 +184,25 @@ RUNGS: list[RungSpec] = [
 
 
 def register(spec: RungSpec, before: str = "global") -> RungSpec:
-    """Add a rung to :data:`RUNGS`, just below the rung ``before`` (default: the top)."""
+    """Add a rung to :data:`RUNGS`, just below the rung ``before`` (default: the top).
+
+    Parameters
+    ----------
+    spec
+        The new rung.
+    before
+        The id of the rung it goes below.
+
+    Returns
+    -------
+    RungSpec
+        ``spec``.
+
+    Raises
+    ------
+    ValueError
+        A rung with its id is registered already.
+    """
     if any(s.id == spec.id for s in RUNGS):
         raise ValueError(f"rung {spec.id!r} is registered already")
     RUNGS.insert(next(i for i, s in enumerate(RUNGS) if s.id == before), spec)

@@ -128,7 +128,23 @@ _ALIASES: dict[str, str] = {}
 
 
 def register(metric: Metric) -> Metric:
-    """Add ``metric`` to the table (its name and aliases must be new); returns it."""
+    """Add ``metric`` to the table (its name and aliases must be new); returns it.
+
+    Parameters
+    ----------
+    metric
+        The new metric's record.
+
+    Returns
+    -------
+    Metric
+        ``metric``.
+
+    Raises
+    ------
+    PhongkitError
+        Its name, an alias or its summary key is taken.
+    """
     taken = [n for n in (metric.name, *metric.aliases) if n in METRICS or n in _ALIASES]
     if metric.summary_key in FORMULAS:
         taken.append(metric.summary_key)
@@ -151,7 +167,23 @@ def unregister(name: str) -> None:
 
 
 def resolve(name: str) -> Metric:
-    """The metric called ``name`` or one of its aliases (case does not matter)."""
+    """The metric called ``name`` or one of its aliases (case does not matter).
+
+    Parameters
+    ----------
+    name
+        A metric's name or alias.
+
+    Returns
+    -------
+    Metric
+        Its record in :data:`METRICS`.
+
+    Raises
+    ------
+    PhongkitError
+        An unknown metric (the message lists the known ones).
+    """
     key = str(name).lower()
     metric = METRICS.get(_ALIASES.get(key, key))
     if metric is None:

@@ -116,7 +116,23 @@ _PARAM_HELP = "give NAME=V1,V2,... or NAME=START:STOP:N, e.g. rho=0.2,0.5,0.8 or
 
 
 def parse_param(text: str) -> tuple[str, list]:
-    """``"rho=0.2,0.5"`` -> ``("rho", [0.2, 0.5])``; ``"rho=0:1:5"`` -> 5 values from 0 to 1."""
+    """``"rho=0.2,0.5"`` -> ``("rho", [0.2, 0.5])``; ``"rho=0:1:5"`` -> 5 values from 0 to 1.
+
+    Parameters
+    ----------
+    text
+        ``NAME=V1,V2,...`` or ``NAME=START:STOP:N``, as ``phongkit sweep --param`` takes it.
+
+    Returns
+    -------
+    tuple[str, list]
+        The name and its values (see :func:`parse_values`).
+
+    Raises
+    ------
+    PhongkitError
+        A malformed text or value.
+    """
     name, equals, spec = text.partition("=")
     name = name.strip()
     if not equals or not _NAME.fullmatch(name):
@@ -126,7 +142,25 @@ def parse_param(text: str) -> tuple[str, list]:
 
 def parse_values(name: str, spec: str) -> list:
     """A parameter's values: ``V1,V2,...`` (numbers or text; an rgb value is written
-    with spaces, ``light=1 1 1,2 2 2``) or ``START:STOP:N`` (N evenly spaced numbers)."""
+    with spaces, ``light=1 1 1,2 2 2``) or ``START:STOP:N`` (N evenly spaced numbers).
+
+    Parameters
+    ----------
+    name
+        The parameter's name, for the messages.
+    spec
+        The values, as above.
+
+    Returns
+    -------
+    list
+        Numbers or text, one per value.
+
+    Raises
+    ------
+    PhongkitError
+        An empty value or a malformed range.
+    """
     spec = spec.strip()
     if ":" in spec:
         return _range_values(name, spec)
@@ -463,20 +497,56 @@ def sweep(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
           names: Mapping[str, str] | None = None) -> list[dict]:
     """Compare every scene at every combination of ``params``; returns the rows.
 
-    ``params`` maps a scene's ``<default>`` parameter (or ``res``/``spp``) to its values:
-    a sequence, or a string as ``phongkit sweep --param`` takes it (``"0.2,0.5"``,
-    ``"0.1:0.9:5"``). ``spp``, ``global_spp``, ``noise``, ``seed``, ``res``, ``variant`` and
-    ``materials`` are the comparison's options, the same at every point. ``workers``
-    process workers of a local Dask cluster (default: one per core, at most one per point)
-    or the cluster at ``scheduler`` (``tcp://HOST:PORT``) run the points; points that
-    ``out_dir`` already holds, finished with the same settings, are not rendered again.
-    ``cache`` (a :class:`~phongkit.cache.ReferenceCache` or its folder) is shared by all
-    points; each distinct reference is rendered once (without a cache, in a private one
-    removed at the end). ``pages=False`` writes no report page per point. ``names`` maps
-    the keywords to how the caller spells them in messages (:data:`CLI_NAMES`). Each row
-    holds ``point`` (its folder), ``scene``, the parameters and every scalar of the
-    point's metrics.json (or ``error``). Ctrl-C raises :class:`SweepInterrupted` after
-    closing the cluster, with the finished rows kept.
+    Points that ``out_dir`` already holds, finished with the same settings, are not
+    rendered again.
+
+    Parameters
+    ----------
+    scenes
+        A scene (bundled name or XML path) or several.
+    params
+        Maps a scene's ``<default>`` parameter (or ``res``/``spp``) to its values: a
+        sequence, or a string as ``phongkit sweep --param`` takes it (``"0.2,0.5"``,
+        ``"0.1:0.9:5"``).
+    spp, global_spp, noise, seed, res, variant, materials
+        The comparison's options, the same at every point (see
+        :func:`phongkit.comparison.compare` and :func:`phongkit.scenes.load_scene`).
+    workers
+        Process workers of a local Dask cluster that run the points (default: one per
+        core, at most one per point).
+    scheduler
+        Run the points on the cluster at ``tcp://HOST:PORT`` instead (not with
+        ``workers``).
+    out_dir
+        The sweep's folder: a folder per point, ``sweep.csv`` and the index.
+    cache
+        A :class:`~phongkit.cache.ReferenceCache` or its folder, shared by all points;
+        each distinct reference is rendered once (without a cache, in a private one
+        removed at the end).
+    pages
+        ``False`` writes no report page per point.
+    progress
+        Called as points finish (:mod:`phongkit.progress`).
+    command
+        The command line that runs (or resumes) this sweep, as recorded (default: the
+        ``phongkit sweep`` line of these arguments).
+    names
+        Maps the keywords to how the caller spells them in messages
+        (:data:`CLI_NAMES`).
+
+    Returns
+    -------
+    list[dict]
+        One row per point: ``point`` (its folder), ``scene``, the parameters and every
+        scalar of the point's metrics.json (or ``error``).
+
+    Raises
+    ------
+    PhongkitError
+        Bad arguments (checked before any point runs), or another sweep writing into
+        ``out_dir``.
+    SweepInterrupted
+        On Ctrl-C, after closing the cluster, with the finished rows kept.
     """
     progress = progress or silent
     names = {**NAMES, **(names or {})}

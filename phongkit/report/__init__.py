@@ -119,10 +119,30 @@ def write_report(comparisons: Sequence[Comparison], out_dir: str | os.PathLike, 
     """Write one page per comparison into ``out_dir/<scene>/`` and, when there are
     several scenes (failures included), ``out_dir/index.html``.
 
-    ``failures`` maps a scene (as the user named it) to the error that stopped it; they
-    are listed on the index. ``command`` is the command line that regenerates the report
-    (shown on every page; default: one derived from the comparisons' settings). Returns
-    the page to open: the index when there is one, else the scene's page.
+    Parameters
+    ----------
+    comparisons
+        The comparisons, from :func:`phongkit.comparison.compare`.
+    out_dir
+        The report's folder.
+    failures
+        Maps a scene (as the user named it) to the error that stopped it; they are
+        listed on the index.
+    command
+        The command line that regenerates the report (shown on every page; default: one
+        derived from the comparisons' settings).
+    progress
+        Called as the pages are written (:mod:`phongkit.progress`).
+
+    Returns
+    -------
+    Path
+        The page to open: the index when there is one, else the scene's page.
+
+    Raises
+    ------
+    PhongkitError
+        No comparison and no failure, or a folder that cannot be written.
     """
     failures = dict(failures or {})
     comparisons = list(comparisons)
@@ -183,7 +203,29 @@ class ReportWriter:
 
 def write_scene_page(comparison: Comparison, directory: str | os.PathLike, *,
                      command: str | None = None, index_href: str | None = None) -> Path:
-    """Save ``comparison`` into ``directory`` and write its page there; returns the page."""
+    """Save ``comparison`` into ``directory`` and write its page there; returns the page.
+
+    Parameters
+    ----------
+    comparison
+        A comparison from :func:`phongkit.comparison.compare`.
+    directory
+        The scene's folder.
+    command
+        The command line shown on the page (default: one derived from the comparison).
+    index_href
+        A link from the page back to an index page (``None``: no link).
+
+    Returns
+    -------
+    Path
+        The page, ``directory/index.html``.
+
+    Raises
+    ------
+    PhongkitError
+        A folder or file that cannot be written (checked before anything is).
+    """
     out = Path(directory)
     check_output_tree(out)
     comparison.save(out)
