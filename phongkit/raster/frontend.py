@@ -96,13 +96,41 @@ def render_raster(scene: object, *, shading: str = "phong", shadows: bool = Fals
                   references: dict | None = None) -> RasterImage:
     """Draw ``scene`` with OpenGL and validate it against a pixel-centre local_phong.
 
-    ``shader``: a user's fragment shader file (see shaders/user_interface.glsl) drawn in
-    place of phongkit's model; the validation then grades it (``raster_validation`` in
-    the image's metadata, :func:`phongkit.raster.user_shader.check_shader` for a verdict).
-    ``repeats``: draw the frame that many times and keep the fastest time.
-    ``rasteriser`` (the scene already on the GPU, at this tessellation and map size) and
-    ``references`` (the pixel-centre renders by shadows, filled in) let several frames of
-    one scene share both.
+    Parameters
+    ----------
+    scene
+        A scene from :func:`phongkit.load_scene`.
+    shading
+        ``flat``, ``gouraud`` or ``phong`` (:data:`SHADINGS`).
+    shadows
+        Shadows from shadow maps.
+    tessellation
+        Segments around a sphere.
+    shadow_map
+        The shadow maps' texels a side.
+    shader
+        A user's fragment shader file (see shaders/user_interface.glsl) drawn in place
+        of phongkit's model; the validation then grades it (``raster_validation`` in the
+        image's metadata, :func:`phongkit.raster.user_shader.check_shader` for a
+        verdict).
+    validate
+        Validate the frame against the pixel-centre local_phong render.
+    repeats
+        Draw the frame that many times and keep the fastest time.
+    rasteriser, references
+        ``rasteriser`` (the scene already on the GPU, at this tessellation and map size)
+        and ``references`` (the pixel-centre renders by shadows, filled in) let several
+        frames of one scene share both.
+
+    Returns
+    -------
+    RasterImage
+        The frame, with its validation report.
+
+    Raises
+    ------
+    PhongkitError
+        A bad option or an unreadable shader file.
     """
     from .validation import validate_frame
 
@@ -128,7 +156,29 @@ def render_technique(scene: object, technique: object, *, spp: int, seed: int,
                      light: int | None, options: dict) -> RasterImage:
     """The technique registry's entry point (``renderer``): ``options`` are the raster
     options (:data:`DEFAULTS`); ``spp`` and ``seed`` do not apply (one deterministic
-    frame, the model at each fragment)."""
+    frame, the model at each fragment).
+
+    Parameters
+    ----------
+    scene
+        A scene from :func:`phongkit.load_scene`.
+    technique
+        The technique's registry entry.
+    spp, seed, light
+        The registry's common arguments; not used by the raster frame.
+    options
+        Keywords of :func:`render_raster` (:data:`DEFAULTS`, and ``repeats``).
+
+    Returns
+    -------
+    RasterImage
+        The validated frame.
+
+    Raises
+    ------
+    PhongkitError
+        An option that is not a raster option, or a bad value of one.
+    """
     unknown = sorted(set(options) - set(DEFAULTS) - {"repeats"})
     if unknown:
         raise PhongkitError(f"{', '.join(unknown)}: not an option of technique 'raster'; "

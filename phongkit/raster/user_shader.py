@@ -116,7 +116,34 @@ def check_shader(scene: object, shader: str | os.PathLike, *, shadows: bool = Fa
                  output_dir: str | os.PathLike | None = None) -> ShaderCheck:
     """Draw ``scene`` with the user's fragment ``shader`` and grade it against
     local_phong. On failure (and with ``output_dir``) writes actual.exr, reference.exr
-    and difference.exr (the error map) as ``phongkit diff -o`` does."""
+    and difference.exr (the error map) as ``phongkit diff -o`` does.
+
+    Parameters
+    ----------
+    scene
+        A scene from :func:`phongkit.load_scene`.
+    shader
+        The user's GLSL fragment shader file (see shaders/user_interface.glsl).
+    shadows
+        Draw with shadow maps.
+    tessellation, shadow_map
+        As in :func:`phongkit.raster.frontend.render_raster` (default: its defaults).
+    fail, failpercent
+        The ``rel`` metric's thresholds (:func:`phongkit.testing.compare_images`).
+    output_dir
+        Where the EXRs go: given, they are written whatever the verdict; ``None``, on
+        failure only, into a temporary folder.
+
+    Returns
+    -------
+    ShaderCheck
+        The comparison, the verdict's lines, the hints and the image.
+
+    Raises
+    ------
+    PhongkitError
+        A bad option or an unreadable shader file.
+    """
     from .frontend import DEFAULTS, check_options, render_raster
     from .pipeline import Rasteriser
 
