@@ -207,6 +207,20 @@ class Tolerances:
     those checks off. :meth:`checked` resolves the metric and the default and validates
     everything; every function of this module that takes the seven keywords builds one
     of these with :meth:`of`.
+
+    Parameters
+    ----------
+    metric
+        A metric's name or alias (:data:`phongkit.metric_registry.METRICS`).
+    fail
+        A pixel fails when its error is over it (a global metric: the image fails; for
+        ``psnr``, below it). ``None``: the metric's default.
+    failpercent
+        The comparison fails when more than this % of the pixels fail.
+    hardfail
+        The comparison fails when any pixel's error is over it.
+    warn, warnpercent, hardwarn
+        The same, for a warning.
     """
 
     metric: str = "relmse"

@@ -36,7 +36,7 @@ FUNCTIONS = [
 
 #: Dataclasses whose fields are their parameters: the section must be there (fields with
 #: a ``#:`` comment beside them may be documented there instead).
-CLASSES = [scenes.Scene, rendering.Image, comparison.Comparison]
+CLASSES = [scenes.Scene, rendering.Image, comparison.Comparison, testing.Tolerances]
 
 SECTION = re.compile(r"^(\w[\w ]*)\n-{3,}$", re.M)
 
