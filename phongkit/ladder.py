@@ -27,6 +27,7 @@ import numpy as np
 
 from . import metrics
 from .decompose import AmbientFit, Fractions, best_ambient
+from .errors import InvalidValueError
 from .flip import FlipReference
 
 # ----------------------------------------------------------------------
@@ -200,12 +201,16 @@ def register(spec: RungSpec, before: str = "global") -> RungSpec:
 
     Raises
     ------
-    ValueError
-        A rung with its id is registered already.
+    InvalidValueError
+        A rung with its id is registered already, or ``before`` names no rung.
     """
-    if any(s.id == spec.id for s in RUNGS):
-        raise ValueError(f"rung {spec.id!r} is registered already")
-    RUNGS.insert(next(i for i, s in enumerate(RUNGS) if s.id == before), spec)
+    ids = [s.id for s in RUNGS]
+    if spec.id in ids:
+        raise InvalidValueError(f"rung {spec.id!r} is registered already; choose another id")
+    if before not in ids:
+        raise InvalidValueError(f"no rung {before!r} to register {spec.id!r} below; use one "
+                                f"of {', '.join(ids)}")
+    RUNGS.insert(ids.index(before), spec)
     return spec
 
 

@@ -8,6 +8,7 @@ whose script recomposes it from the embedded metadata and agrees with numpy."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import subprocess
@@ -234,3 +235,14 @@ def test_no_module_shadows_a_function_of_the_package():
         assert getattr(pk, function) is getattr(loaded, function)
         assert callable(getattr(pk, function))
         assert not isinstance(getattr(pk, function), types.ModuleType)
+
+
+def test_a_rung_registered_twice_or_below_no_rung_is_one_line():
+    from phongkit import ladder
+    from phongkit.errors import InvalidValueError
+
+    spec = ladder.RUNGS[-1]
+    with pytest.raises(InvalidValueError, match="registered already"):
+        ladder.register(spec)
+    with pytest.raises(InvalidValueError, match="no rung 'nowhere'"):
+        ladder.register(dataclasses.replace(spec, id="test_only"), before="nowhere")
