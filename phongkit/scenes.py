@@ -680,9 +680,11 @@ def _check_media(state, path: Path) -> None:  # noqa: ANN001 - a ParserState
             owner = (f"{node.props.plugin_name()} '{node.props.id()}'" if node.props.id()
                      else f"a {node.props.plugin_name()}")
             name = f" '{medium.props.id()}'" if medium.props.id() else ""
+            # A sensor's medium comes unnamed (Mitsuba keys it "_arg_N").
+            role = "the medium" if key.startswith("_arg") else f"the {key}"
             raise PhongkitError(
                 f"scene {path.name} has a participating medium ({medium.props.plugin_name()}"
-                f"{name}, the {key} of {owner}): phongkit's reference mirrors Mitsuba's path "
+                f"{name}, {role} of {owner}): phongkit's reference mirrors Mitsuba's path "
                 "integrator, which ignores media, so its numbers would be wrong; remove the "
                 "medium to compare the surfaces (render it with Mitsuba's volpath)")
 
