@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import warnings
 import xml.etree.ElementTree as ET
@@ -17,6 +16,7 @@ from phongkit.errors import PhongkitError, PhongkitWarning
 from phongkit.exr import write_exr
 from phongkit.materials import NO_STAND_IN, Conversion, exponent_from_roughness, replace_materials
 from phongkit.raster.context import gl_available
+from phongkit.scenes import _resolving_relative_to  # the resolver load_scene uses
 
 OBJ_QUAD = """# a unit quad in the xz plane, facing +y
 v -1 0 -1
@@ -216,23 +216,11 @@ def test_an_included_file_of_an_older_version_is_refused(tmp_path):
     (tmp_path / "old.xml").write_text('<scene version="2.1.0"><bsdf type="diffuse" '
                                       'id="white"/></scene>')
     root = ET.fromstring('<scene version="3.0.0"><include filename="old.xml"/></scene>')
-    with mi_resolving(tmp_path), pytest.raises(PhongkitError, match="old.xml is a Mitsuba "
+    with _resolving_relative_to(tmp_path), pytest.raises(PhongkitError, match="old.xml is a Mitsuba "
                                                "2.1.0 file.*--materials original"):
         replace_materials(root, "scene.xml")
 
 
-@contextlib.contextmanager
-def mi_resolving(folder):
-    import mitsuba as mi
-
-    original = mi.file_resolver()
-    resolver = mi.FileResolver(original)
-    resolver.prepend(str(folder))
-    mi.set_file_resolver(resolver)
-    try:
-        yield
-    finally:
-        mi.set_file_resolver(original)
 
 
 # ----------------------------------------------------------------------
