@@ -67,3 +67,13 @@ def make_scene(tmp_path: Path):
 @pytest.fixture(scope="session", autouse=True)
 def _variant():
     pk.init()
+
+
+def run_cli(args: list[object], capsys) -> tuple[int, str, str]:
+    """Run ``phongkit ARGS`` in this process: (exit code, stdout, stderr)."""
+    from phongkit.cli import main
+
+    with pytest.raises(SystemExit) as info:
+        main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return info.value.code, out, err

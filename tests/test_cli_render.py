@@ -9,19 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import FLOOR_AND_BOX, POINT
+from conftest import FLOOR_AND_BOX, POINT, run_cli
 
 from phongkit.cli import main
 from phongkit.exr import read_exr
 
 LIGHT = POINT.format(id="key", pos="1, 3, 1", I="10")
 
-
-def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as info:
-        main(args)
-    out, err = capsys.readouterr()
-    return info.value.code, out, err
 
 
 def assert_one_line_error(code: int, err: str, *needles: str) -> None:

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 import pytest
-from conftest import FLOOR_AND_BOX, POINT, scene_xml
+from conftest import FLOOR_AND_BOX, POINT, run_cli, scene_xml
 
 import phongkit as pk
 from phongkit import arguments, files, scenes
@@ -35,12 +35,6 @@ from phongkit.exr import read_exr, write_exr
 
 LIGHT = POINT.format(id="key", pos="1, 3, 1", I="10")
 SMALL = ["--res", "16", "--spp", "2", "--global-spp", "4", "--no-cache", "-q"]
-def run_cli(args: list[object], capsys) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as info:
-        main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    return info.value.code, out, err
-
 
 def assert_one_line_error(err: str, *needles: str) -> str:
     lines = [line for line in err.strip().splitlines() if line.strip()]

@@ -9,18 +9,11 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 import phongkit as pk
 from phongkit import metric_registry, metrics, testing
-from phongkit.cli import main
 from phongkit.metric_registry import GLOBAL, Metric
-
-
-def run_cli(args: list[object], capsys) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as info:
-        main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    return info.value.code, out, err
 
 
 @pytest.fixture

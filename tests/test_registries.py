@@ -16,7 +16,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import FLOOR_AND_BOX, POINT
+from conftest import FLOOR_AND_BOX, POINT, run_cli
 from test_live_report import (  # noqa: F401 - pytest fixtures
     LivePage,
     browser,
@@ -26,7 +26,6 @@ from test_live_report import (  # noqa: F401 - pytest fixtures
 
 import phongkit as pk
 from phongkit import ladder, techniques
-from phongkit.cli import main
 from phongkit.comparison import output_files
 from phongkit.exr import read_exr
 from phongkit.metrics import relmse
@@ -35,12 +34,6 @@ from phongkit.report.live import LiveModel, LiveSettings
 
 LIGHT = POINT.format(id="key", pos="1, 3, 1", I="10")
 
-
-def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as info:
-        main(args)
-    out, err = capsys.readouterr()
-    return info.value.code, out, err
 
 
 # ======================================================================

@@ -10,10 +10,9 @@ import json
 import mitsuba as mi
 import numpy as np
 import pytest
-from conftest import AREA, FLOOR_AND_BOX, POINT, SENSOR, scene_xml
+from conftest import AREA, FLOOR_AND_BOX, POINT, SENSOR, run_cli, scene_xml
 
 import phongkit as pk
-from phongkit.cli import main
 from phongkit.errors import PhongkitError
 from phongkit.exr import read_exr
 from phongkit.validation import validate_light_paths, validate_local
@@ -22,12 +21,6 @@ LIGHT = POINT.format(id="key", pos="1, 3, 1", I="10")
 FILTERS = ("gaussian", "tent", "lanczos", "mitchell", "catmullrom")
 compare_module = importlib.import_module("phongkit.comparison")
 
-
-def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as info:
-        main(args)
-    out, err = capsys.readouterr()
-    return info.value.code, out, err
 
 
 def one_line_error(code: int, err: str, *needles: str) -> str:
