@@ -161,6 +161,14 @@ class Scene:
         emitters = self.mi_scene.emitters()
         return len(emitters) == 1 and mi.has_flag(emitters[0].flags(), mi.EmitterFlags.Delta)
 
+    @property
+    def null_bsdfs(self) -> list[str]:
+        """The ids of the BSDFs with a null component (``mask``, ``null``,
+        ``thindielectric``...), which light can pass straight through."""
+        return sorted({shape.bsdf().id() or shape.bsdf().class_name()
+                       for shape in self.mi_scene.shapes() if shape.bsdf() is not None
+                       and mi.has_flag(shape.bsdf().flags(), mi.BSDFFlags.Null)})
+
 
 
 def check_scene(scene: object, function: str = "render") -> Scene:

@@ -167,6 +167,11 @@ for _technique in (
     Technique("path", "Mitsuba's own path integrator, max_depth=-1 (to check light_paths "
               "against)", integrator="path", properties={"max_depth": -1},
               validation="light_paths_vs_path"),
+    Technique("mitsuba_direct", "Mitsuba's own direct integrator, one emitter sample and "
+              "no BSDF sample (to check local_shadowed against where path at max_depth=2 "
+              "cannot be: BSDFs with a null component)", integrator="direct",
+              properties={"emitter_samples": 1, "bsdf_samples": 0},
+              validation="local_shadowed_vs_direct"),
 
     Technique("raster", "OpenGL shaders, the pipeline model: flat, Gouraud or Phong shading, "
               "shadow maps; checked against a pixel-centre local_phong",

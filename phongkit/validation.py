@@ -5,7 +5,8 @@ Two identities hold sample by sample (docs/design.md 3.5, 3.9):
 * ``light_paths`` is Mitsuba's ``path`` operation for operation, so at the same seed and
   spp its image is bitwise ``path``'s;
 * for one delta light, ``local_shadowed`` (physical form) is ``path`` at
-  ``max_depth=2``: deterministic per camera ray, so bitwise the same at the same seed.
+  ``max_depth=2``: deterministic per camera ray, so bitwise the same at the same seed
+  (Mitsuba's ``direct`` where a BSDF has a null component: :func:`mitsuba_direct_light`).
   With other lights it is a Monte Carlo estimate of the same integral, checked by a
   per-pixel z-test against the reference's ``direct``.
 
@@ -30,8 +31,8 @@ from . import metrics
 from .rendering import Image, render
 from .scenes import Scene
 
-__all__ = ["CHECK_SPP", "LOCAL_CHECK_SPP", "bitwise", "validate_light_paths",
-           "validate_local"]
+__all__ = ["CHECK_SPP", "LOCAL_CHECK_SPP", "bitwise", "mitsuba_direct_light",
+           "validate_light_paths", "validate_local"]
 
 #: The light_paths vs path check renders this many samples per pixel.
 CHECK_SPP = 1
@@ -57,13 +58,34 @@ def film_note(scene: Scene) -> str:
             "per-sample radiance does not depend on it)")
 
 
+def mitsuba_direct_light(scene: Scene) -> tuple[str, str]:
+    """The Mitsuba technique that renders the local model's direct light sample by
+    sample, and how the method string names it.
+
+    Mitsuba's ``path`` at ``max_depth=2``, unless a BSDF has a null component: ``path``
+    then returns 0 for a sample whose first BSDF sample passed through that component and
+    ended (its alpha logic: such a ray "saw nothing"), dropping the light it had already
+    gathered at the surface, so it is not the direct light there. Mitsuba's ``direct``
+    with one emitter sample and no BSDF sample has no such rule; elsewhere it is bitwise
+    ``path`` at ``max_depth=2`` too (measured on the bundled scenes and the corpus).
+    """
+    null = scene.null_bsdfs
+    if not null:
+        return "path", "Mitsuba path at max_depth=2"
+    return "mitsuba_direct", (
+        "Mitsuba direct, 1 emitter sample and no BSDF sample (not path at max_depth=2: "
+        f"{', '.join(null)} has a null component, and path drops a sample whose first "
+        "bounce passes through it)")
+
+
 def validate_local(scene: Scene, form: str, shadowed: Image, direct: Image, seed: int,
                    local_options: Mapping[str, object] | None = None) -> dict:
     """local_shadowed vs direct.
 
-    For one delta light: bitwise against Mitsuba's own ``path`` at ``max_depth=2`` (same
-    seed, at most :data:`LOCAL_CHECK_SPP` spp, both on a box-filtered film). Otherwise a
-    per-pixel z-test of ``shadowed`` against the reference's ``direct``.
+    For one delta light: bitwise against Mitsuba's own ``path`` at ``max_depth=2``
+    (:func:`mitsuba_direct_light` says when Mitsuba's ``direct`` instead; same seed, at
+    most :data:`LOCAL_CHECK_SPP` spp, both on a box-filtered film). Otherwise a per-pixel
+    z-test of ``shadowed`` against the reference's ``direct``.
     ``local_options`` are the integrator options ``shadowed`` was rendered with.
     """
     relmse = metrics.relmse(shadowed.rgb, direct.rgb)
@@ -76,10 +98,11 @@ def validate_local(scene: Scene, form: str, shadowed: Image, direct: Image, seed
         spp = min(shadowed.spp, LOCAL_CHECK_SPP)
         ours = shadowed if box is scene and spp == shadowed.spp else render(
             box, "local_shadowed", spp=spp, seed=seed, options=local_options)
-        theirs = render(box, "path", spp=spp, seed=seed, options={"max_depth": 2})
-        check = bitwise(ours.rgb, theirs.rgb, "bitwise against Mitsuba path at "
-                        f"max_depth=2 (one delta light, same seed, {spp} spp) on "
-                        f"{film_note(scene)}")
+        mitsuba, against = mitsuba_direct_light(scene)
+        theirs = render(box, mitsuba, spp=spp, seed=seed,
+                        options={"max_depth": 2} if mitsuba == "path" else None)
+        check = bitwise(ours.rgb, theirs.rgb, f"bitwise against {against} (one delta "
+                        f"light, same seed, {spp} spp) on {film_note(scene)}")
         return {**check, "relmse": relmse, "spp": spp,
                 "relmse_same_seed": metrics.relmse(ours.rgb, theirs.rgb)}
     if shadowed.variance is None or direct.variance is None:

@@ -72,11 +72,6 @@ def refused(reason: str) -> Want:
     return Want(ran=False, refused=reason)
 
 
-#: A known false "validation failed", left for its own issue: under a mask BSDF,
-#: local_shadowed differs from Mitsuba's path at max_depth=2 on a few pixels of the masked
-#: shape (7 of 256 at 16x16, path lower by 0.01-0.04); the cause is not found yet.
-MASK_MISMATCH = "mask BSDF: local_shadowed differs from path at max_depth=2 (own issue)"
-
 #: (scene, materials) -> (desired outcome, the issue-17 item that delivers it where it is
 #: not delivered today, else None).
 EXPECTED: dict[tuple[str, str], tuple[Want, str | None]] = {
@@ -91,14 +86,14 @@ EXPECTED: dict[tuple[str, str], tuple[Want, str | None]] = {
     # ---------------- wrappers, two deep ----------------
     ("wrap_twosided_bumpmap", "original"): (RAN, None),
     ("wrap_normalmap_twosided", "original"): (RAN, None),
-    ("wrap_mask_twosided", "original"): (RAN, MASK_MISMATCH),
+    ("wrap_mask_twosided", "original"): (Want(records="Mitsuba direct"), None),
     ("wrap_blendbsdf_twosided", "original"): (RAN, None),
     ("wrap_twosided_two_sides", "original"): (RAN, None),
     ("include_bsdf", "original"): (RAN, None),
     # ---------------- --materials phong: wrappers convert, the rest is kept ----------------
     **{(f"wrap_{name}", "phong"): (RAN, None) for name in (
         "twosided_bumpmap", "normalmap_twosided", "blendbsdf_twosided", "twosided_two_sides")},
-    ("wrap_mask_twosided", "phong"): (RAN, MASK_MISMATCH),
+    ("wrap_mask_twosided", "phong"): (Want(records="Mitsuba direct"), None),
     ("include_bsdf", "phong"): (RAN, None),
     **{(f"bsdf_{name}", "phong"): (Want(records='"kept"'), None) for name in (
         "dielectric", "thindielectric", "pplastic", "principled", "hair")},

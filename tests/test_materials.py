@@ -308,6 +308,37 @@ def test_local_shadowed_through_wrappers_is_still_path_at_depth_2(tmp_path):
     np.testing.assert_array_equal(shadowed, path)
 
 
+def test_under_a_mask_the_local_check_is_mitsuba_direct_not_path(tmp_path):
+    """A floor under a half-opaque mask over one point light. Mitsuba's path at
+    max_depth=2 drops the samples whose first bounce passed through the mask (and then
+    saw nothing), so it is darker than the direct light on about half the samples; its
+    ``direct`` integrator with one emitter sample is the local model sample by sample, and
+    the validation of a comparison says it used it."""
+    from phongkit.validation import validate_local
+
+    scene = floor_scene(tmp_path, '<bsdf type="mask"><float name="opacity" value="0.5"/>'
+                        + phong(0.6, 0.3, 20) + "</bsdf>", "masked", form="physical")
+    shadowed = pk.render(scene, "local_shadowed", spp=4, seed=1)
+    path = pk.render(scene, "path", spp=4, seed=1, options={"max_depth": 2}).rgb
+    direct = pk.render(scene, "mitsuba_direct", spp=4, seed=1).rgb
+    lit = shadowed.rgb.max(axis=-1) > 0.01
+    assert lit.mean() > 0.5
+    assert (path[lit] < shadowed.rgb[lit]).any(axis=-1).mean() > 0.3  # path drops samples
+    np.testing.assert_array_equal(shadowed.rgb, direct)
+    check = validate_local(scene, "physical", shadowed, shadowed, seed=1)
+    assert check["passed"] and "Mitsuba direct" in check["method"]
+    assert "mask" in check["method"].lower()
+
+
+def test_without_a_null_component_mitsuba_direct_is_path_at_depth_2(tmp_path):
+    """Why the switch changes nothing elsewhere: the two Mitsuba integrators agree."""
+    scene = floor_scene(tmp_path, phong(0.6, 0.3, 20), "plain", form="physical")
+    assert scene.null_bsdfs == []
+    path = pk.render(scene, "path", spp=4, seed=1, options={"max_depth": 2}).rgb
+    np.testing.assert_array_equal(pk.render(scene, "mitsuba_direct", spp=4, seed=1).rgb,
+                                  path)
+
+
 def test_roughness_mapping():
     assert exponent_from_roughness(0.1) == pytest.approx(198.0)
     assert exponent_from_roughness(1.0) == 1.0
