@@ -20,7 +20,7 @@ element) needs one path-traced reference for all its points. It times one compar
 (load, compare, save and page, no cache: ``run_point``) and the sweep of all the points
 (a fresh local cluster, no cache given: the sweep's private one), after the same warm-up.
 Target: the sweep costs <= 1.2x the one comparison, with exactly one reference rendered
-(metrics.json's ``reference.cached``); exit status 1 otherwise. Both wall time and CPU
+(the distinct ``reference.made_by`` of the points' metrics.json); exit status 1 otherwise. Both wall time and CPU
 time (this process and its reaped children, the local workers) are reported: on a
 machine shared with other jobs the CPU time is the steadier of the two. Without --res/--spp/
 --global-spp the scene's own settings are used (the default compare).
@@ -134,7 +134,9 @@ def shared_reference(args: argparse.Namespace) -> int:
     if "error" in one or any("error" in r for r in rows):
         print(f"points failed: {one.get('error') or [r for r in rows if 'error' in r][:1]}")
         return 1
-    rendered = sum(r["reference.cached"] is False for r in rows)
+    # the renders this sweep made: one per distinct maker (run, process, time)
+    rendered = len({(r["reference.made_by.run"], r["reference.made_by.pid"],
+                     r["reference.made_by.time"]) for r in rows})
     ratio = t_sweep / t_one
     reference_s = one["metrics"]["timings_s"]["global"]
     print(f"  one comparison (its reference {reference_s:.1f} s): {t_one:6.1f} s wall, "

@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     from distributed import Client
 
 __all__ = ["SCHEDULER_TIMEOUT_S", "available_cores", "check_scheduler_address",
-           "current_worker", "dask_client", "prepare_this_process"]
+           "current_worker", "dask_client", "prepare_this_process", "threads_per_task"]
 
 #: How long to wait for a scheduler given with ``scheduler=``, for the whole handshake.
 SCHEDULER_TIMEOUT_S = 5.0
@@ -50,14 +50,22 @@ def prepare_this_process(variant: str | None, workers_per_host: Mapping[str, int
 
     from .backend import init
 
-    worker = current_worker()
-    host = _host_of(worker.address) if worker is not None else socket.gethostname()
-    sharing = max(1, workers_per_host.get(host, 1))
-    threads = max(1, available_cores() // sharing)
+    threads = threads_per_task(workers_per_host)
     if _prepared_for != (variant, threads):
         dr.set_thread_count(threads)
         init(variant)
         _prepared_for = (variant, threads)
+
+
+def threads_per_task(workers_per_host: Mapping[str, int], running: int | None = None) -> int:
+    """Dr.Jit threads for a task on this process's host: its cores shared by the worker
+    processes there, or by ``running`` tasks when fewer run at once (the others wait)."""
+    worker = current_worker()
+    host = _host_of(worker.address) if worker is not None else socket.gethostname()
+    sharing = max(1, workers_per_host.get(host, 1))
+    if running is not None:
+        sharing = max(1, min(sharing, running))
+    return max(1, available_cores() // sharing)
 
 
 def current_worker():  # noqa: ANN201 - a distributed.Worker, or None outside one

@@ -272,6 +272,17 @@ def reference_key(scene: Scene, *, spp: int | None, noise: float | None, seed: i
             **reference_options(scene)}
 
 
+def reference_arguments(spp: int, global_spp: int | None, noise: float | None, seed: int,
+                        max_global_spp: int = MAX_GLOBAL_SPP) -> dict:
+    """The keywords of :func:`reference` (its spp, noise, seed, max_spp) that
+    :func:`compare` passes for its ``spp`` (the local renders'), ``global_spp``,
+    ``noise`` and ``seed``: a sweep renders the same reference ahead of its points."""
+    if global_spp is None and noise is None:
+        global_spp = min(DEFAULT_GLOBAL_SPP_FACTOR * spp, max_global_spp)
+    return {"spp": global_spp, "noise": noise, "seed": seed + GLOBAL_SEED_OFFSET,
+            "max_spp": max_global_spp}
+
+
 def reference(scene: Scene, *, spp: int | None = None, noise: float | None = None,
               seed: int = GLOBAL_SEED_OFFSET, max_spp: int = MAX_GLOBAL_SPP,
               cache: ReferenceCache | None = None, progress: Progress = silent
@@ -469,11 +480,9 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     progress("local_ao", 1, 1)
 
     # ---------------- the path-traced reference, once ----------------
-    if global_spp is None and noise is None:
-        global_spp = min(DEFAULT_GLOBAL_SPP_FACTOR * spp, max_global_spp)
     global_, provenance = timed("global", lambda: reference(
-        scene, spp=global_spp, noise=noise, seed=seed + GLOBAL_SEED_OFFSET,
-        max_spp=max_global_spp, cache=cache, progress=progress))
+        scene, **reference_arguments(spp, global_spp, noise, seed, max_global_spp),
+        cache=cache, progress=progress))
     direct = direct_of(global_)
     images = {"local": local, "local_shadowed": shadowed, "local_ao": occluded,
               "direct": direct, "global": global_}

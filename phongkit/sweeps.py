@@ -286,10 +286,12 @@ _ONE_POINT_AT_A_TIME = threading.Lock()
 
 def run_point(point: Point, settings: Settings, out_dir: str, cache_dir: str | None,
               command: str, workers_per_host: Mapping[str, int], *, run: str | None = None,
-              page: bool = True) -> dict:
+              page: bool = True, after: object = None) -> dict:
     """Load, compare, save and publish one point (its page too, with ``page``); returns
     its metrics (or the error that stopped it) and the warnings it raised, which the
-    client re-issues. ``run`` names the sweep in the references it makes."""
+    client re-issues. ``run`` names the sweep in the references it makes; ``after`` is
+    the future of the task that renders its reference (Dask starts this one once that
+    is done; the value is not used)."""
     from .comparison import compare
 
     out = Path(out_dir)
@@ -324,6 +326,60 @@ def run_point(point: Point, settings: Settings, out_dir: str, cache_dir: str | N
     metrics = json.loads(json.dumps(comparison.metrics))  # exactly what metrics.json holds
     return {"index": point.index, "metrics": metrics,
             "warnings": [str(w.message) for w in caught if _ours(w)]}
+
+
+# ----------------------------------------------------------------------
+#  The references, ahead of the points
+# ----------------------------------------------------------------------
+
+def reference_of_point(point: Point, settings: Settings, cache_dir: str,
+                       workers_per_host: Mapping[str, int]) -> str | None:
+    """The cache key of the reference ``point`` needs, or None when the cache has it
+    already or the point cannot load (its own task then says why)."""
+    from .comparison import reference_key
+
+    with _ONE_POINT_AT_A_TIME, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the point's own task reports them
+        try:
+            cluster.prepare_this_process(settings.variant, workers_per_host)
+            scene = load_point_scene(point, settings)
+            key = ReferenceCache.key(**reference_key(scene, **_reference_arguments(
+                scene, settings)))
+        except PhongkitError:
+            return None
+    return None if ReferenceCache(cache_dir).path(key).exists() else key
+
+
+def render_point_reference(point: Point, settings: Settings, cache_dir: str, command: str,
+                           workers_per_host: Mapping[str, int], *, run: str,
+                           running: int) -> None:
+    """Render the reference ``point`` needs into the cache, for it and every point that
+    shares it. ``running`` such tasks run at once, so each takes its host's cores shared
+    by them only: the workers whose points wait for a reference would leave theirs idle."""
+    import drjit as dr
+
+    from .comparison import reference
+
+    with _ONE_POINT_AT_A_TIME, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cluster.prepare_this_process(settings.variant, workers_per_host)
+        shared = dr.thread_count()
+        dr.set_thread_count(cluster.threads_per_task(workers_per_host, running))
+        try:
+            scene = load_point_scene(point, settings)
+            reference(scene, **_reference_arguments(scene, settings),
+                      cache=ReferenceCache(cache_dir, run=run, command=command))
+        except Exception:  # noqa: BLE001 - the point's own task meets it and reports it
+            pass
+        finally:
+            dr.set_thread_count(shared)
+
+
+def _reference_arguments(scene, settings: Settings) -> dict:  # noqa: ANN001 - a Scene
+    from .comparison import reference_arguments
+
+    return reference_arguments(scene.spp if settings.spp is None else settings.spp,
+                               settings.global_spp, settings.noise, settings.seed)
 
 
 def _point_staging(out: Path) -> Path:
@@ -757,19 +813,25 @@ def _check_scene_parameters(points: Sequence[Point], settings: Settings) -> None
 
 
 def _run_points(client: Client, todo: Sequence[Point], settings: Settings, out: Path,
-                cache_dir: str | None, command: str, workers_per_host: dict[str, int],
+                cache_dir: str, command: str, workers_per_host: dict[str, int],
                 results: _Results, meter: _Meter, *, run: str, page: bool) -> None:
-    """Submit one task per point and collect the results as they come."""
+    """Render the references the points need (each distinct one once, on the cores of
+    the workers that wait for it), then one task per point; collect the results as they
+    come."""
     from distributed import as_completed
     from distributed.scheduler import KilledWorker
 
-    futures = [client.submit(run_point, p, settings, str(out), cache_dir, command,
-                             workers_per_host, run=run, page=page,
-                             key=f"phongkit-{p.folder}-{uuid.uuid4().hex}", pure=False)
-               for p in todo]
-    by_future = dict(zip(futures, todo))
+    futures = []
     try:
-        for future in as_completed(futures):
+        after = _submit_references(client, todo, settings, cache_dir, command,
+                                   workers_per_host, run, futures, meter)
+        futures += [client.submit(run_point, p, settings, str(out), cache_dir, command,
+                                  workers_per_host, run=run, page=page,
+                                  after=after.get(p.index),
+                                  key=f"phongkit-{p.folder}-{uuid.uuid4().hex}", pure=False)
+                    for p in todo]
+        by_future = dict(zip(futures[-len(todo):], todo))
+        for future in as_completed(list(by_future)):
             point = by_future[future]
             try:
                 result = future.result()
@@ -786,6 +848,38 @@ def _run_points(client: Client, todo: Sequence[Point], settings: Settings, out: 
             meter.finished_one()
     finally:
         client.cancel(futures)
+
+
+def _submit_references(client: Client, todo: Sequence[Point], settings: Settings,
+                       cache_dir: str, command: str, workers_per_host: Mapping[str, int],
+                       run: str, futures: list, meter: _Meter) -> dict:
+    """Ask which references the points need and the cache lacks, submit one render of
+    each (``futures`` collects the tasks, to cancel); returns point index -> the future
+    its point waits for."""
+    asked = [client.submit(reference_of_point, p, settings, cache_dir, workers_per_host,
+                           key=f"phongkit-reference-key-{uuid.uuid4().hex}", pure=False)
+             for p in todo]
+    futures += asked
+    needs: dict[str, list[Point]] = {}
+    for point, future in zip(todo, asked):
+        try:
+            key = future.result()
+        except Exception:  # noqa: BLE001 - the point's own task reports what went wrong
+            key = None
+        if key is not None:
+            needs.setdefault(key, []).append(point)
+    if needs:
+        meter.progress(f"sweep: {len(needs)} reference(s) first, then the points",
+                       meter.done, meter.total)
+    after = {}
+    for key, points in needs.items():
+        render = client.submit(render_point_reference, points[0], settings, cache_dir,
+                               command, workers_per_host, run=run, running=len(needs),
+                               key=f"phongkit-reference-{key[:16]}-{uuid.uuid4().hex}",
+                               pure=False)
+        futures.append(render)
+        after.update({p.index: render for p in points})
+    return after
 
 
 def _write_index(out: Path, points: Sequence[Point], names: Sequence[str],

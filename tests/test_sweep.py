@@ -13,6 +13,7 @@ import json
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -382,9 +383,11 @@ def test_killed_worker_point_is_retried_elsewhere(dask_cluster, sphere_sweep, tm
         with Client(address, timeout=30) as client:
             names = {a: w["name"] for a, w in client.scheduler_info()["workers"].items()}
 
-            def busy_worker() -> tuple[str, str] | None:
-                return next(((a, keys[0]) for a, keys in client.processing().items()
-                             if keys and a in names), None)
+            def busy_worker() -> tuple[str, str] | None:  # rendering a point
+                return next(((a, points[0]) for a, keys in client.processing().items()
+                             if a in names and (points := [
+                                 k for k in keys if not k.startswith("phongkit-reference")])),
+                            None)
 
             _wait_for(busy_worker, 60, "a worker processing a point")
             time.sleep(1.0)  # into the point (a fresh worker's first one takes seconds)
@@ -422,28 +425,43 @@ AMBIENTS = [0, 0.05, 0.1, 0.15, 0.2]
 
 def test_five_points_sharing_a_reference_on_two_workers_render_it_once(tmp_path):
     """An ambient sweep changes the local model only: its 5 points need one reference.
-    Two workers run them at once (no cache given: the sweep's private one); exactly one
-    point renders it, the others read it, and every metrics.json names that point's run."""
+    The sweep asks each point which reference it needs, renders each distinct one once as
+    its own task (on both workers' cores), then runs the points on two workers at once
+    (no cache given: the sweep's private one); every point reads that one render, and
+    every metrics.json names the run and process that made it."""
     out = tmp_path / "out"
     rows = pk.sweep("integrating_sphere", {"ambient": AMBIENTS}, **SMALL, workers=2,
                     out_dir=out)
     assert [r["ambient"] for r in rows] == AMBIENTS and not any("error" in r for r in rows)
-    rendered = [r["point"] for r in rows if r["reference.cached"] is False]
-    assert len(rendered) == 1, rendered  # counted: one reference render
-    assert sum(r["reference.cached"] is True for r in rows) == 4
+    assert all(r["reference.cached"] is True for r in rows)
     assert len({r["reference.key"] for r in rows}) == 1
-    made_by = {(r["reference.made_by.run"], r["reference.made_by.pid"]) for r in rows}
-    assert len(made_by) == 1
-    record = json.loads((out / rendered[0] / "point.json").read_text())
-    assert record["rendered_by"]["pid"] == rows[0]["reference.made_by.pid"]
+    made_by = {(r["reference.made_by.run"], r["reference.made_by.pid"],
+                r["reference.made_by.time"]) for r in rows}
+    assert len(made_by) == 1  # counted: one reference render
+    workers = {json.loads((out / r["point"] / "point.json").read_text())["rendered_by"]["pid"]
+               for r in rows}
+    assert rows[0]["reference.made_by.pid"] in workers  # by one of the sweep's workers
+    assert "phongkit sweep" in rows[0]["reference.made_by.command"]
     assert len({r["decomposition.indirect_fraction"] for r in rows}) == 1  # same reference
     assert len({r["local_vs_global.relmse"] for r in rows}) == 5  # other local renders
     assert not (out / ".staging").exists()  # the private cache is gone too
     page = (out / "index.html").read_text()
-    assert page.count('data-reference="cached"') == 4
-    assert page.count('data-reference="rendered"') == 1
+    assert page.count('data-reference="cached"') == 5
     point_page = (out / rows[-1]["point"] / "index.html").read_text()
     assert 'id="reference" data-cached="true"' in point_page
+
+
+def test_the_reference_task_renders_on_the_cores_of_the_workers_that_wait():
+    """One distinct reference for two workers on a host: it takes both workers' cores;
+    two references at once: each its share; never fewer than one thread."""
+    from phongkit import cluster
+
+    host = {socket.gethostname(): 2}
+    cores = cluster.available_cores()
+    assert cluster.threads_per_task(host, running=1) == cores
+    assert cluster.threads_per_task(host, running=2) == max(1, cores // 2)
+    assert cluster.threads_per_task(host) == max(1, cores // 2)
+    assert cluster.threads_per_task({socket.gethostname(): 4 * cores}, running=9) == 1
 
 
 # ----------------------------------------------------------------------
