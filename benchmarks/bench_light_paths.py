@@ -7,10 +7,11 @@
 1. Throughput of ``light_paths`` with all its channels, with none, and of Mitsuba's own
    ``path``: the same scene, film (box filter) and spp, kernels compiled first, runs
    interleaved (path, all, none, path, ...) so a drifting machine moves all three; the
-   median of ``--runs``. Targets: all channels <= 1.2x path's time, none <= 1.05x.
+   median of ``--runs``. Targets (issue 20): all channels <= 1.10x path's time, none
+   <= 1.03x.
 2. ``pk.compare`` wall time without a cache (local, local_shadowed, the light_paths
    reference, both validations and every metric) against one bare ``path`` render of the
-   reference's spp, in ``--pairs`` interleaved pairs (median ratio). Target <= 1.15x.
+   reference's spp, in ``--pairs`` interleaved pairs (median ratio). Target <= 1.10x.
 
 Exit status 1 if a target is missed.
 """
@@ -29,8 +30,8 @@ from timing import timed_render
 import phongkit as pk
 from phongkit.rendering import integrator_dict
 
-TARGETS = {"light_paths (all channels)": 1.2, "light_paths (no channels)": 1.05}
-COMPARE_TARGET = 1.15
+TARGETS = {"light_paths (all channels)": 1.10, "light_paths (no channels)": 1.03}
+COMPARE_TARGET = 1.10
 
 
 def throughput(scene: pk.Scene, spp: int, runs: int) -> dict[str, float]:

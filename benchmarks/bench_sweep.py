@@ -20,7 +20,8 @@ element) needs one path-traced reference for all its points. It times one compar
 (load, compare, save and page, no cache: ``run_point``) and the sweep of all the points
 (a fresh local cluster, no cache given: the sweep's private one), after the same warm-up.
 Target: the sweep costs <= 1.2x the one comparison, with exactly one reference rendered
-(the distinct ``reference.made_by`` of the points' metrics.json); exit status 1 otherwise. Both wall time and CPU
+(the distinct ``reference.made_by`` of the points' metrics.json); exit status 1
+otherwise. Both wall time and CPU
 time (this process and its reaped children, the local workers) are reported: on a
 machine shared with other jobs the CPU time is the steadier of the two. Without --res/--spp/
 --global-spp the scene's own settings are used (the default compare).

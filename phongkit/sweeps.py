@@ -24,9 +24,12 @@ parameters travel), compares, saves the comparison into a staging folder, writes
 (optional) and renames the folder into place, so a point is either complete or absent,
 and a retried point (its worker was killed) simply renders again. A point is finished
 when its metrics.json is complete and the files it lists exist. Points that need the same
-reference (a sweep over the local model's settings) render it once: the first to need it
-claims it in the reference cache and the others wait for it there
-(:meth:`~phongkit.cache.ReferenceCache.claim`); without a cache the sweep uses a private
+reference (a sweep over the local model's settings) render it once: a first task per
+point says which reference it needs (:func:`reference_of_point`), each distinct one the
+cache lacks is rendered by a task of its own on the cores of the workers that wait for it
+(:func:`render_point_reference`), and the points, which Dask starts after it, read it from
+the cache (two renders of one key never run at once anyway:
+:meth:`~phongkit.cache.ReferenceCache.claim`); without a cache the sweep uses a private
 one inside the output folder, removed at the end. With ``scheduler``, the output folder,
 the cache and the scene files must be on a filesystem that every worker sees. The local
 cluster spawns its workers: a script that calls :func:`sweep` needs an
