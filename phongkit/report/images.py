@@ -175,6 +175,20 @@ def _svg(fig) -> str:  # noqa: ANN001 - a matplotlib Figure
     return buffer.getvalue()
 
 
+def _histogram(ax, values: np.ndarray, value_range: tuple[float, float], colour: str,
+               *, log: bool = False) -> None:  # noqa: ANN001 - a matplotlib Axes
+    """80 bins drawn as one filled step outline (ax.hist draws a patch per bin); on a log
+    axis without minor ticks, whose labels cost most of the figure's time (measured)."""
+    counts, edges = np.histogram(np.clip(values, *value_range), bins=80, range=value_range)
+    ax.stairs(counts, edges, fill=True, color=colour, baseline=0.5 if log else 0)
+    if log:
+        from matplotlib.ticker import NullLocator
+
+        ax.set_yscale("log")
+        ax.yaxis.set_minor_locator(NullLocator())
+        ax.set_ylim(bottom=0.5)
+
+
 def error_histogram_svg(signed_y: np.ndarray, delta_e: np.ndarray, *, de_mean: float,
                         de_p95: float) -> str:
     """Two histograms: per-pixel signed luminance error and per-pixel CIEDE2000."""
@@ -186,17 +200,16 @@ def error_histogram_svg(signed_y: np.ndarray, delta_e: np.ndarray, *, de_mean: f
         ax_e, ax_de = fig.subplots(1, 2)
         y = np.asarray(signed_y, dtype=np.float64).ravel()
         limit = max(float(np.percentile(np.abs(y), 99.9)), 1e-9)
-        ax_e.hist(np.clip(y, -limit, limit), bins=80, range=(-limit, limit), color="#5b6770")
+        _histogram(ax_e, y, (-limit, limit), "#5b6770", log=True)
         ax_e.axvline(0.0, color="black", lw=0.8)
         ax_e.axvline(float(y.mean()), color="#c0392b", lw=1.2, ls="--",
                      label=f"mean {y.mean():.3g}")
-        ax_e.set_yscale("log")
         ax_e.set_xlabel("Y(local \u2212 global) per pixel  (\u2212: local too dark)")
         ax_e.set_ylabel("pixels")
         ax_e.legend(frameon=False, loc="upper left")
         de = np.asarray(delta_e, dtype=np.float64).ravel()
         top = max(float(np.percentile(de, 99.9)), 1e-9)
-        ax_de.hist(np.clip(de, 0, top), bins=80, range=(0, top), color="#7a5195")
+        _histogram(ax_de, de, (0.0, top), "#7a5195")
         ax_de.axvline(de_mean, color="#c0392b", lw=1.2, ls="--", label=f"mean {de_mean:.3g}")
         ax_de.axvline(de_p95, color="#e67e22", lw=1.2, ls=":", label=f"p95 {de_p95:.3g}")
         ax_de.set_xlabel("CIEDE2000 per pixel")
