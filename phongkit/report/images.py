@@ -152,14 +152,17 @@ def display_factor(shape: tuple[int, ...]) -> int:
 
 
 def write_png(path: Path, rgb8: np.ndarray) -> None:
-    """Write an HxWx3 uint8 image as PNG, enlarged with nearest-neighbour if small."""
-    from matplotlib.image import imsave
+    """Write an HxWx3 uint8 image as PNG, enlarged with nearest-neighbour if small
+    (with Pillow, which matplotlib depends on: RGB without the alpha channel that
+    matplotlib's imsave adds, in half its time)."""
+    from PIL import Image as PillowImage
 
     factor = display_factor(rgb8.shape)
     if factor > 1:
         rgb8 = np.repeat(np.repeat(rgb8, factor, axis=0), factor, axis=1)
     buffer = io.BytesIO()
-    imsave(buffer, np.ascontiguousarray(rgb8), format="png")
+    PillowImage.fromarray(np.ascontiguousarray(rgb8, dtype=np.uint8)).save(buffer,
+                                                                            format="png")
     atomic_write(path, buffer.getvalue())
 
 
