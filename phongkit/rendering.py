@@ -143,7 +143,7 @@ def _check_light_restriction(entry: techniques.Technique, light: int | None) -> 
 def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
            seed: int = 0, light: int | None = None,
            options: Mapping[str, object] | None = None, pixel_centre: bool = False,
-           **technique_options: object) -> Image:
+           moments: bool = False, **technique_options: object) -> Image:
     """Render ``scene`` with ``technique`` (one Dr.Jit kernel launch).
 
     Parameters
@@ -163,6 +163,10 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     pixel_centre
         One sample at the centre of every pixel (deterministic; what the raster
         technique is checked against).
+    moments
+        Wrap the technique's integrator in phongkit's ``rgb_moments`` integrator, so that
+        a Mitsuba integrator without second moments of its own comes back with its
+        ``variance`` too.
     **technique_options
         The options of a technique rendered by a Python function, as keywords
         (``pk.render(scene, "raster", shading="gouraud")``), added to ``options``.
@@ -203,6 +207,8 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
                             f"technique {technique!r} (its integrator's properties go in "
                             "options={...})")
     config = integrator_dict(scene, technique, light, options)
+    if moments:
+        config = {"type": "rgb_moments", "nested": config}
     sensor = scene.mi_sensor
     if pixel_centre:
         sensor, spp = pixel_centre_sensor(scene), 1

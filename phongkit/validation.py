@@ -8,7 +8,8 @@ Two identities hold sample by sample (docs/design.md 3.5, 3.9):
   ``max_depth=2``: deterministic per camera ray, so bitwise the same at the same seed
   (Mitsuba's ``direct`` where a BSDF has a null component: :func:`mitsuba_direct_light`).
   With other lights it is a Monte Carlo estimate of the same integral, checked by a
-  per-pixel z-test against the reference's ``direct``.
+  per-pixel z-test against the reference's ``direct`` (against Mitsuba's ``direct``
+  where a BSDF has a null component).
 
 Both identities are about per-sample radiance, which does not depend on the film's
 reconstruction filter, but a filter wider than a pixel (gaussian, Mitsuba's default;
@@ -34,6 +35,9 @@ from .scenes import Scene
 __all__ = ["CHECK_SPP", "LOCAL_CHECK_SPP", "bitwise", "mitsuba_direct_light",
            "validate_light_paths", "validate_local"]
 
+#: Added to the local renders' seed for a Mitsuba render that a z-test holds them to:
+#: independent samples.
+INDEPENDENT_SEED = 1 << 20
 #: The light_paths vs path check renders this many samples per pixel.
 CHECK_SPP = 1
 #: The bitwise check of local_shadowed against path (one delta light) renders both at
@@ -85,7 +89,9 @@ def validate_local(scene: Scene, form: str, shadowed: Image, direct: Image, seed
     For one delta light: bitwise against Mitsuba's own ``path`` at ``max_depth=2``
     (:func:`mitsuba_direct_light` says when Mitsuba's ``direct`` instead; same seed, at
     most :data:`LOCAL_CHECK_SPP` spp, both on a box-filtered film). Otherwise a per-pixel
-    z-test of ``shadowed`` against the reference's ``direct``.
+    z-test of ``shadowed`` against the reference's ``direct``, or where a BSDF has a null
+    component against Mitsuba's ``direct`` (its moments through phongkit's
+    ``rgb_moments`` integrator, an independent seed, the local spp).
     ``local_options`` are the integrator options ``shadowed`` was rendered with.
     """
     relmse = metrics.relmse(shadowed.rgb, direct.rgb)
@@ -108,11 +114,16 @@ def validate_local(scene: Scene, form: str, shadowed: Image, direct: Image, seed
     if shadowed.variance is None or direct.variance is None:
         return {"applicable": False, "passed": None, "relmse": relmse, "method": "none",
                 "note": "a z-test needs variances: render at least 2 spp"}
+    against = "the reference's direct"
+    if scene.null_bsdfs:  # the reference's direct keeps path's rule (mitsuba_direct_light)
+        mitsuba, against = mitsuba_direct_light(scene)
+        direct = render(scene, mitsuba, spp=shadowed.spp, seed=seed + INDEPENDENT_SEED,
+                        moments=True)
     dof = min(shadowed.spp, direct.spp) - 1
     z = metrics.z_test(shadowed.rgb, direct.rgb, shadowed.variance, direct.variance,
                        dof=dof, min_var=metrics.MIN_SAMPLE_VARIANCE / shadowed.spp)
-    return {"applicable": True, "method": f"per-pixel z-test, Student-t with {dof} dof "
-                                          "(variances from second moments)",
+    return {"applicable": True, "method": f"per-pixel z-test against {against}, Student-t "
+                                          f"with {dof} dof (variances from second moments)",
             "passed": bool(z.passed), "relmse": relmse, "fraction_passed": z.fraction_passed,
             "p_min": z.p_min, "significance": z.significance}
 

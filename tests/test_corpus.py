@@ -87,6 +87,7 @@ EXPECTED: dict[tuple[str, str], tuple[Want, str | None]] = {
     ("wrap_twosided_bumpmap", "original"): (RAN, None),
     ("wrap_normalmap_twosided", "original"): (RAN, None),
     ("wrap_mask_twosided", "original"): (Want(records="Mitsuba direct"), None),
+    ("wrap_mask_two_lights", "original"): (Want(records="z-test against Mitsuba direct"), None),
     ("wrap_blendbsdf_twosided", "original"): (RAN, None),
     ("wrap_twosided_two_sides", "original"): (RAN, None),
     ("include_bsdf", "original"): (RAN, None),

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import warnings
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import FLOOR_AND_BOX, POINT, scene_xml
 
 import phongkit as pk
+from phongkit import metrics
 from phongkit.cli import main
 from phongkit.errors import PhongkitError, PhongkitWarning
 from phongkit.exr import write_exr
@@ -328,6 +331,25 @@ def test_under_a_mask_the_local_check_is_mitsuba_direct_not_path(tmp_path):
     check = validate_local(scene, "physical", shadowed, shadowed, seed=1)
     assert check["passed"] and "Mitsuba direct" in check["method"]
     assert "mask" in check["method"].lower()
+
+
+def test_under_a_mask_with_two_lights_the_z_test_holds_local_to_mitsuba_direct():
+    """With two lights the local check is a z-test. The reference's direct keeps path's
+    rule (a camera path through the mask that then escapes to the sky returns 0), so
+    against it the local model fails at 1024 spp; against Mitsuba's direct (independent
+    seed, variances from rgb_moments) it passes, and a local model 3 % too bright fails."""
+    from phongkit.validation import validate_local
+
+    scene = pk.load_scene(Path(__file__).parent / "corpus" / "wrap_mask_two_lights.xml",
+                          res=32)
+    comparison = pk.compare(scene, spp=1024, global_spp=1024)
+    check = comparison.metrics["validation"]["local_shadowed_vs_direct"]
+    assert check["passed"] and "z-test against Mitsuba direct" in check["method"]
+    shadowed, direct = comparison.images["local_shadowed"], comparison.images["direct"]
+    assert not metrics.z_test(shadowed.rgb, direct.rgb, shadowed.variance, direct.variance,
+                              dof=1023).passed
+    brighter = dataclasses.replace(shadowed, rgb=shadowed.rgb * np.float32(1.03))
+    assert not validate_local(scene, "physical", brighter, direct, seed=0)["passed"]
 
 
 def test_without_a_null_component_mitsuba_direct_is_path_at_depth_2(tmp_path):

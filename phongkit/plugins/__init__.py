@@ -1,5 +1,5 @@
 """phongkit's Mitsuba plugins: the ``phong`` BSDF, the ``local_phong`` and ``light_paths``
-integrators.
+integrators, and ``rgb_moments`` (a nested integrator's per-channel second moments).
 
 They know nothing of the comparison built on them. Their classes derive from
 the *active* variant's ``mi.BSDF`` / ``mi.SamplingIntegrator``, so the modules
@@ -183,7 +183,7 @@ def film_scatter_as_without_aovs(film: object, n_aov_channels: int) -> Iterator[
             dr.set_expand_threshold(default)
 
 
-_MODULES = ("phong_bsdf", "local_phong", "light_paths")  # in dependency order
+_MODULES = ("phong_bsdf", "local_phong", "light_paths", "rgb_moments")  # dependency order
 
 
 def register_all() -> None:
