@@ -175,7 +175,9 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     -------
     Image
         The render. Renders that write second moments (light_paths, local_phong with
-        the ``moments`` AOVs) come back with their ``variance``.
+        the ``moments`` AOVs) come back with their ``variance``. Its ``spp`` is what the
+        film averaged: a sampler that rounds the count (orthogonal turns 64 into 121)
+        renders more than asked for.
 
     Raises
     ------
@@ -223,6 +225,9 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
         start = time.perf_counter()
         tensor = mi.render(scene.mi_scene, integrator=integrator, spp=spp, seed=seed,
                            sensor=sensor)
+        # what the film averaged: stratified, multijitter, orthogonal and ldsampler round
+        # the count up (orthogonal: 64 -> 121), and the variances divide by it
+        spp = int(sensor.sampler().sample_count())
         backend.after_render()
         pixels = np.asarray(tensor, dtype=np.float32)
         elapsed = time.perf_counter() - start

@@ -208,3 +208,18 @@ def test_dim_lights_keep_their_fractions_and_say_why_they_have_no_errors(make_sc
     assert dim["indirect_fraction"] == pytest.approx(bright["indirect_fraction"], rel=1e-5)
     assert "indirect_fraction_se" in bright and "indirect_fraction_se" not in dim
     assert "underflowed float32" in dim["se_note"]
+
+
+def test_a_sampler_that_rounds_the_count_is_recorded_with_what_it_rendered():
+    """Orthogonal arrays need p^2 samples, p prime: 64 spp render 121. The image says 121,
+    and its variance divides by 121 - 1: the same per-sample moments at 64 would state
+    errors sqrt(120/63) = 1.38x too large."""
+    from pathlib import Path
+
+    scene = pk.load_scene(Path(__file__).parent / "corpus" / "sampler_orthogonal.xml")
+    image = pk.render(scene, "local_shadowed", spp=64, options={"aovs": "moments"})
+    assert image.spp == 121
+    np.testing.assert_allclose(image.variance,
+                               cm.moment_variance(image.rgb, image.aovs["m2"], 121))
+    comparison = pk.compare(scene, spp=64, global_spp=64)
+    assert comparison.metrics["spp"] == {"local": 121, "global": 121}
