@@ -38,6 +38,7 @@ cluster spawns its workers: a script that calls :func:`sweep` needs an
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -79,6 +80,8 @@ __all__ = ["sweep", "parse_param", "parse_values", "flatten_metrics", "SweepInte
            "DEFAULT_OUT_DIR"]
 
 DEFAULT_OUT_DIR = "reports/sweep"
+#: How often a sweep says how long its reference renders have taken (s).
+REFERENCE_PROGRESS_S = 2.0
 #: Parameters that are not ``<default>``s of the file but load_scene's own overrides.
 SCENE_OVERRIDES = ("res", "spp")
 #: metrics.json sections that are documentation or file lists, the same for every point:
@@ -834,6 +837,7 @@ def _run_points(client: Client, todo: Sequence[Point], settings: Settings, out: 
                                   key=f"phongkit-{p.folder}-{uuid.uuid4().hex}", pure=False)
                     for p in todo]
         by_future = dict(zip(futures[-len(todo):], todo))
+        _wait_for_references(list(dict.fromkeys(after.values())), meter)
         for future in as_completed(list(by_future)):
             point = by_future[future]
             try:
@@ -871,9 +875,6 @@ def _submit_references(client: Client, todo: Sequence[Point], settings: Settings
             key = None
         if key is not None:
             needs.setdefault(key, []).append(point)
-    if needs:
-        meter.progress(f"sweep: {len(needs)} reference(s) first, then the points",
-                       meter.done, meter.total)
     after = {}
     for key, points in needs.items():
         render = client.submit(render_point_reference, points[0], settings, cache_dir,
@@ -883,6 +884,22 @@ def _submit_references(client: Client, todo: Sequence[Point], settings: Settings
         futures.append(render)
         after.update({p.index: render for p in points})
     return after
+
+
+def _wait_for_references(renders: Sequence, meter: _Meter) -> None:
+    """Show how long the reference renders have taken, every few seconds, until they are
+    done (no point can finish before its reference)."""
+    from distributed import wait
+
+    start = time.monotonic()
+    while True:
+        left = sum(not render.done() for render in renders)
+        if not left:
+            return
+        meter.progress(f"sweep: rendering {left} of {len(renders)} reference(s) first, "
+                       f"{_duration(time.monotonic() - start)}", meter.done, meter.total)
+        with contextlib.suppress(TimeoutError):
+            wait(renders, timeout=REFERENCE_PROGRESS_S)
 
 
 def _write_index(out: Path, points: Sequence[Point], names: Sequence[str],

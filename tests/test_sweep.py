@@ -430,9 +430,11 @@ def test_five_points_sharing_a_reference_on_two_workers_render_it_once(tmp_path)
     (no cache given: the sweep's private one); every point reads that one render, and
     every metrics.json names the run and process that made it."""
     out = tmp_path / "out"
+    stages: list[str] = []
     rows = pk.sweep("integrating_sphere", {"ambient": AMBIENTS}, **SMALL, workers=2,
-                    out_dir=out)
+                    out_dir=out, progress=lambda stage, done, total: stages.append(stage))
     assert [r["ambient"] for r in rows] == AMBIENTS and not any("error" in r for r in rows)
+    assert any(s.startswith("sweep: rendering 1 of 1 reference(s) first") for s in stages)
     assert all(r["reference.cached"] is True for r in rows)
     assert len({r["reference.key"] for r in rows}) == 1
     made_by = {(r["reference.made_by.run"], r["reference.made_by.pid"],
