@@ -656,7 +656,7 @@ def sweep(scenes: str | Sequence[str], params: Mapping[str, Sequence | str] | No
             results.pick_up_finished(out, [p for p in todo if p.index not in results.errors],
                                      settings)
             results.write_csv()
-            _write_index(out, points, swept, results, command)
+            _write_index(out, points, swept, results, command, run)
     if interrupted:
         raise SweepInterrupted(results.rows(), len(points), out, signal=interrupted)
     return results.rows()
@@ -903,7 +903,7 @@ def _wait_for_references(renders: Sequence, meter: _Meter) -> None:
 
 
 def _write_index(out: Path, points: Sequence[Point], names: Sequence[str],
-                 results: _Results, command: str) -> None:
+                 results: _Results, command: str, run: str) -> None:
     from .report.sweep_index import write_sweep_index
 
     finished = [{"folder": p.folder, "scene": p.label, "params": p.params,
@@ -911,7 +911,8 @@ def _write_index(out: Path, points: Sequence[Point], names: Sequence[str],
                  "page": (out / p.folder / "index.html").is_file()}
                 for p in points if p.index in results.metrics or p.index in results.errors]
     if finished:
-        write_sweep_index(out, finished, params=names, total=len(points), command=command)
+        write_sweep_index(out, finished, params=names, total=len(points), command=command,
+                          run=run)
 
 
 def _sweep_command(points: Sequence[Point], names: Sequence[str], settings: Settings,

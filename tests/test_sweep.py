@@ -448,7 +448,7 @@ def test_five_points_sharing_a_reference_on_two_workers_render_it_once(tmp_path)
     assert len({r["local_vs_global.relmse"] for r in rows}) == 5  # other local renders
     assert not (out / ".staging").exists()  # the private cache is gone too
     page = (out / "index.html").read_text()
-    assert page.count('data-reference="cached"') == 5
+    assert page.count('data-reference="this sweep"') == 5  # rendered by it, ahead
     point_page = (out / rows[-1]["point"] / "index.html").read_text()
     assert 'id="reference" data-cached="true"' in point_page
 

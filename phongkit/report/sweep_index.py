@@ -35,19 +35,21 @@ CHANNEL_STYLES = (("R", "-"), ("G", "--"), ("B", ":"))
 
 def write_sweep_index(out_dir: str | os.PathLike, points: Sequence[Mapping], *,
                       params: Sequence[str], total: int | None = None,
-                      command: str = "") -> Path:
+                      command: str = "", run: str | None = None) -> Path:
     """Write ``out_dir/index.html`` for the finished ``points`` of a sweep.
 
     Each point is ``{"folder", "scene", "params": {NAME: value}, "metrics": dict | None,
     "error": str | None, "page": bool}`` (``page``: it has a report page; default True);
     ``params`` are the swept names in order, ``total`` the number of points in the grid
-    (more than ``len(points)`` while a sweep is unfinished).
+    (more than ``len(points)`` while a sweep is unfinished), ``run`` the sweep's run id:
+    a reference that this run rendered ahead of its points reads "this sweep", one from
+    an earlier run "cached".
     """
     out = Path(out_dir)
     done = [p for p in points if p.get("metrics") is not None]
     rows = [{"folder": p["folder"], "scene": p["scene"],
              "href": f"{p['folder']}/index.html" if p.get("page", True) else None,
-             "reference": _reference(p["metrics"]) if p.get("metrics") else None,
+             "reference": _reference(p["metrics"], run) if p.get("metrics") else None,
              "params": p["params"], "error": p.get("error"),
              "m": _metric_function(p["metrics"]) if p.get("metrics") else None,
              "best_ambient": p["metrics"]["best_ambient"] if p.get("metrics") else None,
@@ -70,14 +72,17 @@ def write_sweep_index(out_dir: str | os.PathLike, points: Sequence[Mapping], *,
     return out / "index.html"
 
 
-def _reference(metrics: Mapping) -> dict:
-    """Where a point's reference came from: rendered by it, or cached (and by whom)."""
+def _reference(metrics: Mapping, run: str | None = None) -> dict:
+    """Where a point's reference came from: rendered by the point, by this sweep ahead of
+    its points (``run``), or cached by an earlier run (and by whom)."""
     ref = metrics.get("reference") or {}
     by = ref.get("made_by") or {}
     made = " ".join(f"{k} {by[k]}" for k in ("run", "host", "time") if by.get(k))
     if not ref:
         return {"state": "unrecorded", "title": ""}
-    return {"state": "cached" if ref.get("cached") else "rendered",
+    state = "rendered" if not ref.get("cached") else (
+        "this sweep" if run is not None and by.get("run") == run else "cached")
+    return {"state": state,
             "title": f"made by {made}: {by.get('command', '')}" if made else ""}
 
 
