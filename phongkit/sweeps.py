@@ -830,7 +830,7 @@ def _run_points(client: Client, todo: Sequence[Point], settings: Settings, out: 
     futures = []
     try:
         after = _submit_references(client, todo, settings, cache_dir, command,
-                                   workers_per_host, run, futures, meter)
+                                   workers_per_host, run, futures)
         futures += [client.submit(run_point, p, settings, str(out), cache_dir, command,
                                   workers_per_host, run=run, page=page,
                                   after=after.get(p.index),
@@ -859,7 +859,7 @@ def _run_points(client: Client, todo: Sequence[Point], settings: Settings, out: 
 
 def _submit_references(client: Client, todo: Sequence[Point], settings: Settings,
                        cache_dir: str, command: str, workers_per_host: Mapping[str, int],
-                       run: str, futures: list, meter: _Meter) -> dict:
+                       run: str, futures: list) -> dict:
     """Ask which references the points need and the cache lacks, submit one render of
     each (``futures`` collects the tasks, to cancel); returns point index -> the future
     its point waits for."""
