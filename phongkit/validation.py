@@ -70,8 +70,9 @@ def mitsuba_direct_light(scene: Scene) -> tuple[str, str]:
     then returns 0 for a sample whose first BSDF sample passed through that component and
     ended (its alpha logic: such a ray "saw nothing"), dropping the light it had already
     gathered at the surface, so it is not the direct light there. Mitsuba's ``direct``
-    with one emitter sample and no BSDF sample has no such rule; elsewhere it is bitwise
-    ``path`` at ``max_depth=2`` too (measured on the bundled scenes and the corpus).
+    with one emitter sample and no BSDF sample has no such rule; elsewhere, for one delta
+    light, it is bitwise ``path`` at ``max_depth=2`` too (measured on the bundled scenes
+    and the corpus).
     """
     null = scene.null_bsdfs
     if not null:
