@@ -95,6 +95,7 @@ EXPECTED: dict[tuple[str, str], tuple[Want, str | None]] = {
     **{(f"wrap_{name}", "phong"): (RAN, None) for name in (
         "twosided_bumpmap", "normalmap_twosided", "blendbsdf_twosided", "twosided_two_sides")},
     ("wrap_mask_twosided", "phong"): (Want(records="Mitsuba direct"), None),
+    ("wrap_mask_two_lights", "phong"): (Want(records="z-test against Mitsuba direct"), None),
     ("include_bsdf", "phong"): (RAN, None),
     **{(f"bsdf_{name}", "phong"): (Want(records='"kept"'), None) for name in (
         "dielectric", "thindielectric", "pplastic", "principled", "hair")},
