@@ -14,7 +14,6 @@ import io
 import json
 import math
 import re
-import shutil
 import statistics
 from pathlib import Path
 
@@ -26,9 +25,6 @@ import phongkit as pk
 from phongkit.report import write_report
 from phongkit.report.live import LIVE_METRICS, LiveModel, LiveSettings, page_layers
 
-CHROMIUM = shutil.which("chromium")
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]
 #: Half floats carry 11 significant bits: the page agrees with numpy to this.
 PAGE_RTOL = 1e-3
 #: Below this, a number is compared absolutely (fractions that are 0 or nearly so).
@@ -195,16 +191,7 @@ def test_the_page_at_256_with_two_lights_is_at_most_10_mb(two_lights_256):
 
 # ====================================================================== the page in a browser
 
-@pytest.fixture(scope="module")
-def browser():
-    if CHROMIUM is None:
-        pytest.skip("chromium is not installed (apt-get install chromium; .ci/run does)")
-    playwright_api = pytest.importorskip("playwright.sync_api",
-                                         reason="playwright is not installed (pip install playwright)")
-    with playwright_api.sync_playwright() as driver:
-        launched = driver.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield launched
-        launched.close()
+# (the browser fixture: conftest.py)
 
 
 class LivePage:

@@ -7,14 +7,11 @@ intersect by more than a pixel either way."""
 
 from __future__ import annotations
 
-import shutil
-
 import pytest
 
 import phongkit as pk
 from phongkit.report import write_report
 
-CHROMIUM = shutil.which("chromium")
 WIDTHS = (1024, 1400, 1920)
 
 #: Every line box of every visible text node, and the pairs that intersect.
@@ -49,17 +46,7 @@ TEXT_OVERLAPS = """() => {
 }"""
 
 
-@pytest.fixture(scope="module")
-def browser():
-    if CHROMIUM is None:
-        pytest.skip("chromium is not installed (apt-get install chromium; .ci/run does)")
-    api = pytest.importorskip("playwright.sync_api",
-                              reason="playwright is not installed (pip install playwright)")
-    with api.sync_playwright() as driver:
-        launched = driver.chromium.launch(executable_path=CHROMIUM,
-                                          args=["--no-sandbox", "--disable-gpu"])
-        yield launched
-        launched.close()
+# (the browser fixture: conftest.py)
 
 
 @pytest.fixture(scope="module")
