@@ -465,7 +465,7 @@ def _metric_rows() -> list[dict]:
 
 
 VALIDATION_TITLES = {
-    "local_shadowed_vs_direct": "local_shadowed vs Mitsuba direct",
+    "local_shadowed_vs_direct": "local_shadowed vs the direct light",
     "light_paths_vs_path": "light_paths vs Mitsuba path",
     "raster_vs_local": "raster (OpenGL) vs pixel-centre local_phong",
 }
