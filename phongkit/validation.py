@@ -62,9 +62,9 @@ def film_note(scene: Scene) -> str:
             "per-sample radiance does not depend on it)")
 
 
-def mitsuba_direct_light(scene: Scene) -> tuple[str, str]:
+def mitsuba_direct_light(scene: Scene) -> tuple[str, dict, str]:
     """The Mitsuba technique that renders the local model's direct light sample by
-    sample, and how the method string names it.
+    sample, its options, and how the method string names it.
 
     Mitsuba's ``path`` at ``max_depth=2``, unless a BSDF has a null component: ``path``
     then returns 0 for a sample whose first BSDF sample passed through that component and
@@ -76,8 +76,8 @@ def mitsuba_direct_light(scene: Scene) -> tuple[str, str]:
     """
     null = scene.null_bsdfs
     if not null:
-        return "path", "Mitsuba path at max_depth=2"
-    return "mitsuba_direct", (
+        return "path", {"max_depth": 2}, "Mitsuba path at max_depth=2"
+    return "mitsuba_direct", {}, (
         "Mitsuba direct, 1 emitter sample and no BSDF sample (not path at max_depth=2: "
         f"{', '.join(null)} has a null component, and path drops a sample whose first "
         "bounce passes through it)")
@@ -105,9 +105,8 @@ def validate_local(scene: Scene, form: str, shadowed: Image, direct: Image, seed
         spp = min(shadowed.spp, LOCAL_CHECK_SPP)
         ours = shadowed if box is scene and spp == shadowed.spp else render(
             box, "local_shadowed", spp=spp, seed=seed, options=local_options)
-        mitsuba, against = mitsuba_direct_light(scene)
-        theirs = render(box, mitsuba, spp=spp, seed=seed,
-                        options={"max_depth": 2} if mitsuba == "path" else None)
+        mitsuba, options, against = mitsuba_direct_light(scene)
+        theirs = render(box, mitsuba, spp=spp, seed=seed, options=options)
         check = bitwise(ours.rgb, theirs.rgb, f"bitwise against {against} (one delta "
                         f"light, same seed, {spp} spp) on {film_note(scene)}")
         return {**check, "relmse": relmse, "spp": spp,
@@ -117,9 +116,9 @@ def validate_local(scene: Scene, form: str, shadowed: Image, direct: Image, seed
                 "note": "a z-test needs variances: render at least 2 spp"}
     against = "the reference's direct"
     if scene.null_bsdfs:  # the reference's direct keeps path's rule (mitsuba_direct_light)
-        mitsuba, against = mitsuba_direct_light(scene)
+        mitsuba, options, against = mitsuba_direct_light(scene)
         direct = render(scene, mitsuba, spp=shadowed.spp, seed=seed + INDEPENDENT_SEED,
-                        moments=True)
+                        options=options, moments=True)
     dof = min(shadowed.spp, direct.spp) - 1
     z = metrics.z_test(shadowed.rgb, direct.rgb, shadowed.variance, direct.variance,
                        dof=dof, min_var=metrics.MIN_SAMPLE_VARIANCE / shadowed.spp)
