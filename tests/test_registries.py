@@ -19,7 +19,6 @@ import pytest
 from conftest import FLOOR_AND_BOX, POINT, run_cli
 from test_live_report import (  # noqa: F401 - pytest fixtures
     LivePage,
-    browser,
     check_page_against_model,
     two_lights_scene,
 )
