@@ -389,10 +389,16 @@ def test_case08_ctrl_c_or_sigterm_in_the_first_half_second(tmp_path, delay, sign
     scene.write_text(scene_xml(FLOOR_AND_BOX + LIGHT, res=128, spp=1024))
     out = tmp_path / "o.exr"
     # (a path-traced render that takes a second or two: still running at 0.5 s)
+    started = time.monotonic()
     process = subprocess.Popen([sys.executable, "-m", "phongkit", "render", str(scene),
                                 "-t", "global", "-o", str(out)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(delay)
+    # A signal before the interpreter runs phongkit's first line meets Python's defaults
+    # (a traceback, or death by SIGTERM), which no program can change: on a loaded machine
+    # that start can take longer than `delay` (seen in CI). So the signal goes at `delay`
+    # or once phongkit's handlers are in place, whichever is later.
+    _wait_for_handlers(process.pid, timeout=30)
+    time.sleep(max(0.0, delay - (time.monotonic() - started)))
     process.send_signal(signum)
     stdout, stderr = process.communicate(timeout=60)
     if process.returncode == 0:
@@ -400,6 +406,24 @@ def test_case08_ctrl_c_or_sigterm_in_the_first_half_second(tmp_path, delay, sign
     assert process.returncode == code, stderr
     assert_one_line_error(stderr, word)
     assert not out.exists() and [p.name for p in tmp_path.iterdir()] == ["s.xml"]
+
+
+def _wait_for_handlers(pid: int, timeout: float) -> None:
+    """Until process ``pid`` catches SIGTERM (its SigCgt mask in /proc): phongkit's
+    __main__ installs its SIGINT and SIGTERM handlers together, first thing."""
+    status = Path(f"/proc/{pid}/status")
+    if not status.exists():  # not Linux: the fixed delay only
+        return
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            caught = next(int(line.split()[1], 16) for line in status.read_text().splitlines()
+                          if line.startswith("SigCgt:"))
+        except (OSError, StopIteration):
+            return  # it has ended
+        if caught & (1 << (signal.SIGTERM - 1)):
+            return
+        time.sleep(0.005)
 
 
 def test_case08_ctrl_c_during_a_path_traced_render_writes_no_partial_image(tmp_path):

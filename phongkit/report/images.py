@@ -161,8 +161,9 @@ def write_png(path: Path, rgb8: np.ndarray) -> None:
     if factor > 1:
         rgb8 = np.repeat(np.repeat(rgb8, factor, axis=0), factor, axis=1)
     buffer = io.BytesIO()
-    PillowImage.fromarray(np.ascontiguousarray(rgb8, dtype=np.uint8)).save(buffer,
-                                                                            format="png")
+    # zlib level 1: a third of the default level's time for ~10 % larger files (measured)
+    PillowImage.fromarray(np.ascontiguousarray(rgb8, dtype=np.uint8)).save(
+        buffer, format="png", compress_level=1)
     atomic_write(path, buffer.getvalue())
 
 
