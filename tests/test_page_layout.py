@@ -7,6 +7,8 @@ intersect by more than a pixel either way."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 import phongkit as pk
@@ -66,5 +68,46 @@ def test_no_text_overlaps_on_the_scene_page(browser, scene_page, width):
         found = page.evaluate(TEXT_OVERLAPS)
         assert found["boxes"] > 300  # the page's text was measured, not an empty page
         assert found["overlaps"] == [], f"at {width} px: {found['overlaps'][:10]}"
+    finally:
+        context.close()
+
+
+#: Where a page is wider than its window: the outermost elements that reach past it.
+TOO_WIDE = """() => {
+  const width = document.documentElement.clientWidth, out = [];
+  for (const el of document.querySelectorAll("body *")) {
+    const r = el.getBoundingClientRect();
+    if (r.width === 0 || r.right <= width + 1) continue;
+    const parent = el.parentElement;
+    if (parent && parent !== document.body && parent.getBoundingClientRect().right > width + 1)
+      continue;  // its parent is reported
+    out.push(`${el.tagName.toLowerCase()}#${el.id} .${el.className} ends at ${Math.round(r.right)}`);
+  }
+  return { width, scroll: document.documentElement.scrollWidth, out };
+}"""
+
+
+@pytest.fixture(scope="module")
+def nine_lights_page(tmp_path_factory):
+    """Nine lights (one named ``other``): the per-light tables at their longest."""
+    scene = pk.load_scene(Path(__file__).parent / "corpus" / "lights_nine_with_other.xml",
+                          res=16)
+    comparison = pk.compare(scene, spp=2, global_spp=4)
+    return write_report([comparison], tmp_path_factory.mktemp("nine") / "report")
+
+
+@pytest.mark.browser
+@pytest.mark.parametrize("width", WIDTHS)
+@pytest.mark.parametrize("which", ["scene_page", "nine_lights_page"])
+def test_no_page_is_wider_than_its_window(browser, request, which, width):
+    """Nothing scrolls the page sideways (a table's nowrap cell once widened it)."""
+    path = request.getfixturevalue(which)
+    context = browser.new_context(viewport={"width": width, "height": 900})
+    try:
+        page = context.new_page()
+        page.goto(path.resolve().as_uri())
+        page.wait_for_selector("#live[data-live='ready']", timeout=30_000)
+        found = page.evaluate(TOO_WIDE)
+        assert found["scroll"] <= found["width"], f"at {width} px: {found['out'][:5]}"
     finally:
         context.close()
