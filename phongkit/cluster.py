@@ -32,6 +32,19 @@ SCHEDULER_TIMEOUT_S = 5.0
 
 _prepared_for: tuple | None = None
 
+#: The local cluster's housekeeping, slowed down: with Dask's defaults an idle scheduler
+#: and two idle workers take 19 % of one core (measured on 2 cores: the 20-ms event-loop
+#: tick, the 10-ms statistical profiler, the 100-ms memory monitor and work stealing),
+#: which a sweep's renders lose; with these, 2 %. No dashboard is served, so the profiles
+#: and monitors have no reader.
+QUIET_CLUSTER = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.scheduler.work-stealing-interval": "1s",
+}
+
 
 def available_cores() -> int:
     """The cores this process may run on."""
@@ -86,23 +99,26 @@ def dask_client(*, workers: int | None, scheduler: str | None, n_points: int
                 ) -> Iterator[tuple[Client, dict[str, int]]]:
     """A client of a new LocalCluster (``workers`` process workers, one thread each) or
     of the cluster at ``scheduler``; with the number of worker processes per host."""
+    import dask
     from distributed import Client, LocalCluster
 
     cluster = None
-    if scheduler is None:
-        n = workers or max(1, min(available_cores(), n_points))
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR,
-                               preload=[__name__])  # runs dask_setup below in each worker
-        client = Client(cluster)
-    else:
-        client = _connect(scheduler)
-    try:
-        yield client, _worker_processes_per_host(client)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    with dask.config.set(QUIET_CLUSTER if scheduler is None else {}):
+        if scheduler is None:
+            n = workers or max(1, min(available_cores(), n_points))
+            # (the workers are spawned with this process's Dask configuration)
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR,
+                                   preload=[__name__])  # runs dask_setup in each worker
+            client = Client(cluster)
+        else:
+            client = _connect(scheduler)
+        try:
+            yield client, _worker_processes_per_host(client)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
 
 
 def dask_setup(worker: object) -> None:

@@ -466,6 +466,30 @@ def test_the_reference_task_renders_on_the_cores_of_the_workers_that_wait():
     assert cluster.threads_per_task({socket.gethostname(): 4 * cores}, running=9) == 1
 
 
+def _worker_config(keys: list[str]) -> dict:
+    import dask
+
+    return {key: dask.config.get(key) for key in keys}
+
+
+def test_the_local_cluster_keeps_its_housekeeping_quiet():
+    """The local cluster's scheduler and its spawned workers run with QUIET_CLUSTER (with
+    Dask's defaults the idle cluster took 19 % of a core from the renders), and the
+    configuration is Dask's own again after it."""
+    import dask
+
+    from phongkit import cluster
+
+    keys = list(cluster.QUIET_CLUSTER)
+    defaults = {key: dask.config.get(key) for key in keys}
+    assert defaults != cluster.QUIET_CLUSTER  # (else this test could not fail)
+    with cluster.dask_client(workers=1, scheduler=None, n_points=1) as (client, _):
+        in_worker = client.submit(_worker_config, keys, pure=False).result()
+        on_scheduler = client.run_on_scheduler(_worker_config, keys)  # (in this process)
+    assert in_worker == on_scheduler == cluster.QUIET_CLUSTER
+    assert {key: dask.config.get(key) for key in keys} == defaults
+
+
 # ----------------------------------------------------------------------
 #  One sweep per folder; other grids' rows; staging folders of live runs
 # ----------------------------------------------------------------------
