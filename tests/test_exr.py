@@ -108,6 +108,32 @@ def test_opens_in_openimageio(tmp_path, rgb):
     np.testing.assert_array_equal(pixels[:, :, :3], rgb)
 
 
+def test_a_rendered_reference_opens_in_openimageio(tmp_path):
+    """A real render (light_paths: RGB, its channels, second moments and variance) reads
+    back in OpenImageIO with every layer phongkit wrote, bit for bit."""
+    oiio = pytest.importorskip("OpenImageIO")
+    import phongkit as pk
+
+    image = pk.render(pk.load_scene("cornell_box", res=16), "global", spp=4)
+    path = image.save(tmp_path / "global.exr")
+    ours = exr.read_exr(path)
+    inp = oiio.ImageInput.open(str(path))
+    assert inp is not None, oiio.geterror()
+    try:
+        spec = inp.spec()
+        names = list(spec.channelnames)
+        pixels = inp.read_image(format="float")
+    finally:
+        inp.close()
+    assert (spec.width, spec.height) == (16, 16)
+    assert names[:3] == ["R", "G", "B"] and len(names) == 3 + 3 * len(ours.aovs)
+    np.testing.assert_array_equal(pixels[:, :, :3], ours.rgb)
+    for layer, values in ours.aovs.items():
+        at = names.index(f"{layer}.R")
+        np.testing.assert_array_equal(pixels[:, :, at:at + 3], values, err_msg=layer)
+    assert {"variance", "bounce.1", "m2.image"} <= set(ours.aovs)
+
+
 # ---------------------------------------------------------------------- bad inputs
 
 
