@@ -1,7 +1,8 @@
 """The Dask cluster a sweep runs on: a local one, or the one at a scheduler's address.
 
 :func:`dask_client` starts a ``LocalCluster`` of process workers (one thread each: Dr.Jit
-spreads one render over the cores itself) or connects to ``tcp://HOST:PORT`` within
+spreads one render over the cores itself; its housekeeping slowed, :data:`QUIET_CLUSTER`, so
+that it leaves the cores to the renders) or connects to ``tcp://HOST:PORT`` within
 :data:`SCHEDULER_TIMEOUT_S` for the whole handshake, and says how many worker processes
 share each host; :func:`prepare_this_process` gives each worker process its share of the
 host's cores. Nothing here knows what a sweep point is.
