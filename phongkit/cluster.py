@@ -56,17 +56,19 @@ def available_cores() -> int:
 
 
 def prepare_this_process(variant: str | None, workers_per_host: Mapping[str, int]) -> None:
-    """Once per worker process: Dr.Jit's thread count = cores / worker processes on this
-    host (DRJIT_NUM_THREADS is not read here: use dr.set_thread_count), then the Mitsuba
-    variant and phongkit's plugins."""
+    """Once per worker process: Dr.Jit's thread count (and HDR-FLIP's) = cores / worker
+    processes on this host (DRJIT_NUM_THREADS is not read here: use dr.set_thread_count),
+    then the Mitsuba variant and phongkit's plugins."""
     global _prepared_for
     import drjit as dr
 
+    from . import flip
     from .backend import init
 
     threads = threads_per_task(workers_per_host)
     if _prepared_for != (variant, threads):
         dr.set_thread_count(threads)
+        flip.set_threads(threads)  # HDR-FLIP's exposures, on the same share
         init(variant)
         _prepared_for = (variant, threads)
 

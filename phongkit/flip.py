@@ -40,17 +40,22 @@ per exposure):
 The filters run as matrix products (BLAS): a 1-D correlation with clamped ends is a
 banded Toeplitz matrix, applied tile by tile to the edge-padded image, along x and then
 along y. The reference's arrays are computed once and kept (5 floats per pixel and
-exposure: 9 MB at 256x256 with 7 exposures); a test's reuse the reference's scratch
-arrays, so one :class:`FlipReference` evaluates one test at a time (a lock serialises
-threads).
+exposure: 9 MB at 256x256 with 7 exposures). A test's exposures are independent until
+the per-pixel maximum, which is exact in any order: they are evaluated on
+:func:`set_threads` threads at once (default: the cores this process may use; numpy
+and BLAS let go of the GIL), each with scratch arrays of its own, reused from one test to
+the next. Measured at 256x256 on 2 cores: 12 tests 0.45-0.63 s on 2 threads against
+0.68-1.13 s on one, the same numbers bit for bit.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import os
 import threading
 from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -273,6 +278,59 @@ class _Scratch:
 def _fresh(name: str, shape: tuple[int, ...], dtype: type = _F32) -> np.ndarray:
     """A new array (what :class:`_Scratch` hands out, for results that are kept)."""
     return np.empty(shape, dtype)
+
+
+class _ThreadScratch(threading.local):
+    """A :class:`_Scratch` per thread (each evaluates its exposures in arrays of its own)."""
+
+    def __init__(self) -> None:
+        self.scratch = _Scratch()
+
+
+def _available_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+_threads = _available_cores()
+_pool: ThreadPoolExecutor | None = None
+_pool_lock = threading.Lock()
+
+
+def _forget_pool() -> None:
+    """In a forked child the pool's threads are gone: start a new pool when needed."""
+    global _pool, _pool_lock
+    _pool, _pool_lock = None, threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool)
+
+
+def set_threads(count: int) -> None:
+    """Evaluate a test's exposures on ``count`` threads at once (a sweep's worker process
+    gives it its share of the host's cores, as to Dr.Jit)."""
+    global _threads, _pool
+    count = max(1, int(count))
+    with _pool_lock:
+        if count != _threads and _pool is not None:
+            _pool.shutdown(wait=False)
+            _pool = None
+        _threads = count
+
+
+def _map(work, items: list) -> list:  # noqa: ANN001 - a function of one item
+    """``[work(item) for item in items]``, on the :func:`set_threads` threads."""
+    global _pool
+    if _threads == 1 or len(items) < 2:
+        return [work(item) for item in items]
+    with _pool_lock:
+        if _pool is None:
+            _pool = ThreadPoolExecutor(_threads, thread_name_prefix="phongkit-flip")
+        pool = _pool
+    return list(pool.map(work, items))
 
 
 class _Filters:
@@ -514,17 +572,18 @@ class FlipReference:
         self._scales = np.array([_powf(2.0, e) for e in self.exposures], dtype=_F32)
         per = max(1, self.chunk_pixels // (h * w))
         self._chunks = [self._scales[i:i + per] for i in range(0, len(self._scales), per)]
-        self._scratch, self._lock = _Scratch(), threading.Lock()
-        self._sides = [_side(self._image, scales, self._filters, self._scratch, keep=True)
-                       for scales in self._chunks]
+        self._scratch = _ThreadScratch()
+        self._sides = _map(lambda scales: _side(self._image, scales, self._filters,
+                                                self._scratch.scratch, keep=True),
+                           self._chunks)
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
-        del state["_scratch"], state["_lock"]
+        del state["_scratch"]
         return state
 
     def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state, _scratch=_Scratch(), _lock=threading.Lock())
+        self.__dict__.update(state, _scratch=_ThreadScratch())
 
     def holds(self, image: np.ndarray) -> bool:
         """Whether ``image`` (HxWx3) is this reference (compared as HDR-FLIP sees it:
@@ -543,12 +602,17 @@ class FlipReference:
         h, w = self.shape[:2]
         if np.array_equal(image, self._image):
             return 0.0, np.zeros((h, w), _F32)
+
+        def worst_of(chunk: tuple[np.ndarray, _Side]) -> np.ndarray:
+            """The per-pixel maximum of LDR-FLIP over one chunk of exposures."""
+            scales, ref = chunk
+            scratch = self._scratch.scratch  # this thread's
+            test_side = _side(image, scales, self._filters, scratch)
+            return _error(ref, test_side, scratch).reshape(h, len(scales), w).max(axis=1)
+
         error = np.zeros((h, w), _F32)
-        with self._lock:
-            for scales, ref in zip(self._chunks, self._sides):
-                test_side = _side(image, scales, self._filters, self._scratch)
-                per_exposure = _error(ref, test_side, self._scratch).reshape(h, len(scales), w)
-                np.maximum(error, per_exposure.max(axis=1), out=error)
+        for worst in _map(worst_of, list(zip(self._chunks, self._sides))):
+            np.maximum(error, worst, out=error)
         mean = np.cumsum(error.ravel(), dtype=_F32)[-1] / _f(h * w)
         return float(mean), error
 

@@ -4,6 +4,7 @@ images, exposure ranges and sizes, and the shared preprocessed reference."""
 from __future__ import annotations
 
 import pickle
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import flip_evaluator
@@ -178,10 +179,58 @@ def test_a_reference_pickles_and_serves_threads():
     want = [shared.evaluate(t) for t in tests]
     copy = pickle.loads(pickle.dumps(shared))
     assert all(copy.evaluate(t)[0] == m for t, (m, _) in zip(tests, want))
-    with ThreadPoolExecutor(2) as pool:  # evaluations take turns on the scratch arrays
+    with ThreadPoolExecutor(2) as pool:  # each thread in scratch arrays of its own
         got = list(pool.map(shared.evaluate, tests * 3))
     for (m, error_map), (m2, map2) in zip(want * 3, got):
         assert m == m2 and np.array_equal(error_map, map2)
+
+
+@pytest.fixture
+def flip_threads():
+    """flip.set_threads for one test; the default again after it."""
+    yield flip.set_threads
+    flip.set_threads(flip._available_cores())
+
+
+@pytest.mark.parametrize("per_chunk", [1, 3])
+def test_exposures_on_several_threads_are_the_numbers_of_one(monkeypatch, flip_threads,
+                                                             per_chunk):
+    """A test's exposures run on the pool's threads at once (each in arrays of its own);
+    the per-pixel maximum over them is exact in any order: bit for bit one thread's."""
+    reference = hdr_noise((32, 48), 31)
+    tests = [hdr_noise((32, 48), seed) for seed in (32, 33)]
+    monkeypatch.setattr(FlipReference, "chunk_pixels", per_chunk * 32 * 48)
+    flip_threads(1)
+    one = FlipReference(reference, EXPOSURE)
+    want = [one.evaluate(t) for t in tests]
+    threads = set()
+    side = flip._side
+    monkeypatch.setattr(flip, "_side", lambda *a, **k: threads.add(
+        threading.current_thread().name) or side(*a, **k))
+    flip_threads(3)
+    several = FlipReference(reference, EXPOSURE)
+    got = [several.evaluate(t) for t in tests] + [one.evaluate(t) for t in tests]
+    for (mean, error_map), (mean2, map2) in zip(want * 2, got):
+        assert mean == mean2 and np.array_equal(error_map, map2)
+    pool_threads = {name for name in threads if name.startswith("phongkit-flip")}
+    assert len(pool_threads) > 1 and threading.current_thread().name not in threads
+
+
+def _score_in_child(image: np.ndarray) -> float:
+    return FlipReference(image, EXPOSURE).evaluate(image * 0.5)[0]
+
+
+def test_a_forked_process_evaluates_on_a_pool_of_its_own(monkeypatch, flip_threads):
+    """A child forked after the pool started has none of its threads: it starts its own
+    (without that it hung, waiting for threads that were not there)."""
+    import multiprocessing
+
+    monkeypatch.setattr(FlipReference, "chunk_pixels", SCENE.shape[0] * SCENE.shape[1])
+    flip_threads(2)
+    want = FlipReference(SCENE, EXPOSURE).evaluate(SCENE * 0.5)[0]  # the pool is running
+    assert flip._pool is not None
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        assert pool.apply_async(_score_in_child, (SCENE,)).get(timeout=60) == want
 
 
 @pytest.mark.parametrize("per_chunk", [1, 3])

@@ -466,6 +466,22 @@ def test_the_reference_task_renders_on_the_cores_of_the_workers_that_wait():
     assert cluster.threads_per_task({socket.gethostname(): 4 * cores}, running=9) == 1
 
 
+def test_a_worker_process_gives_dr_jit_and_hdr_flip_its_share_of_the_cores(monkeypatch):
+    import drjit as dr
+    import mitsuba as mi
+
+    from phongkit import cluster, flip
+
+    cores, threads = cluster.available_cores(), dr.thread_count()
+    monkeypatch.setattr(cluster, "_prepared_for", None)
+    try:
+        cluster.prepare_this_process(mi.variant(), {socket.gethostname(): cores})
+        assert dr.thread_count() == 1 and flip._threads == 1
+    finally:
+        dr.set_thread_count(threads)
+        flip.set_threads(flip._available_cores())
+
+
 def _worker_config(keys: list[str]) -> dict:
     import dask
 
