@@ -1,6 +1,6 @@
 """HDR-FLIP of several test images against one reference: phongkit.flip vs flip-evaluator.
 
-    python benchmarks/bench_flip.py [--res 256] [--tests 8] [--runs 5]
+    python benchmarks/bench_flip.py [--res 256] [--tests 8] [--runs 5] [--threads N]
 
 What ``phongkit compare`` does for its ladder: one path-traced reference, several images
 scored against it at the pinned exposures (-3, 4). Random-ish HDR pairs (values 0 to 50,
@@ -8,7 +8,8 @@ mostly dark; each test a noisy rescaling of the reference). Times, each the medi
 ``--runs``: flip-evaluator per call, and phongkit's ``FlipReference(reference)`` and
 ``.evaluate(test)``; also the largest difference of the means and maps. Target:
 FlipReference + ``--tests`` evaluations <= 0.6 s at 256x256 (flip-evaluator: ~3 s).
-Exit status 1 if it is missed.
+``--threads``: the threads that evaluate a test's exposures at once (default: the cores,
+as phongkit does; ``--threads 1`` for one at a time). Exit status 1 if it is missed.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import time
 import flip_evaluator
 import numpy as np
 
+from phongkit import flip
 from phongkit.flip import FlipReference
 
 EXPOSURE = (-3.0, 4.0)
@@ -32,7 +34,10 @@ def main() -> int:
     p.add_argument("--res", type=int, default=256)
     p.add_argument("--tests", type=int, default=8)
     p.add_argument("--runs", type=int, default=5)
+    p.add_argument("--threads", type=int, default=None)
     args = p.parse_args()
+    if args.threads is not None:
+        flip.set_threads(args.threads)
     rng = np.random.default_rng(0)
     reference = (50 * rng.random((args.res, args.res, 3)) ** 3).astype(np.float32)
     tests = [(reference * rng.uniform(0.7, 1.3, reference.shape)).astype(np.float32)
@@ -57,7 +62,7 @@ def main() -> int:
     map_diff = float(np.abs(ours[0][1] - theirs[0][..., 0]).max())
     median = statistics.median
     print(f"{args.res}x{args.res}, {args.tests} tests, exposures {EXPOSURE}, "
-          f"median of {args.runs}")
+          f"{flip._threads} thread(s), median of {args.runs}")
     print(f"  flip-evaluator        {median(oracle):.3f} s per call "
           f"({median(oracle) * args.tests:.2f} s for {args.tests})")
     print(f"  FlipReference(ref)    {median(build):.3f} s")
