@@ -127,6 +127,16 @@ class StandardErrors:
         self.G = Parent(G, m2_image, m2_image, spp)
         self.D = Parent(D, m2_direct, m2_direct + m_di, spp)
         self.I = Parent(I, m2_indirect, m2_indirect + m_di, spp)
+        self._var_g = np.maximum(self.G.m2 - self.G.mean ** 2, 0) / (self.G.spp - 1)
+        #: per parent (by id, kept alive so that its id is not reused): where it is lit,
+        #: and its mean with 1 where it is not
+        self._lit: dict[int, tuple[Parent, np.ndarray, np.ndarray]] = {}
+
+    def _lit_mean(self, parent: Parent) -> tuple[np.ndarray, np.ndarray]:
+        if id(parent) not in self._lit:
+            lit = parent.mean > 0
+            self._lit[id(parent)] = (parent, lit, np.where(lit, parent.mean, 1))
+        return self._lit[id(parent)][1:]
 
     @staticmethod
     def independent(mean: np.ndarray, m2: np.ndarray, spp: int) -> Parent:
@@ -142,14 +152,13 @@ class StandardErrors:
             if parent.spp < 2:
                 return None
             T = np.asarray(T, dtype=np.float64)
-            lit = parent.mean > 0
-            share = np.where(lit, np.clip(T / np.where(lit, parent.mean, 1), 0, 1), 0)
+            lit, mean = self._lit_mean(parent)
+            share = np.where(lit, np.clip(T / mean, 0, 1), 0)
             var_t += np.maximum(share * parent.m2 - T * T, 0) / (parent.spp - 1)
             if parent.m_global is not None:
                 cov += sign * (share * parent.m_global - T * self.G.mean) / (parent.spp - 1)
-        var_g = np.maximum(self.G.m2 - self.G.mean ** 2, 0) / (self.G.spp - 1)
         term = sum(sign * np.asarray(T, np.float64) for sign, T, _ in pieces)
-        return ratio_standard_error(term, self.G.mean, var_t, var_g, cov)
+        return ratio_standard_error(term, self.G.mean, var_t, self._var_g, cov)
 
 
 def with_errors(values: dict[str, object], errors: dict[str, object] | None
