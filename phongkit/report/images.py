@@ -174,8 +174,10 @@ _RC = {"svg.fonttype": "none", "svg.hashsalt": "phongkit", "font.size": 10,
 
 
 def _svg(fig) -> str:  # noqa: ANN001 - a matplotlib Figure
+    """The figure as SVG, laid out by its ``tight_layout`` (which the plots call): no
+    ``bbox_inches="tight"``, whose second draw of the figure took half the time."""
     buffer = io.StringIO()
-    fig.savefig(buffer, format="svg", bbox_inches="tight", metadata={"Date": None})
+    fig.savefig(buffer, format="svg", metadata={"Date": None})
     return buffer.getvalue()
 
 
