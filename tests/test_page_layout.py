@@ -57,19 +57,25 @@ def scene_page(tmp_path_factory):
     return write_report([comparison], tmp_path_factory.mktemp("layout") / "report")
 
 
-@pytest.mark.browser
-@pytest.mark.parametrize("width", WIDTHS)
-def test_no_text_overlaps_on_the_scene_page(browser, scene_page, width):
+def measure_page(browser, path: Path, width: int, script: str) -> dict:  # noqa: ANN001
+    """``script``'s result on the page at ``path`` in a window ``width`` px wide, once its
+    live panel is ready."""
     context = browser.new_context(viewport={"width": width, "height": 900})
     try:
         page = context.new_page()
-        page.goto(scene_page.resolve().as_uri())
+        page.goto(path.resolve().as_uri())
         page.wait_for_selector("#live[data-live='ready']", timeout=30_000)
-        found = page.evaluate(TEXT_OVERLAPS)
-        assert found["boxes"] > 300  # the page's text was measured, not an empty page
-        assert found["overlaps"] == [], f"at {width} px: {found['overlaps'][:10]}"
+        return page.evaluate(script)
     finally:
         context.close()
+
+
+@pytest.mark.browser
+@pytest.mark.parametrize("width", WIDTHS)
+def test_no_text_overlaps_on_the_scene_page(browser, scene_page, width):
+    found = measure_page(browser, scene_page, width, TEXT_OVERLAPS)
+    assert found["boxes"] > 300  # the page's text was measured, not an empty page
+    assert found["overlaps"] == [], f"at {width} px: {found['overlaps'][:10]}"
 
 
 #: Where a page is wider than its window: the outermost elements that reach past it.
@@ -101,13 +107,5 @@ def nine_lights_page(tmp_path_factory):
 @pytest.mark.parametrize("which", ["scene_page", "nine_lights_page"])
 def test_no_page_is_wider_than_its_window(browser, request, which, width):
     """Nothing scrolls the page sideways (a table's nowrap cell once widened it)."""
-    path = request.getfixturevalue(which)
-    context = browser.new_context(viewport={"width": width, "height": 900})
-    try:
-        page = context.new_page()
-        page.goto(path.resolve().as_uri())
-        page.wait_for_selector("#live[data-live='ready']", timeout=30_000)
-        found = page.evaluate(TOO_WIDE)
-        assert found["scroll"] <= found["width"], f"at {width} px: {found['out'][:5]}"
-    finally:
-        context.close()
+    found = measure_page(browser, request.getfixturevalue(which), width, TOO_WIDE)
+    assert found["scroll"] <= found["width"], f"at {width} px: {found['out'][:5]}"
