@@ -2,13 +2,14 @@
 
     python benchmarks/bench_light_paths.py [SCENE] [--res 256] [--spp 16] [--runs 5]
                                            [--compare-spp 16] [--pairs 3]
-                                           [--skip-compare]
+                                           [--skip-compare] [--groups]
 
 1. Throughput of ``light_paths`` with all its channels, with none, and of Mitsuba's own
    ``path``: the same scene, film (box filter) and spp, kernels compiled first, runs
    interleaved (path, all, none, path, ...) so a drifting machine moves all three; the
    median of ``--runs``. Targets (issue 20): all channels <= 1.10x path's time, none
-   <= 1.03x.
+   <= 1.03x. ``--groups``: light_paths with each channel group alone too (``emission``,
+   ``lobes``, ``bounces``, ``lights``, ``whitted``, ``moments``), what each costs.
 2. ``pk.compare`` wall time without a cache (local, local_shadowed, the light_paths
    reference, both validations and every metric) against one bare ``path`` render of the
    reference's spp, in ``--pairs`` interleaved pairs (median ratio). Target <= 1.10x.
@@ -30,18 +31,27 @@ from timing import timed_render
 import phongkit as pk
 from phongkit.rendering import integrator_dict
 
+#: light_paths' channel groups (phongkit.plugins.light_paths.GROUPS: that module needs a
+#: variant set before it is imported)
+GROUPS = ("emission", "lobes", "bounces", "lights", "whitted", "moments")
+
 TARGETS = {"light_paths (all channels)": 1.10, "light_paths (no channels)": 1.03}
 COMPARE_TARGET = 1.10
 
 
-def throughput(scene: pk.Scene, spp: int, runs: int) -> dict[str, float]:
-    """Median seconds per render of each integrator, interleaved."""
+def throughput(scene: pk.Scene, spp: int, runs: int, groups: bool = False
+               ) -> dict[str, float]:
+    """Median seconds per render of each integrator, interleaved (``groups``: also
+    light_paths with each channel group alone)."""
     integrators = {
         "path": mi.load_dict(integrator_dict(scene, "path")),
         "light_paths (all channels)": mi.load_dict(integrator_dict(scene, "global")),
         "light_paths (no channels)": mi.load_dict(integrator_dict(scene, "global",
                                                                   options={"channels": "none"})),
     }
+    for group in GROUPS if groups else ():
+        integrators[f"light_paths ({group} only)"] = mi.load_dict(integrator_dict(
+            scene, "global", options={"channels": group}))
     for integrator in integrators.values():  # compile and cache the kernels
         timed_render(scene.mi_scene, integrator, spp, 0)
     times: dict[str, list[float]] = {name: [] for name in integrators}
@@ -82,13 +92,16 @@ def main() -> int:
     parser.add_argument("--pairs", type=int, default=3,
                         help="compare / path pairs to take the median ratio of")
     parser.add_argument("--skip-compare", action="store_true")
+    parser.add_argument("--groups", action="store_true",
+                        help="also light_paths with each channel group alone (what each "
+                             "group of film channels and tallies costs)")
     args = parser.parse_args()
 
     scene = pk.load_scene(args.scene, res=args.res)
     samples = args.res * args.res * args.spp
     print(f"{scene.name}, {args.res}x{args.res}, {args.spp} spp, {scene.rfilter} filter, "
           f"{mi.variant()}, {dr.thread_count()} threads, median of {args.runs}")
-    seconds = throughput(scene, args.spp, args.runs)
+    seconds = throughput(scene, args.spp, args.runs, groups=args.groups)
     missed = 0
     for name, s in seconds.items():
         ratio = s / seconds["path"]
