@@ -21,6 +21,7 @@ from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 from .errors import PhongkitError
+from .flip import available_cores  # (HDR-FLIP's default thread count counts them too)
 
 if TYPE_CHECKING:
     from distributed import Client
@@ -45,14 +46,6 @@ QUIET_CLUSTER = {
     "distributed.worker.memory.monitor-interval": "1s",
     "distributed.scheduler.work-stealing-interval": "1s",
 }
-
-
-def available_cores() -> int:
-    """The cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def prepare_this_process(variant: str | None, workers_per_host: Mapping[str, int]) -> None:

@@ -20,6 +20,7 @@ reason in :data:`UNDEFINED_REASON`. With the renders' second moments
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,6 +103,13 @@ class Parent:
     m_global: np.ndarray | None
     spp: int
 
+    @functools.cached_property
+    def lit_mean(self) -> tuple[np.ndarray, np.ndarray]:
+        """Where P is positive, and its mean with 1 where it is not (what a term's share
+        of it divides by), once for all the fractions that lie inside it."""
+        lit = self.mean > 0
+        return lit, np.where(lit, self.mean, 1)
+
 
 #: A piece of a term: (sign, its pixel means, the parent it lies inside).
 Piece = tuple[int, np.ndarray, Parent]
@@ -128,15 +136,6 @@ class StandardErrors:
         self.D = Parent(D, m2_direct, m2_direct + m_di, spp)
         self.I = Parent(I, m2_indirect, m2_indirect + m_di, spp)
         self._var_g = np.maximum(self.G.m2 - self.G.mean ** 2, 0) / (self.G.spp - 1)
-        #: per parent (by id, kept alive so that its id is not reused): where it is lit,
-        #: and its mean with 1 where it is not
-        self._lit: dict[int, tuple[Parent, np.ndarray, np.ndarray]] = {}
-
-    def _lit_mean(self, parent: Parent) -> tuple[np.ndarray, np.ndarray]:
-        if id(parent) not in self._lit:
-            lit = parent.mean > 0
-            self._lit[id(parent)] = (parent, lit, np.where(lit, parent.mean, 1))
-        return self._lit[id(parent)][1:]
 
     @staticmethod
     def independent(mean: np.ndarray, m2: np.ndarray, spp: int) -> Parent:
@@ -152,7 +151,7 @@ class StandardErrors:
             if parent.spp < 2:
                 return None
             T = np.asarray(T, dtype=np.float64)
-            lit, mean = self._lit_mean(parent)
+            lit, mean = parent.lit_mean
             share = np.where(lit, np.clip(T / mean, 0, 1), 0)
             var_t += np.maximum(share * parent.m2 - T * T, 0) / (parent.spp - 1)
             if parent.m_global is not None:

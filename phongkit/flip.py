@@ -287,14 +287,15 @@ class _ThreadScratch(threading.local):
         self.scratch = _Scratch()
 
 
-def _available_cores() -> int:
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity)."""
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
         return os.cpu_count() or 1
 
 
-_threads = _available_cores()
+_threads = available_cores()
 _pool: ThreadPoolExecutor | None = None
 _pool_lock = threading.Lock()
 

@@ -100,12 +100,12 @@ def validate_local(scene: Scene, form: str, shadowed: Image, direct: Image, seed
         return {"applicable": False, "passed": None, "relmse": relmse, "method": "none",
                 "note": f"validation applies to the physical form only; the {form} form "
                         "differs from the physical BRDF by design (see the model term)"}
+    mitsuba, options, against = mitsuba_direct_light(scene)
     if scene.has_single_delta_light:
         box = scene.box_filtered()
         spp = min(shadowed.spp, LOCAL_CHECK_SPP)
         ours = shadowed if box is scene and spp == shadowed.spp else render(
             box, "local_shadowed", spp=spp, seed=seed, options=local_options)
-        mitsuba, options, against = mitsuba_direct_light(scene)
         theirs = render(box, mitsuba, spp=spp, seed=seed, options=options)
         check = bitwise(ours.rgb, theirs.rgb, f"bitwise against {against} (one delta "
                         f"light, same seed, {spp} spp) on {film_note(scene)}")
@@ -114,9 +114,9 @@ def validate_local(scene: Scene, form: str, shadowed: Image, direct: Image, seed
     if shadowed.variance is None or direct.variance is None:
         return {"applicable": False, "passed": None, "relmse": relmse, "method": "none",
                 "note": "a z-test needs variances: render at least 2 spp"}
-    against = "the reference's direct"
-    if scene.null_bsdfs:  # the reference's direct keeps path's rule (mitsuba_direct_light)
-        mitsuba, options, against = mitsuba_direct_light(scene)
+    if mitsuba == "path":  # the reference's direct is path at max_depth=2
+        against = "the reference's direct"
+    else:  # the reference's direct keeps path's rule, which mitsuba_direct_light avoids
         direct = render(scene, mitsuba, spp=shadowed.spp, seed=seed + INDEPENDENT_SEED,
                         options=options, moments=True)
     dof = min(shadowed.spp, direct.spp) - 1

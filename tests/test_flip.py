@@ -189,7 +189,7 @@ def test_a_reference_pickles_and_serves_threads():
 def flip_threads():
     """flip.set_threads for one test; the default again after it."""
     yield flip.set_threads
-    flip.set_threads(flip._available_cores())
+    flip.set_threads(flip.available_cores())
 
 
 @pytest.mark.parametrize("per_chunk", [1, 3])

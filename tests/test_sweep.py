@@ -479,7 +479,7 @@ def test_a_worker_process_gives_dr_jit_and_hdr_flip_its_share_of_the_cores(monke
         assert dr.thread_count() == 1 and flip._threads == 1
     finally:
         dr.set_thread_count(threads)
-        flip.set_threads(flip._available_cores())
+        flip.set_threads(flip.available_cores())
 
 
 def _worker_config(keys: list[str]) -> dict:
