@@ -18,6 +18,7 @@ into place, the page last: an interrupted report leaves no half-written file.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from collections.abc import Callable, Sequence
@@ -37,6 +38,8 @@ from . import images as im
 from . import live
 
 if TYPE_CHECKING:  # the report only reads finished comparisons
+    import jinja2
+
     from ..comparison import Comparison
 
 __all__ = ["ReportWriter", "comparison_command", "page_files", "unique_names", "write_index",
@@ -237,13 +240,12 @@ def write_page(comparison: Comparison, directory: str | os.PathLike, *,
     """Write the page of ``comparison``, saved into ``directory`` already
     (:meth:`~phongkit.comparison.Comparison.save`); returns the page."""
     out = Path(directory)
-    m = comparison.metrics
     command = command or comparison_command([comparison], out.parent)
     with _staging(out) as staging:
         context = _scene_context(comparison, staging)
         context.update(command=command, cwd=os.getcwd(), index_href=index_href,
                        live=live.panel(comparison, context["exposure"]))
-        _write_text(staging / "index.html", _render("scene.html", context, m))
+        _write_text(staging / "index.html", _render("scene.html", context))
     return out / "index.html"
 
 
@@ -275,7 +277,7 @@ def write_index(comparisons: Sequence[Comparison], out_dir: str | os.PathLike, *
                    "command": command or comparison_command(comparisons, out),
                    "cwd": os.getcwd(), "version": __version__,
                    "n_total": len(rows) + len(failures or {})}
-        _write_text(staging / "index.html", _render("index.html", context, None))
+        _write_text(staging / "index.html", _render("index.html", context))
     return out / "index.html"
 
 
@@ -584,7 +586,14 @@ def _metric_function(m: dict, prefix: str = "") -> Callable[..., Markup]:
 #  Files
 # ======================================================================
 
-def _render(template: str, context: dict, metrics: dict | None) -> str:
+def _render(template: str, context: dict) -> str:
+    return _environment().get_template(template).render(**context)
+
+
+@functools.cache
+def _environment() -> jinja2.Environment:
+    """The pages' Jinja environment, made once per process: it keeps the compiled
+    templates (compiling them took ~0.23 s of every page)."""
     import jinja2
 
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)),
@@ -593,7 +602,7 @@ def _render(template: str, context: dict, metrics: dict | None) -> str:
                              undefined=jinja2.StrictUndefined)
     env.filters["fmt"] = format_value
     env.globals["css"] = Markup(CSS.read_text(encoding="utf-8"))
-    return env.get_template(template).render(**context)
+    return env
 
 
 def _write_text(path: Path, text: str) -> None:

@@ -68,7 +68,7 @@ def write_sweep_index(out_dir: str | os.PathLike, points: Sequence[Mapping], *,
                    "n_done": len(done), "n_failed": sum(1 for p in points if p.get("error")),
                    "metrics": MAIN_METRICS, "command": command, "cwd": os.getcwd(),
                    "version": __version__}
-        _write_text(staging / "index.html", _render("sweep.html", context, None))
+        _write_text(staging / "index.html", _render("sweep.html", context))
     return out / "index.html"
 
 
