@@ -12,6 +12,18 @@ that run after develop). Printed per integrator: the median over ``--runs`` of e
 phase's kernel time (ms), its share of the wall time, the sampling kernel's operation
 count and the film's bytes per sample (channels x 4), and the Python-side remainder
 (wall time minus kernel time: tracing, compilation-cache lookups, the film's setup).
+
+The film's accumulation runs inside the sampling megakernel, so a fourth row splits it
+from the channels' arithmetic: ``light_paths (film only)`` traces as with no channels
+but writes the film of all channels (the image's colours in every one of them). Then
+
+* film accumulation = film only - no channels (the wider film's scatters per sample);
+* the channels' arithmetic = all channels - film only (tallies in the path loop, the
+  wider loop state, the moments);
+* develop and derive: their own kernels.
+
+Each ratio is given as the median's and as the fastest run's (on a machine shared with
+other jobs the fastest run is the less disturbed one).
 """
 
 from __future__ import annotations
@@ -64,16 +76,36 @@ def profile(scene: pk.Scene, integrator: mi.Integrator, spp: int, seed: int) -> 
             "rest": wall - sum(phases.values())}
 
 
+def film_only_integrator() -> type:
+    """light_paths that tallies nothing but fills the film of all its channels."""
+    from phongkit.plugins.light_paths import LightPathsIntegrator
+
+    class FilmOnly(LightPathsIntegrator):
+        def sample(self, scene, sampler, ray, medium=None, active=True):  # noqa: ANN001, ANN201
+            width = len(self.film_aov_names())  # all channels' film, bound by render()
+            groups, self.groups = self.groups, set()
+            try:
+                image, valid, _ = super().sample(scene, sampler, ray, medium, active)
+            finally:
+                self.groups = groups
+            return image, valid, [image[i % 3] for i in range(width)]
+
+    return FilmOnly
+
+
 def main() -> None:
     args = timing.parser(__doc__, spp=256).parse_args()
     pk.init()
     scene = pk.load_scene(args.scene, res=args.res)
     scene = scene.box_filtered()
+    mi.register_integrator("bench_film_only", film_only_integrator())
     integrators = {
         "path": integrator_dict(scene, "path"),
         "light_paths (all channels)": integrator_dict(scene, "global"),
         "light_paths (no channels)": integrator_dict(scene, "global",
                                                      options={"channels": "none"}),
+        "light_paths (film only)": {**integrator_dict(scene, "global"),
+                                    "type": "bench_film_only"},
     }
     loaded = {name: mi.load_dict(config) for name, config in integrators.items()}
     for integrator in loaded.values():
@@ -83,16 +115,19 @@ def main() -> None:
         for name, integrator in loaded.items():
             runs[name].append(profile(scene, integrator, args.spp, run + 1))
     path_wall = statistics.median(r["wall"] for r in runs["path"])
+    path_fastest = min(r["wall"] for r in runs["path"])
     print(f"{args.scene} {args.res}x{args.res}, {args.spp} spp, {dr.thread_count()} threads, "
           f"median of {args.runs}; times in ms")
-    print(f"{'integrator':28s} {'wall':>8s} {'x path':>7s} {'sample':>8s} {'develop':>8s} "
-          f"{'derive':>8s} {'rest':>7s} {'ops':>6s} {'film B/sample':>13s}")
+    print(f"{'integrator':28s} {'wall':>8s} {'x path':>7s} {'fastest':>8s} {'sample':>8s} "
+          f"{'develop':>8s} {'derive':>8s} {'rest':>7s} {'ops':>6s} {'film B/sample':>13s}")
     for name, records in runs.items():
         m = {k: statistics.median(r[k] for r in records)
              for k in ("wall", "sample", "develop", "derive", "rest", "ops")}
+        fastest = min(r["wall"] for r in records) / path_fastest
         channels = (4 if name == "path" else
-                    3 * 0 + loaded[name].film_channels + len(loaded[name].film_aov_names()))
-        print(f"{name:28s} {m['wall']:8.0f} {m['wall'] / path_wall:7.3f} {m['sample']:8.0f} "
+                    loaded[name].film_channels + len(loaded[name].film_aov_names()))
+        print(f"{name:28s} {m['wall']:8.0f} {m['wall'] / path_wall:7.3f} {fastest:8.3f} "
+              f"{m['sample']:8.0f} "
               f"{m['develop']:8.1f} {m['derive']:8.1f} {m['rest']:7.0f} {m['ops']:6.0f} "
               f"{4 * channels:13d}")
 

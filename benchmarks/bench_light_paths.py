@@ -8,7 +8,9 @@
    ``path``: the same scene, film (box filter) and spp, kernels compiled first, runs
    interleaved (path, all, none, path, ...) so a drifting machine moves all three; the
    median of ``--runs``. Targets (issue 20): all channels <= 1.10x path's time, none
-   <= 1.03x. ``--groups``: light_paths with each channel group alone too (``emission``,
+   <= 1.03x; beside each median ratio, the range of the runs' own ratios (each
+   against the path render just before it), which shows how much the machine's drift
+   moves it. ``--groups``: light_paths with each channel group alone too (``emission``,
    ``lobes``, ``bounces``, ``lights``, ``whitted``, ``moments``), what each costs.
 2. ``pk.compare`` wall time without a cache (local, local_shadowed, the light_paths
    reference, both validations and every metric) against one bare ``path`` render of the
@@ -40,9 +42,9 @@ COMPARE_TARGET = 1.10
 
 
 def throughput(scene: pk.Scene, spp: int, runs: int, groups: bool = False
-               ) -> dict[str, float]:
-    """Median seconds per render of each integrator, interleaved (``groups``: also
-    light_paths with each channel group alone)."""
+               ) -> dict[str, list[float]]:
+    """Seconds of each render of each integrator, in run order, interleaved (``groups``:
+    also light_paths with each channel group alone)."""
     integrators = {
         "path": mi.load_dict(integrator_dict(scene, "path")),
         "light_paths (all channels)": mi.load_dict(integrator_dict(scene, "global")),
@@ -58,7 +60,7 @@ def throughput(scene: pk.Scene, spp: int, runs: int, groups: bool = False
     for run in range(runs):
         for name, integrator in integrators.items():
             times[name].append(timed_render(scene.mi_scene, integrator, spp, run + 1))
-    return {name: statistics.median(values) for name, values in times.items()}
+    return times
 
 
 def compare_cost(scene: pk.Scene, spp: int, pairs: int) -> tuple[float, float, float, int]:
@@ -101,16 +103,20 @@ def main() -> int:
     samples = args.res * args.res * args.spp
     print(f"{scene.name}, {args.res}x{args.res}, {args.spp} spp, {scene.rfilter} filter, "
           f"{mi.variant()}, {dr.thread_count()} threads, median of {args.runs}")
-    seconds = throughput(scene, args.spp, args.runs, groups=args.groups)
+    times = throughput(scene, args.spp, args.runs, groups=args.groups)
+    seconds = {name: statistics.median(values) for name, values in times.items()}
     missed = 0
     for name, s in seconds.items():
         ratio = s / seconds["path"]
+        # each run against the path render just before it: how far the machine's drift
+        # moves the ratio (a target inside this range is not decided by this run)
+        paired = [t / p for t, p in zip(times[name], times["path"])]
         target = TARGETS.get(name)
         verdict = "" if target is None else (f"(target <= {target}x) "
                                               + ("ok" if ratio <= target else "MISSED"))
         missed += target is not None and ratio > target
         print(f"  {name:<28} {samples / s / 1e6:7.2f} Msamples/s  {s * 1e3:8.1f} ms  "
-              f"{ratio:5.3f}x path  {verdict}")
+              f"{ratio:5.3f}x path (runs {min(paired):.3f}-{max(paired):.3f})  {verdict}")
     if not args.skip_compare:
         compare_spp = args.compare_spp or pk.load_scene(args.scene).spp
         ratio, compare_s, path_s, global_spp = compare_cost(scene, compare_spp, args.pairs)
