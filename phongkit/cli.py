@@ -861,8 +861,10 @@ def _run(args: list[str]) -> None:
         fail(str(e))
     except KeyboardInterrupt as e:
         _interrupted(e)
-    except OSError as e:
-        fail(f"{e.strerror or e}: {e.filename or ''}".rstrip(": "))
+    except OSError as e:  # one no command foresaw: name the file and what to check
+        where = f" {e.filename}" if e.filename else ""
+        fail(f"cannot use{where} ({e.strerror or e}); check the path, its folder and their "
+             "permissions")
     except Exception as e:
         interrupt = interrupts.interrupt_in(e)
         if interrupt is None:

@@ -114,7 +114,7 @@ def check_output_tree(folder: PathLike, files: Iterable[str] = ()) -> None:
     existing = out
     while not os.path.lexists(existing) and existing != existing.parent:
         existing = existing.parent
-    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+    if not _can_create_in(existing):
         raise PhongkitError(f"cannot write into {out}: {existing} is not a writable folder; "
                             "choose another output folder with -o")
     for relative in files:
@@ -126,6 +126,20 @@ def check_output_tree(folder: PathLike, files: Iterable[str] = ()) -> None:
                                     "writes a folder; move it away or choose another output "
                                     "folder with -o")
         check_file_target(target)
+
+
+def _can_create_in(folder: Path) -> bool:
+    """Whether a folder can be made inside ``folder``: tried (and removed), since the mode
+    bits do not tell: root passes ``os.access`` on /proc, where nothing can be made."""
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        return False
+    probe = folder / f".phongkit-probe-{os.getpid()}-{uuid.uuid4().hex[:12]}"
+    try:
+        probe.mkdir()
+    except OSError:
+        return False
+    probe.rmdir()
+    return True
 
 
 # --------------------------------------------------------------------------- writing

@@ -57,6 +57,7 @@ def test_help(capsys):
     (["render", "{scene}", "-t", "local", "--res", "0x10"], ["resolution 0x10"]),
     (["render", "{scene}", "-t", "local", "--res", "big"], ["resolution 'big'"]),
     (["render", "{scene}", "-t", "local", "-o", "{file}/x.exr"], ["is not a writable folder"]),
+    (["render", "{scene}", "-t", "local", "-o", "/proc/x.exr"], ["/proc is not a writable"]),
     (["render", "{scene}"], ["Missing option '-t'"]),
     (["render", "{malformed}", "-t", "local"], ["not well-formed XML"]),
     (["render", "{unknown_plugin}", "-t", "local"], ["Plugin \"nosuchbsdf\" not found"]),

@@ -234,6 +234,8 @@ def test_compare_cli_writes_everything(make_scene, tmp_path, capsys):
     (["--global-spp", "16", "--noise", "0.1"], "either --global-spp or --noise"),
     (["--cache-dir", "{file}/cache"], "cache folder"),
     (["-o", "{file}/out"], "not a writable folder"),
+    # root passes os.access on /proc, where no folder can be made: tried, not inferred
+    (["-o", "/proc/phongkit-out"], "not a writable folder"),
 ])
 def test_compare_bad_input(make_scene, tmp_path, capsys, args, needle):
     a_file = tmp_path / "a_file"

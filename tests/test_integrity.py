@@ -850,3 +850,12 @@ def test_the_report_computes_flip_and_ciede2000_at_most_once(tmp_path, expensive
     comparison.pair = None
     write_report([comparison], tmp_path / "r2")
     assert calls == {"flip": 1, "delta_e2000": 1}
+
+
+def test_an_output_folder_is_tried_not_inferred_and_the_probe_leaves_nothing(tmp_path):
+    """/proc passes the mode-bit check for root, yet nothing can be made there; a
+    writable folder passes, and the probe that found out is gone."""
+    with pytest.raises(PhongkitError, match="/proc is not a writable folder"):
+        files.check_output_tree("/proc/phongkit-out")
+    files.check_output_tree(tmp_path / "new" / "out", ["a/b.exr"])
+    assert list(tmp_path.iterdir()) == []
