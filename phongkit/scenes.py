@@ -339,6 +339,7 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
         reference = reference_hash(tree, mi_scene)
 
     _check_light_intensities(mi_scene, path)
+    _check_material_values(mi_scene, path)
     camera = mi_scene.sensors()[index]
     size = camera.film().size()
     integrator = mi_scene.integrator()
@@ -718,6 +719,30 @@ def _check_light_intensities(mi_scene: mi.Scene, path: Path) -> None:
                 raise PhongkitError(f"light {name} in {path.name} has a {problem} {key}; "
                                     "light intensities must be >= 0: fix the scene or its "
                                     "parameter")
+
+
+def _check_material_values(mi_scene: mi.Scene, path: Path) -> None:
+    """A NaN or infinite BSDF parameter: Mitsuba's range checks pass NaN (a comparison
+    with NaN is false), and it would turn the pixels it touches into NaN."""
+    seen: set[int] = set()
+    for index, shape in enumerate(mi_scene.shapes()):
+        bsdf = shape.bsdf()
+        if bsdf is None or id(bsdf) in seen:
+            continue
+        seen.add(id(bsdf))
+        params = mi.traverse(bsdf)
+        for key in params.keys():
+            try:
+                values = _as_array(params[key])
+            except (TypeError, ValueError):
+                continue  # not numbers (a bitmap's metadata)
+            if values.dtype.kind == "f" and not np.isfinite(values).all():
+                problem = "NaN" if np.isnan(values).any() else "infinite"
+                owner = (f"'{bsdf.id()}'" if bsdf.id() else
+                         f"of shape '{shape.id()}'" if shape.id() else f"of shape #{index}")
+                raise PhongkitError(f"the BSDF {owner} in {path.name} has a {problem} {key}; "
+                                    "give it a finite value (reflectances in [0, 1]): fix "
+                                    "the scene or its parameter")
 
 
 def _check_local_intensities(config: dict, path: Path) -> None:

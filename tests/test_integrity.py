@@ -155,6 +155,20 @@ def test_case04_negative_or_nan_light_is_refused_at_load(make_scene, body, needl
     assert "must be >= 0" in str(info.value)
 
 
+@pytest.mark.parametrize(("bsdf", "needle"), [
+    ('<bsdf type="diffuse" id="paint"><rgb name="reflectance" value="nan"/></bsdf>',
+     "BSDF 'paint' in scene.xml has a NaN reflectance.value"),
+    ('<bsdf type="roughconductor"><float name="alpha" value="nan"/></bsdf>', "NaN alpha"),
+])
+def test_case04_nan_material_value_is_refused_at_load(make_scene, bsdf, needle, monkeypatch):
+    """Mitsuba's range checks let NaN through (every comparison with it is false)."""
+    no_rendering(monkeypatch)
+    body = f'<shape type="sphere" id="ball">{bsdf}</shape>'
+    with pytest.raises(PhongkitError, match=needle) as info:
+        pk.load_scene(make_scene(FLOOR_AND_BOX + LIGHT + body))
+    assert "give it a finite value" in str(info.value)
+
+
 def test_case04_negative_ambient_is_refused_at_load(make_scene):
     integrator = '<integrator type="local_phong"><rgb name="ambient" value="-0.1"/></integrator>'
     with pytest.raises(PhongkitError, match="ambient"):
