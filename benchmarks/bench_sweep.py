@@ -5,6 +5,7 @@ with ``--shared-reference``, what a sweep over the local model alone costs again
                                      [--spp 16] [--global-spp 2048] [--workers 2]
     python benchmarks/bench_sweep.py --shared-reference [SCENE] [--param ambient=0:0.2:5]
                                      [--res N] [--spp N] [--global-spp N] [--workers 2]
+                                     [--no-pages]
 
 Both runs do the same work per point: load the scene, compare, write the point's EXRs,
 metrics.json and report page (``phongkit.sweeps.run_point``). The sequential run calls it
@@ -21,7 +22,8 @@ element) needs one path-traced reference for all its points. It times one compar
 (a fresh local cluster, no cache given: the sweep's private one), after the same warm-up.
 Target: the sweep costs <= 1.2x the one comparison, with exactly one reference rendered
 (the distinct ``reference.made_by`` of the points' metrics.json); exit status 1
-otherwise. Both wall time and CPU
+otherwise (``--no-pages``: without the report pages on both sides, one comparison
+being what ``phongkit compare`` writes). Both wall time and CPU
 time (this process and its reaped children, the local workers) are reported: on a
 machine shared with other jobs the CPU time is the steadier of the two. Without --res/--spp/
 --global-spp the scene's own settings are used (the default compare).
@@ -59,6 +61,9 @@ def main() -> int:
     parser.add_argument("--global-spp", type=int, default=None)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--shared-reference", action="store_true")
+    parser.add_argument("--no-pages", action="store_true",
+                        help="with --shared-reference: no report page, neither for the one "
+                             "comparison (as phongkit compare) nor for the sweep's points")
     args = parser.parse_args()
     if args.shared_reference:
         return shared_reference(args)
@@ -124,13 +129,14 @@ def shared_reference(args: argparse.Namespace) -> int:
         sw.run_point(points[0], settings, str(out / "warm-up"), None, "", {})  # kernels
 
         start, cpu = time.perf_counter(), _cpu_s()
-        one = sw.run_point(points[0], settings, str(out / "one"), None, "", {})
+        one = sw.run_point(points[0], settings, str(out / "one"), None, "", {},
+                           page=not args.no_pages)
         t_one, cpu_one = time.perf_counter() - start, _cpu_s() - cpu
 
         start, cpu = time.perf_counter(), _cpu_s()
         rows = pk.sweep(args.scene, {name: values}, spp=args.spp,
                         global_spp=args.global_spp, res=res, workers=args.workers,
-                        out_dir=out / "sweep")
+                        out_dir=out / "sweep", pages=not args.no_pages)
         t_sweep, cpu_sweep = time.perf_counter() - start, _cpu_s() - cpu
     if "error" in one or any("error" in r for r in rows):
         print(f"points failed: {one.get('error') or [r for r in rows if 'error' in r][:1]}")
@@ -146,6 +152,16 @@ def shared_reference(args: argparse.Namespace) -> int:
           f"{cpu_sweep:6.1f} s CPU, {rendered} reference render(s)")
     print(f"  sweep / one comparison: {ratio:.2f}x wall, {cpu_sweep / cpu_one:.2f}x CPU "
           f"(target <= {SHARED_TARGET}x)")
+    # What the points cost beyond the one reference (the part a sweep spreads over its
+    # workers) against the one comparison's own work. The sweep's reference task renders
+    # with every core, as the one comparison does, so the latter's reference time stands
+    # for both.
+    own_s = t_one - reference_s
+    beyond_s = t_sweep - reference_s
+    print(f"  beyond the reference: one comparison {own_s:.1f} s; the sweep {beyond_s:.1f} s "
+          f"for {len(rows)} points = {beyond_s * args.workers / len(rows):.1f} s of a worker "
+          f"per point (cluster start and index included), "
+          f"{beyond_s * args.workers / len(rows) / own_s:.2f}x the comparison's own work")
     # where the time goes: the stages of the one comparison, summed over the sweep's points
     stages = one["metrics"]["timings_s"]
     summed = {k: sum(r.get(f"timings_s.{k}") or 0.0 for r in rows) for k in stages}
