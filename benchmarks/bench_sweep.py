@@ -23,7 +23,9 @@ element) needs one path-traced reference for all its points. It times one compar
 Target: the sweep costs <= 1.2x the one comparison, with exactly one reference rendered
 (the distinct ``reference.made_by`` of the points' metrics.json); exit status 1
 otherwise (``--no-pages``: without the report pages on both sides, one comparison
-being what ``phongkit compare`` writes). Both wall time and CPU
+being what ``phongkit compare`` writes). A third run does the sweep's work without a
+cluster: the points one after another in this process, on every core, their reference
+rendered once into a cache; its CPU time is the least any scheduling of that work needs. Both wall time and CPU
 time (this process and its reaped children, the local workers) are reported: on a
 machine shared with other jobs the CPU time is the steadier of the two. Without --res/--spp/
 --global-spp the scene's own settings are used (the default compare).
@@ -138,8 +140,17 @@ def shared_reference(args: argparse.Namespace) -> int:
                         global_spp=args.global_spp, res=res, workers=args.workers,
                         out_dir=out / "sweep", pages=not args.no_pages)
         t_sweep, cpu_sweep = time.perf_counter() - start, _cpu_s() - cpu
-    if "error" in one or any("error" in r for r in rows):
-        print(f"points failed: {one.get('error') or [r for r in rows if 'error' in r][:1]}")
+
+        # The same points one after another in this process on every core, the reference
+        # rendered once into a cache: the same work without a cluster. Its CPU time bounds
+        # the sweep's from below, whatever the scheduling.
+        start, cpu = time.perf_counter(), _cpu_s()
+        serial = [sw.run_point(p, settings, str(out / "serial"), str(out / "cache"), "", {},
+                               page=not args.no_pages) for p in points]
+        t_serial, cpu_serial = time.perf_counter() - start, _cpu_s() - cpu
+    if "error" in one or any("error" in r for r in rows + serial):
+        failed = [r for r in rows + serial if "error" in r][:1]
+        print(f"points failed: {one.get('error') or failed}")
         return 1
     # the renders this sweep made: one per distinct maker (run, process, time)
     rendered = len({(r["reference.made_by.run"], r["reference.made_by.pid"],
@@ -152,6 +163,9 @@ def shared_reference(args: argparse.Namespace) -> int:
           f"{cpu_sweep:6.1f} s CPU, {rendered} reference render(s)")
     print(f"  sweep / one comparison: {ratio:.2f}x wall, {cpu_sweep / cpu_one:.2f}x CPU "
           f"(target <= {SHARED_TARGET}x)")
+    print(f"  the same points in this process, one after another, one reference (cached): "
+          f"{t_serial:6.1f} s wall, {cpu_serial:6.1f} s CPU = {t_serial / t_one:.2f}x wall, "
+          f"{cpu_serial / cpu_one:.2f}x CPU: no scheduler does this work in less CPU")
     # What the points cost beyond the one reference (the part a sweep spreads over its
     # workers) against the one comparison's own work. The sweep's reference task renders
     # with every core, as the one comparison does, so the latter's reference time stands
