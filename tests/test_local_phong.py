@@ -239,3 +239,39 @@ def test_environment_light_and_any_bsdf(make_scene):
     scene = pk.load_scene(make_scene(body, origin="0, 0, 5", target="0, 0, 0"))
     local = pk.render(scene, "local", spp=16).rgb
     assert np.isfinite(local).all() and local.mean() > 0.1
+
+
+# ----------------------------------------------------------------------
+#  Settings are kernel inputs, not literals
+# ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("setting", ["ambient", "kl", "Id_key", "Ia_key", "ao_distance"])
+def test_a_new_setting_value_reuses_the_compiled_kernel(make_scene, setting):
+    """A sweep over a local setting, or a student's next try, compiles nothing new: the
+    value is read by the kernel (dr.opaque), not baked into it. The value is one this
+    machine's kernel cache has never seen, so that a literal would have to compile."""
+    import random
+
+    import drjit as dr
+
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + POINT.format(id="key", pos="1, 3, 1",
+                                                                  I="10")), res=16)
+    fixed = {"kl": {"form": "classic"}, "Id_key": {"form": "classic"},
+             "ao_distance": {"ambient_occlusion": True}}.get(setting, {})
+
+    def options(value: float) -> dict:
+        v = [value] * 3 if setting in ("ambient", "Id_key", "Ia_key") else value
+        return {**fixed, setting: {"type": "rgb", "value": v} if isinstance(v, list) else v}
+
+    def kernels(value: float) -> list[dict]:
+        dr.set_flag(dr.JitFlag.KernelHistory, True)
+        try:
+            pk.render(scene, "local", spp=2, options=options(value))
+            return [k for k in dr.kernel_history() if "jit" in str(k.get("type", "")).lower()]
+        finally:
+            dr.set_flag(dr.JitFlag.KernelHistory, False)
+
+    kernels(0.5)  # compiled, or loaded from the cache
+    unseen = 0.25 + random.Random().random() / 8
+    again = kernels(unseen)
+    assert again and all(k["cache_hit"] for k in again), [k["cache_hit"] for k in again]

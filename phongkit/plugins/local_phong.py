@@ -286,8 +286,8 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
 
         # ---------------- ambient k_a I_a ----------------
         ka = dr.select(hit, _dispatch(bsdf, _ambient_reflectance, si, hit), 0)
-        Ia = self.Ia + sum((mi.Color3f(c) for c in self.overrides["Ia_"].values()),
-                           mi.Color3f(0))
+        Ia = _kernel_input(self.Ia) + sum(
+            (_kernel_input(c) for c in self.overrides["Ia_"].values()), mi.Color3f(0))
         ambient = ka * Ia
 
         diffuse, specular, direct = mi.Color3f(0), mi.Color3f(0), mi.Color3f(0)
@@ -363,7 +363,7 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
             d = mi.warp.square_to_cosine_hemisphere(sampler.next_2d())
             d.z = dr.mulsign(d.z, mi.Frame3f.cos_theta(si.wi))
             ray = si.spawn_ray(si.to_world(d))
-            ray.maxt = self.ao_reach
+            ray.maxt = _kernel_input(self.ao_reach)
             unoccluded += dr.select(scene.ray_test(ray, active), 0.0, 1.0)
         return unoccluded / self.ao_samples
 
@@ -390,7 +390,8 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
             aI_l = E_l
         else:
             d2 = ds.dist * ds.dist
-            aI_l = E_l * (d2 / (self.kc + self.kl * ds.dist + self.kq * d2))
+            kc, kl, kq = (_kernel_input(k) for k in (self.kc, self.kl, self.kq))
+            aI_l = E_l * (d2 / (kc + kl * ds.dist + kq * d2))
         Id_l = aI_l * self._override_scale("Id_", index, emitter)
         Is_l = aI_l * self._override_scale("Is_", index, emitter)
         kd_cos, ks_spec = _dispatch(bsdf, _classic_reflectance, si, wo, active)
@@ -404,7 +405,7 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         if override is None:
             return mi.Color3f(1)
         own = _emitter_intensity(emitter)
-        return mi.Color3f([o / c if c > 0 else 0.0 for o, c in zip(override, own)])
+        return _kernel_input([o / c if c > 0 else 0.0 for o, c in zip(override, own)])
 
     def to_string(self) -> str:
         return (f"LocalPhongIntegrator[form={self.form}, shadows={self.shadows}, "
@@ -506,6 +507,16 @@ def _area_light_as_point(emitter: mi.Emitter, si: mi.SurfaceInteraction3f,
 # ----------------------------------------------------------------------
 #  Property helpers
 # ----------------------------------------------------------------------
+
+def _kernel_input(value: float | list[float]) -> mi.Float | mi.Color3f:
+    """A setting (a float, or rgb as a list) that the kernel reads from memory instead of
+    holding it as a literal: a new value (the next point of an ambient sweep, a teacher's
+    next try) then reuses the compiled kernel instead of compiling another, 0.2-0.3 s
+    each (measured). Mitsuba makes its textures' values opaque for the same reason."""
+    if isinstance(value, list):
+        return dr.opaque(mi.Color3f, value)
+    return dr.opaque(mi.Float, value)
+
 
 def _color(value: object, name: str) -> list[float]:
     if isinstance(value, mi.Texture):  # an <rgb> given through load_dict
