@@ -90,6 +90,21 @@ def _host_of(address: str) -> str:
     return address.split("://")[-1].rsplit(":", 1)[0]
 
 
+class _AbandonedCancelFilter(logging.Filter):
+    """Drops one known, harmless log record of Dask's ``distributed.utils.sync``: Ctrl-C
+    before its coroutine has started makes its ``cancel`` callback raise a NameError (its
+    ``future`` is not yet assigned), which tornado logs with a traceback after the sweep's
+    one line. Every other record passes."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        error = record.exc_info[1] if record.exc_info else None
+        return not (isinstance(error, NameError) and "future" in str(error)
+                    and "sync.<locals>.cancel" in record.getMessage())
+
+
+_ABANDONED_CANCEL = _AbandonedCancelFilter()
+
+
 @contextmanager
 def dask_client(*, workers: int | None, scheduler: str | None, n_points: int
                 ) -> Iterator[tuple[Client, dict[str, int]]]:
@@ -99,6 +114,8 @@ def dask_client(*, workers: int | None, scheduler: str | None, n_points: int
     from distributed import Client, LocalCluster
 
     cluster = None
+    # kept after the client: the callback may run while the process ends
+    logging.getLogger("tornado.application").addFilter(_ABANDONED_CANCEL)
     with dask.config.set(QUIET_CLUSTER if scheduler is None else {}):
         if scheduler is None:
             n = workers or max(1, min(available_cores(), n_points))

@@ -274,4 +274,4 @@ def test_a_new_setting_value_reuses_the_compiled_kernel(make_scene, setting):
     kernels(0.5)  # compiled, or loaded from the cache
     unseen = 0.25 + random.Random().random() / 8
     again = kernels(unseen)
-    assert again and all(k["cache_hit"] for k in again), [k["cache_hit"] for k in again]
+    assert again and all(k["cache_hit"] for k in again), [(k["cache_hit"], k.get("operation_count"), k.get("size")) for k in again]

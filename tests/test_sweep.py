@@ -506,6 +506,61 @@ def test_the_local_cluster_keeps_its_housekeeping_quiet():
     assert {key: dask.config.get(key) for key in keys} == defaults
 
 
+def test_ctrl_c_before_a_dask_call_starts_logs_no_traceback(monkeypatch):
+    """Dask's sync() answers Ctrl-C with a cancel callback that raises a NameError when
+    its coroutine had not started (its future unassigned), and tornado logged that with a
+    traceback under the sweep's one line (seen in test_interrupt_keeps_finished_points).
+    Reproduced here in order: the coroutine's first step queued, Ctrl-C, the cancel."""
+    import logging
+    import threading
+
+    from distributed.utils import LoopRunner, sync
+
+    from phongkit import cluster
+
+    records: list[logging.LogRecord] = []
+
+    class Keep(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            records.append(record)
+
+    tornado_log = logging.getLogger("tornado.application")
+    handler = Keep()
+    tornado_log.addHandler(handler)
+    tornado_log.addFilter(cluster._ABANDONED_CANCEL)  # what dask_client installs
+    runner = LoopRunner(asynchronous=False)
+    runner.start()
+    try:
+        waited = threading.Event()
+        runner.loop.add_callback(lambda: waited.wait(2))  # the loop busy: f only queued
+        real_wait = threading.Event.wait
+
+        def ctrl_c(self, timeout=None):  # noqa: ANN001, ANN202 - Event.wait's signature
+            if self is not waited:
+                monkeypatch.setattr(threading.Event, "wait", real_wait)
+                waited.set()
+                raise KeyboardInterrupt
+            return real_wait(self, timeout)
+
+        async def work() -> int:
+            return 1
+
+        monkeypatch.setattr(threading.Event, "wait", ctrl_c)
+        with pytest.raises(KeyboardInterrupt):
+            sync(runner.loop, work)
+        done = threading.Event()
+        runner.loop.add_callback(done.set)  # after the cancel callback
+        assert done.wait(5)
+    finally:
+        runner.stop()
+        tornado_log.removeHandler(handler)
+    assert not [r for r in records if r.levelno >= logging.ERROR], records
+    # and any other record still passes
+    other = logging.LogRecord("tornado.application", logging.ERROR, __file__, 1,
+                              "Exception in callback %r", ("something else",), None)
+    assert cluster._ABANDONED_CANCEL.filter(other)
+
+
 # ----------------------------------------------------------------------
 #  One sweep per folder; other grids' rows; staging folders of live runs
 # ----------------------------------------------------------------------
