@@ -264,6 +264,8 @@ def test_a_new_setting_value_reuses_the_compiled_kernel(make_scene, setting):
         return {**fixed, setting: {"type": "rgb", "value": v} if isinstance(v, list) else v}
 
     def kernels(value: float) -> list[dict]:
+        dr.eval()  # what earlier tests left scheduled would join (and rename) the kernel
+        dr.sync_thread()
         dr.set_flag(dr.JitFlag.KernelHistory, True)
         try:
             pk.render(scene, "local", spp=2, options=options(value))
