@@ -2,7 +2,8 @@
 
 :func:`dask_client` starts a ``LocalCluster`` of process workers (one thread each: Dr.Jit
 spreads one render over the cores itself; its housekeeping slowed, :data:`QUIET_CLUSTER`, so
-that it leaves the cores to the renders) or connects to ``tcp://HOST:PORT`` within
+that it leaves the cores to the renders, and glibc's allocator left alone,
+:data:`WORKER_ENVIRONMENT`) or connects to ``tcp://HOST:PORT`` within
 :data:`SCHEDULER_TIMEOUT_S` for the whole handshake, and says how many worker processes
 share each host; :func:`prepare_this_process` gives each worker process its share of the
 host's cores. Nothing here knows what a sweep point is.
@@ -46,6 +47,15 @@ QUIET_CLUSTER = {
     "distributed.worker.memory.monitor-interval": "1s",
     "distributed.scheduler.work-stealing-interval": "1s",
 }
+
+#: The environment Dask's nanny gives the worker processes it spawns: Dask's own defaults
+#: (one OpenMP, MKL and OpenBLAS thread: Dr.Jit spreads a render over the cores itself)
+#: without its MALLOC_TRIM_THRESHOLD_=65536. Setting that fixes glibc's mmap threshold at
+#: 128 KiB, so every numpy temporary of an image is mapped, faulted in and unmapped again:
+#: a point's metrics took 0.80 s instead of 0.35 s and its ladder 0.89 s instead of 0.64 s
+#: (measured in one process, with and without the variable).
+WORKER_ENVIRONMENT = {"distributed.nanny.pre-spawn-environ": {
+    "OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}}
 
 
 def prepare_this_process(variant: str | None, workers_per_host: Mapping[str, int]) -> None:
@@ -116,7 +126,7 @@ def dask_client(*, workers: int | None, scheduler: str | None, n_points: int
     cluster = None
     # kept after the client: the callback may run while the process ends
     logging.getLogger("tornado.application").addFilter(_ABANDONED_CANCEL)
-    with dask.config.set(QUIET_CLUSTER if scheduler is None else {}):
+    with dask.config.set({**QUIET_CLUSTER, **WORKER_ENVIRONMENT} if scheduler is None else {}):
         if scheduler is None:
             n = workers or max(1, min(available_cores(), n_points))
             # (the workers are spawned with this process's Dask configuration)

@@ -493,6 +493,7 @@ def test_the_local_cluster_keeps_its_housekeeping_quiet():
     Dask's defaults the idle cluster took 19 % of a core from the renders), and the
     configuration is Dask's own again after it."""
     import dask
+    import distributed  # noqa: F401 - its import loads the defaults of its configuration
 
     from phongkit import cluster
 
@@ -504,6 +505,28 @@ def test_the_local_cluster_keeps_its_housekeeping_quiet():
         on_scheduler = client.run_on_scheduler(_worker_config, keys)  # (in this process)
     assert in_worker == on_scheduler == cluster.QUIET_CLUSTER
     assert {key: dask.config.get(key) for key in keys} == defaults
+
+
+def _allocator_environment() -> dict:
+    return {key: os.environ.get(key) for key in ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS")}
+
+
+def test_the_local_workers_keep_glibcs_own_allocator_thresholds(monkeypatch):
+    """Dask's nanny spawns workers with MALLOC_TRIM_THRESHOLD_=65536, which made every
+    numpy temporary an mmap (a point's metrics 2.3x slower); the local cluster's workers
+    run without it, and still with one OpenMP thread."""
+    import dask
+    import distributed  # noqa: F401 - its import loads the defaults of its configuration
+
+    from phongkit import cluster
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)  # (not inherited either)
+    default = dask.config.get("distributed.nanny.pre-spawn-environ")
+    assert "MALLOC_TRIM_THRESHOLD_" in default  # Dask's default: else this cannot fail
+    with cluster.dask_client(workers=1, scheduler=None, n_points=1) as (client, _):
+        in_worker = client.submit(_allocator_environment, pure=False).result()
+    assert in_worker == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1"}
+    assert dask.config.get("distributed.nanny.pre-spawn-environ") == default
 
 
 def test_ctrl_c_before_a_dask_call_starts_logs_no_traceback(monkeypatch):
