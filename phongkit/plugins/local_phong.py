@@ -359,11 +359,12 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         """AO(x): the fraction of cosine-distributed directions around the shading normal,
         on the side the viewer sees, whose ray meets nothing within ao_distance."""
         unoccluded = mi.Float(0)
+        reach = _kernel_input(self.ao_reach)
         for _ in range(self.ao_samples):
             d = mi.warp.square_to_cosine_hemisphere(sampler.next_2d())
             d.z = dr.mulsign(d.z, mi.Frame3f.cos_theta(si.wi))
             ray = si.spawn_ray(si.to_world(d))
-            ray.maxt = _kernel_input(self.ao_reach)
+            ray.maxt = reach
             unoccluded += dr.select(scene.ray_test(ray, active), 0.0, 1.0)
         return unoccluded / self.ao_samples
 
