@@ -131,7 +131,7 @@ def check_output_tree(folder: PathLike, files: Iterable[str] = ()) -> None:
 def _can_create_in(folder: Path) -> bool:
     """Whether a folder can be made inside ``folder``: tried (and removed), since the mode
     bits do not tell: root passes ``os.access`` on /proc, where nothing can be made."""
-    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+    if not folder.is_dir():
         return False
     probe = folder / f".phongkit-probe-{os.getpid()}-{uuid.uuid4().hex[:12]}"
     try:
