@@ -1,6 +1,7 @@
 """Pictures for the report: linear radiance -> sRGB PNG, false-colour maps, colour bars, plots.
 
-Numpy and matplotlib only: everything here works on finished images.
+Numpy and matplotlib's colour maps only: everything here works on finished images; the
+plots are SVG written by :mod:`phongkit.report.plots`.
 
 * Radiance images share ONE exposure per scene (:func:`exposure_for`): the scale that maps
   the global render's 99th-percentile luminance to :data:`EXPOSURE_TARGET`; then the sRGB
@@ -26,6 +27,7 @@ import numpy as np
 from ..colorimetry import srgb_encode
 from ..files import atomic_write
 from ..metrics import LUMINANCE_WEIGHTS
+from .plots import SMALL, Axes, Figure
 
 #: The global render's 97th-percentile luminance is shown at this display value (before sRGB).
 #: (The 99th lands on the Cornell box's ceiling hot spot and leaves the room dim.)
@@ -169,60 +171,39 @@ def write_png(path: Path, rgb8: np.ndarray) -> None:
 
 # ---------------------------------------------------------------------- plots (SVG)
 
-_RC = {"svg.fonttype": "none", "svg.hashsalt": "phongkit", "font.size": 10,
-       "axes.spines.top": False, "axes.spines.right": False, "font.family": "sans-serif"}
+#: Figure widths (SVG units; the page shows them at its width): 12 in at 72 per inch.
+PLOT_WIDTH = 864.0
 
 
-def _svg(fig) -> str:  # noqa: ANN001 - a matplotlib Figure
-    """The figure as SVG, laid out by its ``tight_layout`` (which the plots call): no
-    ``bbox_inches="tight"``, whose second draw of the figure took half the time."""
-    buffer = io.StringIO()
-    fig.savefig(buffer, format="svg", metadata={"Date": None})
-    return buffer.getvalue()
-
-
-def _histogram(ax, values: np.ndarray, value_range: tuple[float, float], colour: str,
-               *, log: bool = False) -> None:  # noqa: ANN001 - a matplotlib Axes
-    """80 bins drawn as one filled step outline (ax.hist draws a patch per bin); on a log
-    axis without minor ticks, whose labels cost most of the figure's time (measured)."""
+def _histogram(ax: Axes, values: np.ndarray, value_range: tuple[float, float], colour: str,
+               *, log: bool = False) -> None:
+    """80 bins drawn as one filled step outline; a log axis starts at half a pixel."""
     counts, edges = np.histogram(np.clip(values, *value_range), bins=80, range=value_range)
-    ax.stairs(counts, edges, fill=True, color=colour, baseline=0.5 if log else 0)
+    ax.stairs(counts, edges, colour=colour, baseline=0.5 if log else 0.0)
     if log:
-        from matplotlib.ticker import NullLocator
-
-        ax.set_yscale("log")
-        ax.yaxis.set_minor_locator(NullLocator())
-        ax.set_ylim(bottom=0.5)
+        ax.ylog, ax.ylim = True, (0.5, None)
 
 
 def error_histogram_svg(signed_y: np.ndarray, delta_e: np.ndarray, *, de_mean: float,
                         de_p95: float) -> str:
     """Two histograms: per-pixel signed luminance error and per-pixel CIEDE2000."""
-    import matplotlib
-    from matplotlib.figure import Figure
-
-    with matplotlib.rc_context(_RC):
-        fig = Figure(figsize=(12.0, 2.8))
-        ax_e, ax_de = fig.subplots(1, 2)
-        y = np.asarray(signed_y, dtype=np.float64).ravel()
-        limit = max(float(np.percentile(np.abs(y), 99.9)), 1e-9)
-        _histogram(ax_e, y, (-limit, limit), "#5b6770", log=True)
-        ax_e.axvline(0.0, color="black", lw=0.8)
-        ax_e.axvline(float(y.mean()), color="#c0392b", lw=1.2, ls="--",
-                     label=f"mean {y.mean():.3g}")
-        ax_e.set_xlabel("Y(local \u2212 global) per pixel  (\u2212: local too dark)")
-        ax_e.set_ylabel("pixels")
-        ax_e.legend(frameon=False, loc="upper left")
-        de = np.asarray(delta_e, dtype=np.float64).ravel()
-        top = max(float(np.percentile(de, 99.9)), 1e-9)
-        _histogram(ax_de, de, (0.0, top), "#7a5195")
-        ax_de.axvline(de_mean, color="#c0392b", lw=1.2, ls="--", label=f"mean {de_mean:.3g}")
-        ax_de.axvline(de_p95, color="#e67e22", lw=1.2, ls=":", label=f"p95 {de_p95:.3g}")
-        ax_de.set_xlabel("CIEDE2000 per pixel")
-        ax_de.set_ylabel("pixels")
-        ax_de.legend(frameon=False)
-        fig.tight_layout()
-        return _svg(fig)
+    fig = Figure(PLOT_WIDTH, 201.6, panels=2)
+    ax_e, ax_de = fig.axes
+    y = np.asarray(signed_y, dtype=np.float64).ravel()
+    limit = max(float(np.percentile(np.abs(y), 99.9)), 1e-9)
+    _histogram(ax_e, y, (-limit, limit), "#5b6770", log=True)
+    ax_e.axvline(0.0)
+    ax_e.axvline(float(y.mean()), colour="#c0392b", width=1.2, dash="--",
+                 label=f"mean {y.mean():.3g}")
+    ax_e.xlabel = "Y(local \u2212 global) per pixel  (\u2212: local too dark)"
+    ax_e.ylabel, ax_e.legend = "pixels", "upper left"
+    de = np.asarray(delta_e, dtype=np.float64).ravel()
+    top = max(float(np.percentile(de, 99.9)), 1e-9)
+    _histogram(ax_de, de, (0.0, top), "#7a5195")
+    ax_de.axvline(de_mean, colour="#c0392b", width=1.2, dash="--", label=f"mean {de_mean:.3g}")
+    ax_de.axvline(de_p95, colour="#e67e22", width=1.2, dash=":", label=f"p95 {de_p95:.3g}")
+    ax_de.xlabel, ax_de.ylabel, ax_de.legend = "CIEDE2000 per pixel", "pixels", "upper right"
+    return fig.svg()
 
 
 FRACTION_BARS = (("indirect_fraction", "interreflection (missing)", "#2b6cb0"),
@@ -232,63 +213,46 @@ FRACTION_BARS = (("indirect_fraction", "interreflection (missing)", "#2b6cb0"),
 
 def fractions_svg(names: Sequence[str], decompositions: Sequence[dict]) -> str:
     """Grouped horizontal bars: the energy fractions of every scene, in % of global."""
-    import matplotlib
-    from matplotlib.figure import Figure
-
     n = len(names)
-    with matplotlib.rc_context(_RC):
-        fig = Figure(figsize=(12.0, 1.4 + 0.8 * n))
-        ax = fig.subplots()
-        height = 0.8 / len(FRACTION_BARS)
-        for k, (key, label, colour) in enumerate(FRACTION_BARS):
-            values = [100.0 * d.get(key, 0.0) for d in decompositions]
-            positions = [i + (k - 1) * height for i in range(n)]
-            ax.barh(positions, values, height=height, color=colour, label=label)
-            for y, v in zip(positions, values):  # labels right of the bar, or of 0 if negative
-                shown = 0.0 if abs(v) < 0.05 else v
-                ax.annotate(f"{shown:.1f} %", (max(v, 0.0), y), xytext=(3, 0),
-                            textcoords="offset points", va="center", fontsize=8)
-        ax.set_yticks(range(n), list(names))
-        ax.invert_yaxis()
-        ax.set_xlabel("% of the global render's light (luminance)")
-        ax.axvline(0, color="black", lw=0.8)
-        # above the axes, where no bar can run into it
-        ax.legend(frameon=False, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=3,
-                  fontsize=8)
-        every = [100.0 * d.get(key, 0.0) for d in decompositions for key, _, _ in FRACTION_BARS]
-        ax.set_xlim(min(0.0, 1.2 * min(every)), max(1.0, 1.12 * max(every)))
-        fig.tight_layout()
-        return _svg(fig)
+    fig = Figure(PLOT_WIDTH, 72.0 * (1.4 + 0.8 * n))
+    ax = fig.axes[0]
+    height = 0.8 / len(FRACTION_BARS)
+    for k, (key, label, colour) in enumerate(FRACTION_BARS):
+        values = [100.0 * d.get(key, 0.0) for d in decompositions]
+        positions = [i + (k - 1) * height for i in range(n)]
+        ax.barh(positions, values, height=height, colour=colour, label=label)
+        for y, v in zip(positions, values):  # labels right of the bar, or of 0 if negative
+            shown = 0.0 if abs(v) < 0.05 else v
+            ax.annotate(f"{shown:.1f} %", max(v, 0.0), y)
+    ax.yticks, ax.invert_y = list(enumerate(names)), True
+    ax.xlabel = "% of the global render's light (luminance)"
+    ax.axvline(0.0)
+    ax.legend, ax.legend_size = "above", SMALL  # above the bars, where none can run into it
+    every = [100.0 * d.get(key, 0.0) for d in decompositions for key, _, _ in FRACTION_BARS]
+    ax.xlim = (min(0.0, 1.2 * min(every)), max(1.0, 1.12 * max(every)))
+    return fig.svg()
 
 
 def ladder_svg(ladder: Sequence[dict]) -> str:
     """The ladder: each rung's relMSE against global and the share of light it misses."""
-    import matplotlib
-    from matplotlib.figure import Figure
-
     labels = [row["label"] for row in ladder]
     relmse = [row["relmse"] for row in ladder]
     missing = [100.0 * (row["missing_fraction"] or 0.0) for row in ladder]
-    positions = range(len(ladder))
-    with matplotlib.rc_context(_RC):
-        fig = Figure(figsize=(12.0, 0.9 + 0.32 * len(ladder)))
-        ax_error, ax_missing = fig.subplots(1, 2, sharey=True)
-        ax_error.barh(positions, relmse, color="#2b6cb0")
-        for y, v in zip(positions, relmse):
-            ax_error.annotate(f"{v:.3g}", (v, y), xytext=(3, 0), textcoords="offset points",
-                              va="center", fontsize=8)
-        ax_error.set_xlabel("relMSE against global (lower is better)")
-        ax_error.set_xlim(0, 1.18 * max(max(relmse), 1e-9))
-        colours = ["#c05621" if v < 0 else "#718096" for v in missing]
-        ax_missing.barh(positions, missing, color=colours)
-        for y, v in zip(positions, missing):
-            ax_missing.annotate(f"{v:.1f} %", (max(v, 0.0), y), xytext=(3, 0),
-                                textcoords="offset points", va="center", fontsize=8)
-        ax_missing.axvline(0, color="black", lw=0.8)
-        ax_missing.set_xlabel("% of the global light still missing (negative: too bright)")
-        low, high = min(missing + [0.0]), max(missing + [1.0])
-        ax_missing.set_xlim(1.25 * low if low < 0 else 0.0, 1.18 * high)
-        ax_error.set_yticks(list(positions), labels)
-        ax_error.invert_yaxis()
-        fig.tight_layout()
-        return _svg(fig)
+    positions = list(range(len(ladder)))
+    fig = Figure(PLOT_WIDTH, 72.0 * (0.9 + 0.32 * len(ladder)), panels=2, sharey=True)
+    ax_error, ax_missing = fig.axes
+    ax_error.barh(positions, relmse, colour="#2b6cb0")
+    for y, v in zip(positions, relmse):
+        ax_error.annotate(f"{v:.3g}", v, y)
+    ax_error.xlabel = "relMSE against global (lower is better)"
+    ax_error.xlim = (0.0, 1.18 * max(max(relmse), 1e-9))
+    ax_error.yticks, ax_error.invert_y = list(zip(positions, labels)), True
+    ax_missing.barh(positions, missing, colour=["#c05621" if v < 0 else "#718096"
+                                                for v in missing])
+    for y, v in zip(positions, missing):
+        ax_missing.annotate(f"{v:.1f} %", max(v, 0.0), y)
+    ax_missing.axvline(0.0)
+    ax_missing.xlabel = "% of the global light still missing (negative: too bright)"
+    low, high = min(missing + [0.0]), max(missing + [1.0])
+    ax_missing.xlim = (1.25 * low if low < 0 else 0.0, 1.18 * high)
+    return fig.svg()

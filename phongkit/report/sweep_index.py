@@ -1,7 +1,7 @@
 """The index page of a sweep: ``write_sweep_index(out_dir, points, params=...)``.
 
 ``out_dir/index.html`` shows the main metrics of every finished point against each swept
-parameter (matplotlib SVGs in ``out_dir/plots/``, one line per scene and combination of
+parameter (SVG plots in ``out_dir/plots/``, one line per scene and combination of
 the other parameters) and a table of the points linking each point's metrics.json and, if
 the sweep wrote one, its report page (``<folder>/index.html``, written by
 :func:`phongkit.report.write_page`), and saying whether its reference was rendered or came
@@ -18,6 +18,7 @@ from pathlib import Path
 from .. import __version__
 from . import _metric_function, _render, _staging, _validation, _write_text, lookup
 from . import images as im
+from .plots import SMALL, Figure, LegendEntry
 
 __all__ = ["write_sweep_index", "sweep_plot_svg", "MAIN_METRICS"]
 
@@ -90,10 +91,6 @@ def sweep_plot_svg(param: str, points: Sequence[Mapping]) -> str:
     """The main metrics against ``param``: one panel per metric, one line per scene and
     combination of the other parameters. Numbers are placed on a numeric axis, anything
     else (rgb values, names) in the order swept."""
-    import matplotlib
-    from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
-
     values = list(dict.fromkeys(p["params"][param] for p in points))
     numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
     position = {v: (v if numeric else i) for i, v in enumerate(values)}
@@ -102,44 +99,40 @@ def sweep_plot_svg(param: str, points: Sequence[Mapping]) -> str:
         others = [f"{k}={v}" for k, v in p["params"].items() if k != param]
         lines.setdefault(", ".join([p["scene"], *others]), []).append(p)
 
-    with matplotlib.rc_context(im._RC):
-        fig = Figure(figsize=(14.0, 3.0))
-        axes = fig.subplots(1, len(MAIN_METRICS))
-        for ax, (key, label, fmt) in zip(axes, MAIN_METRICS):
-            for colour, (line, members) in zip(_colours(len(lines)), lines.items()):
-                members = sorted(members, key=lambda p: position[p["params"][param]])
-                x = [position[p["params"][param]] for p in members]
-                series = [lookup(p["metrics"], key) for p in members]
-                if key == "best_ambient":
-                    for channel, (_, style) in enumerate(CHANNEL_STYLES):
-                        ax.plot(x, [s[channel] for s in series], style, marker=".",
-                                color=colour)
-                    continue
-                scale = 100.0 if fmt == "pct" else 1.0
-                ax.plot(x, [_number(s) * scale for s in series], "-", marker="o", ms=3.5,
-                        color=colour, label=line)
-            ax.set_title(label + (" (%)" if fmt == "pct" else ""), fontsize=9.5)
-            ax.set_xlabel(param)
-            if key == "local_vs_global.relmse":
-                ax.set_yscale("log")
-            if not numeric:
-                ax.set_xticks(range(len(values)), [str(v) for v in values], rotation=30,
-                              fontsize=8)
-        handles, labels = axes[0].get_legend_handles_labels()
-        if 1 < len(lines) <= 12:
-            fig.legend(handles, labels, loc="lower center", ncol=min(len(lines), 4),
-                       frameon=False, fontsize=8, bbox_to_anchor=(0.5, 1.0))
-        axes[-1].legend([Line2D([], [], color="black", ls=style) for _, style in CHANNEL_STYLES],
-                        [name for name, _ in CHANNEL_STYLES], frameon=False, fontsize=7)
-        fig.tight_layout()
-        return im._svg(fig)
+    fig = Figure(im.PLOT_WIDTH * 14 / 12, 216.0, panels=len(MAIN_METRICS), gap=30.0)
+    for ax, (key, label, fmt) in zip(fig.axes, MAIN_METRICS):
+        for colour, (line, members) in zip(_colours(len(lines)), lines.items()):
+            members = sorted(members, key=lambda p: position[p["params"][param]])
+            x = [position[p["params"][param]] for p in members]
+            series = [lookup(p["metrics"], key) for p in members]
+            if key == "best_ambient":
+                for channel, (_, dash) in enumerate(CHANNEL_STYLES):
+                    ax.plot(x, [_number(s[channel] if s else None) for s in series],
+                            colour=colour, dash=dash, marker=1.5)
+                continue
+            scale = 100.0 if fmt == "pct" else 1.0
+            ax.plot(x, [_number(s) * scale for s in series], colour=colour, marker=2.0,
+                    label=line)
+        ax.title, ax.xlabel = label + (" (%)" if fmt == "pct" else ""), param
+        ax.ylog = key == "local_vs_global.relmse"
+        if not numeric:
+            ax.xticks = [(i, str(v)) for i, v in enumerate(values)]
+            ax.xtick_rotation, ax.xtick_size = 30.0, SMALL
+    if 1 < len(lines) <= 12:
+        fig.legend_entries = fig.axes[0].entries()
+    last = fig.axes[-1]
+    last.legend, last.legend_size = "upper left", 7.0
+    last.legend_entries = [LegendEntry(name, "#000000", "line", dash)
+                           for name, dash in CHANNEL_STYLES]
+    return fig.svg()
 
 
-def _colours(n: int) -> list:
+def _colours(n: int) -> list[str]:
     from matplotlib import colormaps
+    from matplotlib.colors import to_hex
 
     cmap = colormaps["tab10" if n <= 10 else "viridis"]
-    return [cmap(i if n <= 10 else i / max(n - 1, 1)) for i in range(n)]
+    return [to_hex(cmap(i if n <= 10 else i / max(n - 1, 1))) for i in range(n)]
 
 
 def _number(value: object) -> float:
