@@ -8,15 +8,16 @@
    ``path``: the same scene, film (box filter) and spp, kernels compiled first, runs
    interleaved (path, all, none, path, ...) so a drifting machine moves all three; the
    median of ``--runs``. Targets (issue 20): all channels <= 1.10x path's time, none
-   <= 1.03x; beside each median ratio, the range of the runs' own ratios (each
-   against the path render just before it), which shows how much the machine's drift
-   moves it. ``--groups``: light_paths with each channel group alone too (``emission``,
+   <= 1.03x, each decided by a 90 % interval of the runs' own ratios (each against the
+   path render just before it): met or missed only when the whole interval is on one
+   side of the target, else undecided (``timing.verdict``). ``--groups``: light_paths with each channel group alone too (``emission``,
    ``lobes``, ``bounces``, ``lights``, ``whitted``, ``moments``), what each costs.
 2. ``pk.compare`` wall time without a cache (local, local_shadowed, the light_paths
    reference, both validations and every metric) against one bare ``path`` render of the
-   reference's spp, in ``--pairs`` interleaved pairs (median ratio). Target <= 1.10x.
+   reference's spp, in ``--pairs`` interleaved pairs. Target <= 1.10x, decided the same
+   way.
 
-Exit status 1 if a target is missed.
+Exit status 1 if a target is missed, 2 if none is missed but one is undecided.
 """
 
 from __future__ import annotations
@@ -63,8 +64,9 @@ def throughput(scene: pk.Scene, spp: int, runs: int, groups: bool = False
     return times
 
 
-def compare_cost(scene: pk.Scene, spp: int, pairs: int) -> tuple[float, float, float, int]:
-    """(median ratio, compare's median wall time, path's, the global spp) over ``pairs``
+def compare_cost(scene: pk.Scene, spp: int, pairs: int
+                 ) -> tuple[list[float], float, float, int]:
+    """(the pairs' ratios, compare's median wall time, path's, the global spp) over ``pairs``
     runs of compare and of one path render of its global spp, taken in turn (compare,
     path, compare, ...) so that a drifting machine moves both sides of each ratio."""
     pk.compare(scene, spp=spp, global_spp=16)  # compile every kernel once
@@ -82,8 +84,8 @@ def compare_cost(scene: pk.Scene, spp: int, pairs: int) -> tuple[float, float, f
         path_s.append(timed_render(scene.mi_scene, path, global_spp, pair + 1))
         print(f"  pair {pair + 1}: compare {compare_s[-1]:.2f} s, path {path_s[-1]:.2f} s, "
               f"{compare_s[-1] / path_s[-1]:.3f}x")
-    ratio = statistics.median(c / p for c, p in zip(compare_s, path_s))
-    return ratio, statistics.median(compare_s), statistics.median(path_s), global_spp
+    ratios = [c / p for c, p in zip(compare_s, path_s)]
+    return ratios, statistics.median(compare_s), statistics.median(path_s), global_spp
 
 
 def main() -> int:
@@ -105,27 +107,25 @@ def main() -> int:
           f"{mi.variant()}, {dr.thread_count()} threads, median of {args.runs}")
     times = throughput(scene, args.spp, args.runs, groups=args.groups)
     seconds = {name: statistics.median(values) for name, values in times.items()}
-    missed = 0
+    states = []
     for name, s in seconds.items():
-        ratio = s / seconds["path"]
-        # each run against the path render just before it: how far the machine's drift
-        # moves the ratio (a target inside this range is not decided by this run)
         paired = [t / p for t, p in zip(times[name], times["path"])]
         target = TARGETS.get(name)
-        verdict = "" if target is None else (f"(target <= {target}x) "
-                                              + ("ok" if ratio <= target else "MISSED"))
-        missed += target is not None and ratio > target
+        line = f"runs {min(paired):.3f}-{max(paired):.3f}"
+        if target is not None:
+            line, state = timing.verdict(paired, target)
+            states.append(state)
         print(f"  {name:<28} {samples / s / 1e6:7.2f} Msamples/s  {s * 1e3:8.1f} ms  "
-              f"{ratio:5.3f}x path (runs {min(paired):.3f}-{max(paired):.3f})  {verdict}")
+              f"{s / seconds['path']:5.3f}x path (medians); {line}")
     if not args.skip_compare:
         compare_spp = args.compare_spp or pk.load_scene(args.scene).spp
-        ratio, compare_s, path_s, global_spp = compare_cost(scene, compare_spp, args.pairs)
-        missed += ratio > COMPARE_TARGET
+        ratios, compare_s, path_s, global_spp = compare_cost(scene, compare_spp, args.pairs)
+        line, state = timing.verdict(ratios, COMPARE_TARGET)
+        states.append(state)
         print(f"  compare (spp {compare_spp}, global {global_spp}, no cache) "
-              f"{compare_s:.2f} s vs path at {global_spp} spp {path_s:.2f} s (medians): "
-              f"{ratio:.3f}x, median of {args.pairs} pairs (target <= {COMPARE_TARGET}x) "
-              f"{'ok' if ratio <= COMPARE_TARGET else 'MISSED'}")
-    return 1 if missed else 0
+              f"{compare_s:.2f} s vs path at {global_spp} spp {path_s:.2f} s (medians); "
+              f"{line}")
+    return 1 if False in states else (2 if None in states else 0)
 
 
 if __name__ == "__main__":
