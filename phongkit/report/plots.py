@@ -140,7 +140,7 @@ def data_range(values: Sequence[float], *, log: bool = False,
     return (10.0 ** low, 10.0 ** high) if log else (low, high)
 
 
-# ---------------------------------------------------------------------- what an Axes holds
+# ---------------------------------------------------------------------- marks
 
 @dataclass(frozen=True)
 class LegendEntry:
@@ -152,6 +152,119 @@ class LegendEntry:
     dash: str = "-"
 
 
+@dataclass(frozen=True)
+class Bar:
+    """A horizontal bar from 0 to ``value``, ``height`` thick, centred on ``y``."""
+
+    y: float
+    value: float
+    height: float
+    colour: str
+
+    def xs(self) -> list[float]:
+        return [0.0, self.value]
+
+    def ys(self) -> list[float]:
+        return [self.y - self.height / 2, self.y + self.height / 2]
+
+    def svg(self, sx: Scale, sy: Scale) -> list[str]:
+        left, right = sorted((sx(0.0), sx(self.value)))
+        top, bottom = sorted((sy(self.y - self.height / 2), sy(self.y + self.height / 2)))
+        return [f'<rect x="{left:.2f}" y="{top:.2f}" width="{right - left:.2f}" '
+                f'height="{bottom - top:.2f}" fill="{self.colour}"/>']
+
+
+@dataclass(frozen=True)
+class Stairs:
+    """A histogram: one filled outline over the bins ``edges`` with ``counts``, down to
+    ``baseline`` (a log axis cannot reach 0)."""
+
+    counts: np.ndarray
+    edges: np.ndarray
+    colour: str
+    baseline: float = 0.0
+
+    def xs(self) -> list[float]:
+        return [float(self.edges[0]), float(self.edges[-1])]
+
+    def ys(self) -> list[float]:
+        return [float(self.counts.max()) if self.counts.size else 1.0, self.baseline]
+
+    def svg(self, sx: Scale, sy: Scale) -> list[str]:
+        base = sy(self.baseline)
+        points = [(sx(self.edges[0]), base)]
+        for i, count in enumerate(self.counts):
+            level = sy(max(float(count), self.baseline))
+            points += [(sx(self.edges[i]), level), (sx(self.edges[i + 1]), level)]
+        points.append((sx(self.edges[-1]), base))
+        return [f'<path d="{_path(points)} Z" fill="{self.colour}"/>']
+
+
+@dataclass(frozen=True)
+class Line:
+    """A line through the points, broken where it cannot be shown (NaN, or <= 0 on a log
+    axis), with round markers of radius ``marker``."""
+
+    x: list[float]
+    y: list[float]
+    colour: str
+    dash: str = "-"
+    marker: float = 0.0
+
+    def xs(self) -> list[float]:
+        return self.x
+
+    def ys(self) -> list[float]:
+        return self.y
+
+    def svg(self, sx: Scale, sy: Scale) -> list[str]:
+        elements = []
+        for run in _runs(self.x, self.y, sy.log):
+            points = [(sx(x), sy(y)) for x, y in run]
+            elements.append(f'<path d="{_path(points)}" fill="none" stroke="{self.colour}" '
+                            f'stroke-width="1.5"{_dash(self.dash)}/>')
+            if self.marker:
+                elements += [f'<circle cx="{px:.2f}" cy="{py:.2f}" r="{self.marker}" '
+                             f'fill="{self.colour}"/>' for px, py in points]
+        return elements
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A vertical line across the panel at ``x``."""
+
+    x: float
+    colour: str = INK
+    width: float = 0.8
+    dash: str = "-"
+
+    def xs(self) -> list[float]:
+        return [self.x]
+
+    def ys(self) -> list[float]:
+        return []
+
+    def svg(self, sx: Scale, sy: Scale) -> list[str]:
+        top, bottom = sorted((sy.start, sy.end))
+        return [f'<line x1="{sx(self.x):.2f}" y1="{top:.2f}" x2="{sx(self.x):.2f}" '
+                f'y2="{bottom:.2f}" stroke="{self.colour}" stroke-width="{self.width}"'
+                f'{_dash(self.dash)}/>']
+
+
+@dataclass(frozen=True)
+class Note:
+    """``text`` left-aligned ``dx`` units right of the data point (x, y), centred on it
+    (a bar's value); drawn over the panel, not clipped to it."""
+
+    text: str
+    x: float
+    y: float
+    dx: float = 3.0
+    size: float = SMALL
+
+
+# ---------------------------------------------------------------------- the panel
+
 @dataclass
 class Axes:
     """One panel: its marks in data coordinates, its labels, limits and scales.
@@ -159,7 +272,7 @@ class Axes:
     ``yticks``/``xticks`` give (position, label) pairs for a categorical axis;
     ``invert_y`` puts the first position at the top; ``legend`` is ``upper left`` or
     ``upper right`` (inside the panel) or ``above`` (over it), with ``legend_entries``
-    instead of the labelled marks if given.
+    instead of the labelled marks' if given.
     """
 
     xlabel: str = ""
@@ -178,7 +291,9 @@ class Axes:
     legend: str | None = None
     legend_size: float = FONT
     legend_entries: list[LegendEntry] | None = None
-    marks: list[tuple] = field(default_factory=list)
+    marks: list[Bar | Stairs | Line | Rule] = field(default_factory=list)
+    notes: list[Note] = field(default_factory=list)
+    keys: list[LegendEntry] = field(default_factory=list)
 
     # ---------------- marks ----------------
 
@@ -187,63 +302,49 @@ class Axes:
              label: str | None = None) -> None:
         """Horizontal bars from 0 to each value, centred on each position."""
         colours = [colour] * len(values) if isinstance(colour, str) else list(colour)
-        for y, v, c in zip(positions, values, colours):
-            self.marks.append(("bar", float(y), float(v), height, c))
+        self.marks += [Bar(float(y), float(v), height, c)
+                       for y, v, c in zip(positions, values, colours)]
         if label:
-            self.marks.append(("key", LegendEntry(label, colours[0])))
+            self.keys.append(LegendEntry(label, colours[0]))
 
     def stairs(self, counts: np.ndarray, edges: np.ndarray, *, colour: str,
                baseline: float = 0.0) -> None:
-        """A histogram: one filled outline over the bins ``edges`` with ``counts``."""
-        self.marks.append(("stairs", np.asarray(counts, float), np.asarray(edges, float),
-                           colour, baseline))
+        """A histogram (:class:`Stairs`)."""
+        self.marks.append(Stairs(np.asarray(counts, float), np.asarray(edges, float), colour,
+                                 baseline))
 
     def plot(self, x: Sequence[float], y: Sequence[float], *, colour: str, dash: str = "-",
              marker: float = 0.0, label: str | None = None) -> None:
-        """A line through the points (broken where y is NaN), with round markers of
-        radius ``marker``."""
-        self.marks.append(("line", [float(v) for v in x], [float(v) for v in y], colour,
-                           dash, marker))
+        """A line through the points (:class:`Line`)."""
+        self.marks.append(Line([float(v) for v in x], [float(v) for v in y], colour, dash,
+                               marker))
         if label:
-            self.marks.append(("key", LegendEntry(label, colour, "line", dash)))
+            self.keys.append(LegendEntry(label, colour, "line", dash))
 
     def axvline(self, x: float, *, colour: str = INK, width: float = 0.8, dash: str = "-",
                 label: str | None = None) -> None:
         """A vertical rule across the panel at ``x``."""
-        self.marks.append(("vline", float(x), colour, width, dash))
+        self.marks.append(Rule(float(x), colour, width, dash))
         if label:
-            self.marks.append(("key", LegendEntry(label, colour, "line", dash)))
+            self.keys.append(LegendEntry(label, colour, "line", dash))
 
     def annotate(self, text: str, x: float, y: float, *, dx: float = 3.0,
                  size: float = SMALL) -> None:
-        """``text`` left-aligned ``dx`` units right of the data point, centred on it."""
-        self.marks.append(("note", text, float(x), float(y), dx, size))
+        """A label at a data point (:class:`Note`)."""
+        self.notes.append(Note(text, float(x), float(y), dx, size))
 
     # ---------------- what the layout needs ----------------
 
-    def _of(self, kind: str) -> list[tuple]:
-        return [m for m in self.marks if m[0] == kind]
-
     def entries(self) -> list[LegendEntry]:
-        return self.legend_entries or [m[1] for m in self._of("key")]
+        return self.legend_entries or self.keys
 
     def x_range(self) -> tuple[float, float]:
-        xs = [0.0] if self._of("bar") else []
-        xs += [m[2] for m in self._of("bar")]
-        for _, _, edges, *_ in self._of("stairs"):
-            xs += [float(edges[0]), float(edges[-1])]
-        for m in self._of("line"):
-            xs += m[1]
-        xs += [m[1] for m in self._of("vline")] + [p for p, _ in self.xticks or []]
+        xs = [x for mark in self.marks for x in mark.xs()] + [p for p, _ in self.xticks or []]
         return _limits(data_range(xs, log=self.xlog), self.xlim)
 
     def y_range(self) -> tuple[float, float]:
         """low < high; ``invert_y`` says which is at the top."""
-        ys = [m[1] + s * m[3] / 2 for m in self._of("bar") for s in (-1, 1)]
-        for _, counts, _, _, baseline in self._of("stairs"):
-            ys += [float(counts.max()) if counts.size else 1.0, baseline]
-        for m in self._of("line"):
-            ys += m[2]
+        ys = [y for mark in self.marks for y in mark.ys()]
         return _limits(data_range(ys, log=self.ylog), self.ylim)
 
 
@@ -292,7 +393,6 @@ class Figure:
             _draw_axes(out, ax, x0, x1, top, self.height)
         return out.finish()
 
-
     def _frames(self, lefts: Sequence[float], rights: Sequence[float]
                 ) -> list[tuple[float, float]]:
         """Each panel's left and right edge, all as wide as each other."""
@@ -308,8 +408,7 @@ class Figure:
 def _label_overflow(ax: Axes, x0: float, x1: float) -> float:
     """How far the panel's value labels (``annotate``) reach right of it."""
     sx = Scale(*ax.x_range(), ax.xlog, x0, x1)
-    return max([sx(x) + dx + text_width(text, size) - x1
-                for _, text, x, _, dx, size in ax._of("note")] + [0.0])
+    return max([sx(n.x) + n.dx + text_width(n.text, n.size) - x1 for n in ax.notes] + [0.0])
 
 
 def _left_margin(ax: Axes) -> float:
@@ -348,10 +447,12 @@ def _draw_axes(out: _Writer, ax: Axes, x0: float, x1: float, top: float,
     low, high = ax.y_range()
     sy = Scale(low, high, ax.ylog, *((y0, y1) if ax.invert_y else (y1, y0)))
 
-    marks = "".join(_marks(ax, sx, sy, y0, y1))
+    # ---------------- marks, clipped to the panel; then the value labels ----------------
+    marks = "".join(element for mark in ax.marks for element in mark.svg(sx, sy))
     out.add(f'<g clip-path="url(#{out.clip(x0, y0, x1, y1)})">{marks}</g>')
-    for _, text, x, y, dx, size in ax._of("note"):
-        out.text(sx(x) + dx, sy(y), text, size=size, baseline="central")
+    for note in ax.notes:
+        out.text(sx(note.x) + note.dx, sy(note.y), note.text, size=note.size,
+                 baseline="central")
 
     # ---------------- spines, ticks, labels, title, legend ----------------
     out.add(f'<path d="M{x0:.2f},{y0:.2f} V{y1:.2f} H{x1:.2f}" fill="none" '
@@ -386,43 +487,6 @@ def _draw_axes(out: _Writer, ax: Axes, x0: float, x1: float, top: float,
         _legend_row(out, entries, x0, y0 - ax.legend_size - 6.0, ax.legend_size)
     elif ax.legend and entries:
         _legend_column(out, entries, x0, x1, y0, ax.legend, ax.legend_size)
-
-
-def _marks(ax: Axes, sx: Scale, sy: Scale, y0: float, y1: float) -> list[str]:
-    """The panel's bars, histograms, lines and rules as SVG elements (y0..y1: its top
-    and bottom)."""
-    marks: list[str] = []
-    for mark in ax.marks:
-        kind = mark[0]
-        if kind == "bar":
-            _, y, v, h, colour = mark
-            left, right = sorted((sx(0.0), sx(v)))
-            ya, yb = sorted((sy(y - h / 2), sy(y + h / 2)))
-            marks.append(f'<rect x="{left:.2f}" y="{ya:.2f}" width="{right - left:.2f}" '
-                         f'height="{yb - ya:.2f}" fill="{colour}"/>')
-        elif kind == "stairs":
-            _, counts, edges, colour, baseline = mark
-            base = sy(baseline)
-            points = [(sx(edges[0]), base)]
-            for i, count in enumerate(counts):
-                level = sy(max(float(count), baseline)) if ax.ylog else sy(float(count))
-                points += [(sx(edges[i]), level), (sx(edges[i + 1]), level)]
-            points.append((sx(edges[-1]), base))
-            marks.append(f'<path d="{_path(points)} Z" fill="{colour}"/>')
-        elif kind == "line":
-            _, xs, ys, colour, dash, marker = mark
-            for run in _runs(xs, ys, ax.ylog):
-                points = [(sx(x), sy(y)) for x, y in run]
-                marks.append(f'<path d="{_path(points)}" fill="none" stroke="{colour}" '
-                             f'stroke-width="1.5"{_dash(dash)}/>')
-                if marker:
-                    marks += [f'<circle cx="{px:.2f}" cy="{py:.2f}" r="{marker}" '
-                              f'fill="{colour}"/>' for px, py in points]
-        elif kind == "vline":
-            _, x, colour, width, dash = mark
-            marks.append(f'<line x1="{sx(x):.2f}" y1="{y0:.2f}" x2="{sx(x):.2f}" y2="{y1:.2f}" '
-                         f'stroke="{colour}" stroke-width="{width}"{_dash(dash)}/>')
-    return marks
 
 
 def _runs(xs: Sequence[float], ys: Sequence[float], log: bool) -> list[list[tuple]]:
@@ -509,5 +573,5 @@ class _Writer:
                 f"<defs>{''.join(self.defs)}</defs>{''.join(self.body)}</svg>\n")
 
 
-__all__ = ["Axes", "Figure", "LegendEntry", "Scale", "nice_ticks", "log_ticks", "tick_label",
-           "text_width"]
+__all__ = ["Axes", "Bar", "Figure", "LegendEntry", "Line", "Note", "Rule", "Scale", "Stairs",
+           "data_range", "log_ticks", "nice_ticks", "text_width", "tick_label"]
