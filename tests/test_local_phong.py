@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gc
+
 import numpy as np
 import pytest
 from conftest import AREA, FLOOR_AND_BOX, POINT, SPOT, SUN
@@ -266,6 +268,7 @@ def test_a_new_setting_value_reuses_the_compiled_kernel(make_scene, setting):
     def kernels(value: float) -> list[dict]:
         dr.eval()  # what earlier tests left scheduled would join (and rename) the kernel
         dr.sync_thread()
+        gc.collect()  # freed instances move the BSDF call's data offsets (another hash)
         dr.set_flag(dr.JitFlag.KernelHistory, True)
         try:
             pk.render(scene, "local", spp=2, options=options(value))
@@ -274,6 +277,15 @@ def test_a_new_setting_value_reuses_the_compiled_kernel(make_scene, setting):
             dr.set_flag(dr.JitFlag.KernelHistory, False)
 
     kernels(0.5)  # compiled, or loaded from the cache
-    unseen = 0.25 + random.Random().random() / 8
-    again = kernels(unseen)
-    assert again and all(k["cache_hit"] for k in again), [(k["cache_hit"], k.get("operation_count"), k.get("size")) for k in again]
+    # A value never seen: a literal would compile anew every time. Up to three values, as
+    # Dr.Jit renames a kernel when the scene objects alive change between two renders
+    # (the call's data offsets), which a literal cannot pass three times over.
+    attempts = []
+    for _ in range(3):
+        again = kernels(0.25 + random.Random().random() / 8)
+        attempts.append([(k["cache_hit"], k.get("operation_count")) for k in again])
+        if again and all(k["cache_hit"] for k in again):
+            break
+    else:
+        pytest.fail(f"a new {setting} value compiled a kernel in each of 3 renders "
+                    f"(cache hit, operations): {attempts}")
