@@ -194,7 +194,7 @@ def error_histogram_svg(signed_y: np.ndarray, delta_e: np.ndarray, *, de_mean: f
     _histogram(ax_e, y, (-limit, limit), "#5b6770", log=True)
     ax_e.axvline(0.0)
     ax_e.axvline(float(y.mean()), colour="#c0392b", width=1.2, dash="--",
-                 label=f"mean {y.mean():.3g}")
+                 label=f"mean {format_tick(float(y.mean()))}")
     ax_e.xlabel = "Y(local \u2212 global) per pixel  (\u2212: local too dark)"
     ax_e.ylabel, ax_e.legend = "pixels", "upper left"
     de = np.asarray(delta_e, dtype=np.float64).ravel()
