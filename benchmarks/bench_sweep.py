@@ -48,7 +48,9 @@ sw = importlib.import_module("phongkit.sweeps")
 TARGET = 0.9
 #: The shared-reference sweep may cost this much more than one comparison.
 SHARED_TARGET = 1.2
-NOT_REPRODUCIBLE = ("timings_s.", "cache.", "reference.", "point")
+NOT_REPRODUCIBLE = ("timings_s.", "cache.", "reference.", "point",
+                    "validation.light_paths_vs_path.cached",
+                    "validation.light_paths_vs_path.method")
 
 
 def main() -> int:

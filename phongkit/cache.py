@@ -7,7 +7,8 @@ reference's own recipe (technique, spp or noise target, seed, filter, resolution
 :data:`phongkit.comparison.REFERENCE_RECIPE`) and the versions of phongkit, Mitsuba and
 Dr.Jit. The local model's settings (``ambient``, ``form``, ``Ia_KEY``...) are not in it: a
 sweep over them renders its reference once. Each entry is ``KEY.exr`` (RGB plus any named
-AOV layers, e.g. ``variance``; its header says which run made it, ``made_by``) and
+AOV layers, e.g. ``variance``; its header says which run made it, ``made_by``, and holds
+the reference's light_paths vs path check, :func:`phongkit.comparison.reference`) and
 ``KEY.sha256`` beside it (``sha256sum -c`` format, :mod:`phongkit.files`). An entry whose
 checksum does not match, that cannot be read, or whose resolution is not the one asked
 for is reported with a warning and rendered again.

@@ -14,6 +14,7 @@ docs/design.md 3.3-3.5.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
@@ -283,13 +284,23 @@ def reference_arguments(spp: int, global_spp: int | None, noise: float | None, s
             "max_spp": max_global_spp}
 
 
+#: The EXR header attribute of a cache entry that holds its light_paths vs path check.
+CHECK_ATTRIBUTE = "light_paths_vs_path"
+
+
 def reference(scene: Scene, *, spp: int | None = None, noise: float | None = None,
               seed: int = GLOBAL_SEED_OFFSET, max_spp: int = MAX_GLOBAL_SPP,
               cache: ReferenceCache | None = None, progress: Progress = silent
-              ) -> tuple[Image, dict]:
-    """:func:`render_reference`, with where the image came from: ``{"cached": bool,
-    "key": ..., "made_by": {run, command, host, pid, time}}`` (metrics.json's
-    ``reference``).
+              ) -> tuple[Image, dict, dict | None]:
+    """:func:`render_reference`, with where the image came from and its check.
+
+    Returns ``(image, provenance, check)``: ``provenance`` is ``{"cached": bool, "key":
+    ..., "made_by": {run, command, host, pid, time}}`` (metrics.json's ``reference``);
+    ``check`` the light_paths vs path validation of the integrator that rendered it
+    (:func:`~phongkit.validation.validate_light_paths` at its seed and settings, which
+    the cache key holds): run once when a cache entry is rendered and stored with it, so
+    that every comparison reading the entry reads its check too; None without a cache
+    (the caller runs it) or from an entry stored without one.
 
     With a cache, the key is claimed while it is looked up and rendered: another
     process that needs the same reference at the same time waits, then reads it.
@@ -297,7 +308,7 @@ def reference(scene: Scene, *, spp: int | None = None, noise: float | None = Non
     options = reference_options(scene)
     if cache is None:
         return (_render_reference(scene, spp, noise, seed, max_spp, options, progress),
-                {"cached": False, "key": None, "made_by": this_run()})
+                {"cached": False, "key": None, "made_by": this_run()}, None)
     key = cache.key(**reference_key(scene, spp=spp, noise=noise, seed=seed, max_spp=max_spp))
     with cache.claim(key, waiting=lambda: progress("global (waiting: another run renders "
                                                    "this reference)", 0, 1)):
@@ -305,11 +316,26 @@ def reference(scene: Scene, *, spp: int | None = None, noise: float | None = Non
         if hit is not None:
             progress("global (cached)", 1, 1)
             return (_image_from_cache(hit, scene, seed),
-                    {"cached": True, "key": key, "made_by": cache.made_by(hit)})
+                    {"cached": True, "key": key, "made_by": cache.made_by(hit)},
+                    _stored_check(hit))
         image = _render_reference(scene, spp, noise, seed, max_spp, options, progress)
+        check = {**validate_light_paths(scene, seed, options), "cached": False}
         made_by = cache.made_now()
-        cache.store(key, image.rgb, image.aovs, image.metadata, made_by=made_by)
-    return image, {"cached": False, "key": key, "made_by": made_by}
+        cache.store(key, image.rgb, image.aovs,
+                    {**image.metadata, CHECK_ATTRIBUTE: json.dumps(check)}, made_by=made_by)
+    return image, {"cached": False, "key": key, "made_by": made_by}, check
+
+
+def _stored_check(hit) -> dict | None:  # noqa: ANN001 - an ExrImage
+    """The light_paths vs path check a cache entry was stored with, marked as read from
+    the cache; None for an entry without one."""
+    try:
+        check = json.loads(str(hit.attributes[CHECK_ATTRIBUTE]))
+    except (KeyError, ValueError):
+        return None
+    return {**check, "cached": True,
+            "method": f"{check.get('method', '')}; run when this cached reference was "
+                      "rendered (metrics.json reference.made_by)"}
 
 
 def _render_reference(scene: Scene, spp: int | None, noise: float | None, seed: int,
@@ -480,7 +506,7 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     progress("local_ao", 1, 1)
 
     # ---------------- the path-traced reference, once ----------------
-    global_, provenance = timed("global", lambda: reference(
+    global_, provenance, reference_check = timed("global", lambda: reference(
         scene, **reference_arguments(spp, global_spp, noise, seed, max_global_spp),
         cache=cache, progress=progress))
     direct = direct_of(global_)
@@ -496,8 +522,9 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     validation = {
         "local_shadowed_vs_direct": timed("validation", lambda: validate_local(
             scene, form, shadowed, direct, seed, {"aovs": LOCAL_AOVS["local_shadowed"]})),
-        "light_paths_vs_path": timed("validation_light_paths", lambda: validate_light_paths(
-            scene, seed + GLOBAL_SEED_OFFSET, reference_options(scene))),
+        "light_paths_vs_path": reference_check or timed(
+            "validation_light_paths", lambda: {**validate_light_paths(
+                scene, seed + GLOBAL_SEED_OFFSET, reference_options(scene)), "cached": False}),
         "raster_vs_local": raster_check,
     }
     for name, check in validation.items():

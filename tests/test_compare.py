@@ -163,9 +163,9 @@ def test_cache_hit_renders_no_path_traced_image(make_scene, tmp_path, monkeypatc
     first = compare(pk.load_scene(path), spp=4, global_spp=16, cache=cache)
     rendered = _renders_counted(monkeypatch)
     second = compare(pk.load_scene(path), spp=4, global_spp=16, cache=cache)
-    # only the cheap 1-spp check of light_paths against path renders path-traced images
-    assert sorted(r for r in rendered if not r.startswith("local")) == [
-        "global@1", "path@1", "path@4"]
+    # only local_shadowed's check against path (one point light) renders a path-traced
+    # image; light_paths' own check came with the cached reference
+    assert sorted(r for r in rendered if not r.startswith("local")) == ["path@4"]
     assert cache.hits == 1
     np.testing.assert_array_equal(first.images["global"].rgb, second.images["global"].rgb)
     for layer in ("bounce.2", "light.key.indirect", "m2.image"):

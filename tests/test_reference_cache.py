@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 import phongkit as pk
-from phongkit.cache import ReferenceCache
+from phongkit.cache import PhongkitWarning, ReferenceCache
 
 compare_module = importlib.import_module("phongkit.comparison")  # pk.compare is its function
 
@@ -153,6 +153,78 @@ def test_an_ambient_sweep_renders_one_reference(scene_file, tmp_path, monkeypatc
     assert on_disk["reference"] == json.loads(json.dumps(again[0].metrics["reference"]))
 
 
+def _count_checks(monkeypatch) -> list[int]:
+    checks: list[int] = []
+    original = compare_module.validate_light_paths
+
+    def counting(*args, **kwargs):
+        checks.append(1)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(compare_module, "validate_light_paths", counting)
+    return checks
+
+
+def test_a_cached_reference_brings_its_light_paths_check(scene_file, tmp_path, monkeypatch):
+    """light_paths vs path runs once, when the entry is rendered: a comparison that reads
+    the entry reads its check (which the key determines: the scene without its
+    integrator, the reference's seed and settings), marked as from the cache."""
+    path = scene_file()
+    checks = _count_checks(monkeypatch)
+    made = pk.compare(pk.load_scene(path, amb=0.0), spp=2, global_spp=8,
+                      cache=ReferenceCache(tmp_path / "cache"))
+    assert len(checks) == 1
+    again = pk.compare(pk.load_scene(path, amb=0.2), spp=2, global_spp=8,
+                       cache=ReferenceCache(tmp_path / "cache"))
+    assert len(checks) == 1
+    fresh = made.metrics["validation"]["light_paths_vs_path"]
+    read = again.metrics["validation"]["light_paths_vs_path"]
+    assert fresh["passed"] is True and fresh["cached"] is False
+    assert read["cached"] is True and read["method"].startswith(fresh["method"])
+    assert {k: v for k, v in read.items() if k not in ("cached", "method")} == \
+        {k: v for k, v in fresh.items() if k not in ("cached", "method")}
+    assert "validation_light_paths" not in again.metrics["timings_s"]
+    # without a cache, or at another seed (another entry), it runs again
+    pk.compare(pk.load_scene(path), spp=2, global_spp=8)
+    pk.compare(pk.load_scene(path), spp=2, global_spp=8, seed=1,
+               cache=ReferenceCache(tmp_path / "cache"))
+    assert len(checks) == 3
+
+
+def test_a_cached_failed_check_still_fails(scene_file, tmp_path, monkeypatch):
+    def failing(*args, **kwargs):
+        return {"passed": False, "method": "bitwise: a broken light_paths", "max_abs_diff": 1.0}
+
+    monkeypatch.setattr(compare_module, "validate_light_paths", failing)
+    path = scene_file()
+    with pytest.warns(PhongkitWarning, match="light_paths_vs_path failed"):
+        pk.compare(pk.load_scene(path), spp=2, global_spp=8,
+                   cache=ReferenceCache(tmp_path / "cache"))
+    monkeypatch.undo()
+    with pytest.warns(PhongkitWarning, match="light_paths_vs_path failed"):
+        again = pk.compare(pk.load_scene(path, amb=0.3), spp=2, global_spp=8,
+                           cache=ReferenceCache(tmp_path / "cache"))
+    assert again.metrics["validation"]["light_paths_vs_path"]["passed"] is False
+    assert again.validation_passed is False
+
+
+def test_an_entry_stored_without_a_check_runs_it(scene_file, tmp_path, monkeypatch):
+    """Entries of an earlier phongkit have no check in their header: it runs."""
+    path = scene_file()
+    cache = ReferenceCache(tmp_path / "cache")
+    scene = pk.load_scene(path)
+    image, provenance, check = compare_module.reference(
+        scene, **compare_module.reference_arguments(2, 8, None, 0), cache=cache)
+    entry = cache.load(provenance["key"], resolution=scene.resolution)
+    attributes = {k: v for k, v in entry.attributes.items()
+                  if k != compare_module.CHECK_ATTRIBUTE}
+    cache.store(provenance["key"], entry.rgb, entry.aovs, attributes)
+    checks = _count_checks(monkeypatch)
+    again = pk.compare(pk.load_scene(path), spp=2, global_spp=8, cache=cache)
+    assert again.metrics["reference"]["cached"] is True and len(checks) == 1
+    assert again.metrics["validation"]["light_paths_vs_path"] == {**check, "cached": False}
+
+
 def test_no_cache_says_this_run_rendered_it(scene_file):
     comparison = pk.compare(pk.load_scene(scene_file()), spp=2, global_spp=4)
     ref = comparison.metrics["reference"]
@@ -169,7 +241,7 @@ def test_two_claims_of_one_key_render_it_once(scene_file, tmp_path, monkeypatch)
 
     def one(name: str) -> None:
         cache = ReferenceCache(tmp_path / "cache", run=name)
-        _, provenance = compare_module.reference(
+        _, provenance, _ = compare_module.reference(
             scene, spp=8, seed=5, cache=cache,
             progress=lambda stage, *_: waited.append(stage) if "waiting" in stage else None)
         results.append(provenance)

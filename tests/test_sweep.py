@@ -34,7 +34,10 @@ RHOS = [0.2, 0.5, 0.8]
 SMALL = {"res": 16, "spp": 16, "global_spp": 256}
 SMALL_ARGS = ["--res", "16", "--spp", "16", "--global-spp", "256"]
 #: Metrics that differ between two runs of the same point by design.
-NOT_REPRODUCIBLE = ("timings_s.", "cache.", "reference.")
+NOT_REPRODUCIBLE = ("timings_s.", "cache.", "reference.",
+                    # run now, or read with a cached reference
+                    "validation.light_paths_vs_path.cached",
+                    "validation.light_paths_vs_path.method")
 BIN = Path(sys.executable).parent  # the venv's phongkit and dask commands
 
 
