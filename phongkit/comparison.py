@@ -8,7 +8,8 @@ give every variance (spp - 1 degrees of freedom). Two validations run on every
 comparison: ``local_shadowed`` against ``direct`` (the local model against Mitsuba's
 path tracer: bitwise for one delta light, a per-pixel z-test otherwise) and
 ``light_paths`` against Mitsuba's own ``path`` at the same seed on a 1-spp render
-(bitwise); both are in :mod:`phongkit.validation`. Then the terms and metrics of
+(bitwise; with a cache, run when the reference is rendered and stored with it:
+:func:`reference`); both are in :mod:`phongkit.validation`. Then the terms and metrics of
 docs/design.md 3.3-3.5.
 """
 
