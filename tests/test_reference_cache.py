@@ -115,16 +115,21 @@ def test_what_the_reference_sees_misses(scene_file):
     assert len(set(changed.values())) == len(changed)
 
 
-def _count_reference_renders(monkeypatch) -> list[int]:
-    renders: list[int] = []
-    original = compare_module._render_reference
+def _count_calls(monkeypatch, name: str) -> list[int]:
+    """A list that grows by one at each call of phongkit.comparison's ``name``."""
+    calls: list[int] = []
+    original = getattr(compare_module, name)
 
     def counting(*args, **kwargs):
-        renders.append(1)
+        calls.append(1)
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(compare_module, "_render_reference", counting)
-    return renders
+    monkeypatch.setattr(compare_module, name, counting)
+    return calls
+
+
+def _count_reference_renders(monkeypatch) -> list[int]:
+    return _count_calls(monkeypatch, "_render_reference")
 
 
 def test_an_ambient_sweep_renders_one_reference(scene_file, tmp_path, monkeypatch):
@@ -154,15 +159,7 @@ def test_an_ambient_sweep_renders_one_reference(scene_file, tmp_path, monkeypatc
 
 
 def _count_checks(monkeypatch) -> list[int]:
-    checks: list[int] = []
-    original = compare_module.validate_light_paths
-
-    def counting(*args, **kwargs):
-        checks.append(1)
-        return original(*args, **kwargs)
-
-    monkeypatch.setattr(compare_module, "validate_light_paths", counting)
-    return checks
+    return _count_calls(monkeypatch, "validate_light_paths")
 
 
 def test_a_cached_reference_brings_its_light_paths_check(scene_file, tmp_path, monkeypatch):
