@@ -43,6 +43,7 @@ def test_log_ticks(low, high, expected):
     (0.0, 0.1, False, "0"), (-0.2, 0.1, False, "\u22120.2"), (0.25, 0.25, False, "0.25"),
     (40.0, 20.0, False, "40"), (1000.0, None, True, "1000"), (1e4, None, True, "10\u2074"),
     (1e-3, None, True, "10\u207b\u00b3"), (0.5, None, True, "0.5"),
+    (2e-10, 2e-10, False, "2e\u221210"), (3e6, 1e6, False, "3e+06"),
 ])
 def test_tick_labels(value, step, log, text):
     assert plots.tick_label(value, step, log=log) == text
@@ -129,6 +130,14 @@ TEXT_BOXES = """() => {
 }"""
 
 
+def _degenerate_plots() -> list[str]:
+    """Plots of a comparison whose local render equals the global one, and of one rung."""
+    zero = np.zeros(4096)
+    return [im.error_histogram_svg(zero, zero, de_mean=0.0, de_p95=0.0),
+            im.ladder_svg([{"label": "global", "relmse": 0.0, "missing_fraction": 0.0}]),
+            im.fractions_svg(["empty"], [{}])]
+
+
 def _plots() -> dict[str, str]:
     rng = np.random.default_rng(5)
     long_labels = [{**row, "label": "pipeline: Gouraud shading (colours per vertex)" + "!" * i}
@@ -145,11 +154,13 @@ def _plots() -> dict[str, str]:
         "sweep": sweep_plot_svg("p", _sweep_points([0.0, 0.05, 0.1, 0.15, 0.2])),
         "sweep_names": sweep_plot_svg("p", _sweep_points(["0.1,0.2,0.3", "red",
                                                           "0.5,0.5,0.5"])),
+        **{f"degenerate_{i}": svg for i, svg in enumerate(_degenerate_plots())},
     }
 
 
 @pytest.mark.browser
-@pytest.mark.parametrize("name", ["ladder", "histogram", "fractions", "sweep", "sweep_names"])
+@pytest.mark.parametrize("name", ["ladder", "histogram", "fractions", "sweep", "sweep_names",
+                                  "degenerate_0", "degenerate_1", "degenerate_2"])
 def test_no_plot_label_overlaps_another_or_leaves_the_picture(browser, tmp_path, name):
     path = tmp_path / f"{name}.svg"
     path.write_text(_plots()[name])
@@ -171,7 +182,7 @@ def test_no_plot_label_overlaps_another_or_leaves_the_picture(browser, tmp_path,
 
 
 def test_every_number_in_the_plots_is_finite():
-    for svg in _plots().values():
+    for svg in [*_plots().values(), *_degenerate_plots()]:
         numbers = [float(v) for e in ET.fromstring(svg).iter() for k, v in e.attrib.items()
                    if k in ("x", "y", "width", "height", "x1", "x2", "y1", "y2", "cx", "cy")
                    and not v.endswith("%")]

@@ -86,6 +86,8 @@ def tick_label(value: float, step: float | None = None, *, log: bool = False) ->
         if abs(exponent - round(exponent)) < 1e-9 and not -2 <= round(exponent) <= 3:
             return "10" + str(round(exponent)).translate(_SUPERSCRIPT)
         return f"{value:g}".replace("-", "\u2212")
+    if step and not 1e-4 <= step < 1e6:  # 1e-09, not 0.000000001
+        return f"{value:.3g}".replace("-", "\u2212")
     decimals = max(0, -math.floor(math.log10(step) + 1e-9)) if step else 0
     if step and abs(step * 10 ** decimals - round(step * 10 ** decimals)) > 1e-6:
         decimals += 1  # a step of 2.5 x 10^k
@@ -406,9 +408,15 @@ class Figure:
 
 
 def _label_overflow(ax: Axes, x0: float, x1: float) -> float:
-    """How far the panel's value labels (``annotate``) reach right of it."""
+    """How far the panel's value labels (``annotate``) and its last x tick label (centred
+    on its tick) reach right of it."""
     sx = Scale(*ax.x_range(), ax.xlog, x0, x1)
-    return max([sx(n.x) + n.dx + text_width(n.text, n.size) - x1 for n in ax.notes] + [0.0])
+    reach = [sx(n.x) + n.dx + text_width(n.text, n.size) for n in ax.notes]
+    ticks = ax.xticks if ax.xticks is not None else sx.ticks(x1 - x0)
+    if ticks and not ax.xtick_rotation:
+        value, label = max(ticks)
+        reach.append(sx(value) + text_width(label, ax.xtick_size) / 2)
+    return max([r - x1 for r in reach] + [0.0])
 
 
 def _left_margin(ax: Axes) -> float:
