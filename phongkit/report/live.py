@@ -63,9 +63,10 @@ LIVE_METRICS = ("relmse", "mae", "indirect_fraction", "shadow_leak_fraction",
 MAX_LIGHT_SCALE = 4.0
 #: Exposure slider range, in stops around the page's exposure.
 EXPOSURE_STOPS = 5.0
-#: gzip level of the embedded layers (Cornell box, 256x256: level 9 is 0.7 % smaller at
-#: three times the time).
-GZIP_LEVEL = 6
+#: gzip level of the embedded layers (Cornell box, 256x256, 3.7 MB of half floats:
+#: level 3 takes 63 ms for 1.64 MB, level 6 148 ms for 1.61 MB, level 9 is 0.7 % smaller
+#: than 6 at three times its time).
+GZIP_LEVEL = 3
 
 
 # ======================================================================
