@@ -10,8 +10,9 @@
    median of ``--runs``. Targets (issue 20): all channels <= 1.10x path's time, none
    <= 1.03x, each decided by a 90 % interval of the runs' own ratios (each against the
    path render just before it): met or missed only when the whole interval is on one
-   side of the target, else undecided (``timing.verdict``). ``--groups``: light_paths with each channel group alone too (``emission``,
-   ``lobes``, ``bounces``, ``lights``, ``whitted``, ``moments``), what each costs.
+   side of the target, else undecided (``timing.verdict``). ``--groups``: light_paths
+   with each channel group alone too (``emission``, ``lobes``, ``bounces``, ``lights``,
+   ``whitted``, ``moments``), what each costs.
 2. ``pk.compare`` wall time without a cache (local, local_shadowed, the light_paths
    reference, both validations and every metric) against one bare ``path`` render of the
    reference's spp, in ``--pairs`` interleaved pairs. Target <= 1.10x, decided the same
