@@ -30,6 +30,7 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Union
 
+from . import interrupts
 from .errors import PhongkitError
 
 __all__ = [
@@ -134,11 +135,12 @@ def _can_create_in(folder: Path) -> bool:
     if not folder.is_dir():
         return False
     probe = folder / f".phongkit-probe-{os.getpid()}-{uuid.uuid4().hex[:12]}"
-    try:
-        probe.mkdir()
-    except OSError:
-        return False
-    probe.rmdir()
+    with interrupts.deferred():  # a Ctrl-C between the two would leave the probe behind
+        try:
+            probe.mkdir()
+        except OSError:
+            return False
+        probe.rmdir()
     return True
 
 

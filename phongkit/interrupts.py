@@ -8,25 +8,30 @@ a Python plugin constructed or traced by Mitsuba, an extension module initialisi
 log callback -- unwinds through C++ and ends in ``std::terminate``, a segfault or an
 unrelated error (all measured with Mitsuba 3.9). So the handler looks at where Python
 was interrupted: inside such a call it notes the signal and looks again every 20 ms
-(SIGALRM), raising once Python is back in phongkit's or click's own code.
+(SIGALRM), raising once Python is back in phongkit's or click's own code. A block that
+must not be cut in two (a probe folder made, then removed) holds the signals the same way
+(:func:`deferred`).
 
 Standard library only.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import threading
+from collections.abc import Iterator
 from types import FrameType
 
-__all__ = ["Terminated", "install", "interrupt_in", "restore", "stop_listening"]
+__all__ = ["Terminated", "deferred", "install", "interrupt_in", "restore", "stop_listening"]
 
 #: Frames of code that C++ calls into: no exception may be raised there.
 _UNSAFE_PARTS = tuple(f"{os.sep}{name}{os.sep}" for name in ("mitsuba", "drjit", "plugins"))
 _UNSAFE_FILES = ("backend.py",)  # its log appender runs inside Mitsuba's Log()
 _RETRY_S = 0.02
 _pending: list[int] = []
+_deferring = 0  # blocks inside deferred()
 
 
 class Terminated(KeyboardInterrupt):
@@ -49,12 +54,24 @@ def _on_signal(signum: int, frame: FrameType | None) -> None:
         _pending.append(signum)
     if not _pending:
         return
-    if _inside_cpp_callback(frame):
+    if _deferring or _inside_cpp_callback(frame):
         signal.setitimer(signal.ITIMER_REAL, _RETRY_S)  # look again soon
         return
     first = _pending.pop()
     signal.setitimer(signal.ITIMER_REAL, 0)
     raise Terminated() if first == signal.SIGTERM else KeyboardInterrupt()
+
+
+@contextlib.contextmanager
+def deferred() -> Iterator[None]:
+    """Ctrl-C and SIGTERM wait until the block is done (then raise within 20 ms): for a
+    step whose undoing must not be cut off, such as a probe folder made and removed."""
+    global _deferring
+    _deferring += 1
+    try:
+        yield
+    finally:
+        _deferring -= 1
 
 
 def install() -> dict:

@@ -422,6 +422,31 @@ def test_case08_ctrl_c_or_sigterm_in_the_first_half_second(tmp_path, delay, sign
     assert not out.exists() and [p.name for p in tmp_path.iterdir()] == ["s.xml"]
 
 
+def test_case08_a_signal_during_the_writable_folder_probe_leaves_no_probe(tmp_path,
+                                                                          monkeypatch):
+    """The output folder is tried by making a probe folder and removing it; SIGTERM
+    between the two (seen once in CI in the test above) waits for the removal, then
+    raises as usual."""
+    from phongkit import interrupts
+
+    real_rmdir = Path.rmdir
+
+    def rmdir_after_a_signal(self: Path) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.2)  # without the deferral the handler raises here, before the removal
+        real_rmdir(self)
+
+    monkeypatch.setattr(Path, "rmdir", rmdir_after_a_signal)
+    previous = interrupts.install()
+    try:
+        with pytest.raises(interrupts.Terminated):
+            assert files._can_create_in(tmp_path) is True
+            time.sleep(1.0)  # raised within 20 ms of the probe's end
+    finally:
+        interrupts.restore(previous)
+    assert list(tmp_path.iterdir()) == []
+
+
 def _wait_for_handlers(pid: int, timeout: float) -> None:
     """Until process ``pid`` catches SIGTERM (its SigCgt mask in /proc): phongkit's
     __main__ installs its SIGINT and SIGTERM handlers together, first thing."""
