@@ -25,9 +25,10 @@ Target: the sweep costs <= 1.2x the one comparison, with exactly one reference r
 otherwise (``--no-pages``: without the report pages on both sides, one comparison
 being what ``phongkit compare`` writes). A third run does the sweep's work without a
 cluster: the points one after another in this process, on every core, their reference
-rendered once into a cache; its CPU time is the least any scheduling of that work needs. Both wall time and CPU
-time (this process and its reaped children, the local workers) are reported: on a
-machine shared with other jobs the CPU time is the steadier of the two. Without --res/--spp/
+rendered once into a cache; its CPU time is the least any scheduling of that work
+needs. Both wall time and CPU time (this process and its reaped children, the local
+workers) are reported: on a machine shared with other jobs the CPU time is the steadier
+of the two. Without --res/--spp/
 --global-spp the scene's own settings are used (the default compare).
 """
 

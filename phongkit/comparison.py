@@ -320,11 +320,16 @@ def reference(scene: Scene, *, spp: int | None = None, noise: float | None = Non
                     {"cached": True, "key": key, "made_by": cache.made_by(hit)},
                     _stored_check(hit))
         image = _render_reference(scene, spp, noise, seed, max_spp, options, progress)
-        check = {**validate_light_paths(scene, seed, options), "cached": False}
+        check = _light_paths_check(scene, seed, options)
         made_by = cache.made_now()
         cache.store(key, image.rgb, image.aovs,
                     {**image.metadata, CHECK_ATTRIBUTE: json.dumps(check)}, made_by=made_by)
     return image, {"cached": False, "key": key, "made_by": made_by}, check
+
+
+def _light_paths_check(scene: Scene, seed: int, options: dict) -> dict:
+    """The light_paths vs path validation, run now (``cached`` false)."""
+    return {**validate_light_paths(scene, seed, options), "cached": False}
 
 
 def _stored_check(hit) -> dict | None:  # noqa: ANN001 - an ExrImage
@@ -524,8 +529,8 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
         "local_shadowed_vs_direct": timed("validation", lambda: validate_local(
             scene, form, shadowed, direct, seed, {"aovs": LOCAL_AOVS["local_shadowed"]})),
         "light_paths_vs_path": reference_check or timed(
-            "validation_light_paths", lambda: {**validate_light_paths(
-                scene, seed + GLOBAL_SEED_OFFSET, reference_options(scene)), "cached": False}),
+            "validation_light_paths", lambda: _light_paths_check(
+                scene, seed + GLOBAL_SEED_OFFSET, reference_options(scene))),
         "raster_vs_local": raster_check,
     }
     for name, check in validation.items():

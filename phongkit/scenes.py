@@ -735,7 +735,7 @@ def _check_material_values(mi_scene: mi.Scene, path: Path) -> None:
             try:
                 values = _as_array(params[key])
             except (TypeError, ValueError):
-                continue  # not numbers (a bitmap's metadata)
+                continue  # a parameter Mitsuba cannot read back (the hair BSDF has one)
             if values.dtype.kind == "f" and not np.isfinite(values).all():
                 problem = "NaN" if np.isnan(values).any() else "infinite"
                 owner = (f"'{bsdf.id()}'" if bsdf.id() else
