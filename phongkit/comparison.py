@@ -46,7 +46,14 @@ from .exr import write_exr
 from .ladder import Rung, fit_ambients, measure, rung_ids, rungs
 from .plugins import light_group_keys
 from .progress import Progress, silent
-from .rendering import Image, combine, moment_variance, render, require_jit_variant
+from .rendering import (
+    Image,
+    combine,
+    moment_variance,
+    render,
+    render_local_passes,
+    require_jit_variant,
+)
 from .scenes import Scene
 from .techniques import TECHNIQUES
 from .validation import validate_light_paths, validate_local
@@ -76,9 +83,8 @@ REFERENCE_SETTINGS = {
     "light_groups": (LIGHT_GROUPS, "the per-light numbers' channels"),
     "hide_emitters": (None, "the same as the local renders' (local_phong's hide_emitters)"),
 }
-#: The AOVs of compare's local renders.
-LOCAL_AOVS = {"local": "terms, ka, lights, moments",
-              "local_shadowed": "terms, lights, moments"}
+#: The AOVs of compare's local render (local_shadowed's: the same but ka).
+LOCAL_AOVS = "terms, ka, lights, moments"
 #: The ambient-occlusion rung traces at least this many AO rays per pixel (spread over
 #: its samples), so that its noise does not decide its error.
 AO_RAYS_PER_PIXEL = 64
@@ -498,18 +504,13 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
         timings[stage] = time.perf_counter() - start
         return value
 
-    # ---------------- local and local_shadowed, with the same seed ----------------
-    local = timed("local", lambda: render(scene, "local", spp=spp, seed=seed,
-                                          options={"aovs": LOCAL_AOVS["local"]}))
-    progress("local", 1, 1)
-    shadowed = timed("local_shadowed", lambda: render(
-        scene, "local_shadowed", spp=spp, seed=seed,
-        options={"aovs": LOCAL_AOVS["local_shadowed"]}))
-    progress("local_shadowed", 1, 1)
-    occluded = timed("local_ao", lambda: render(
-        scene, "local_ao", spp=spp, seed=seed,
-        options={"ao_samples": max(1, -(-AO_RAYS_PER_PIXEL // spp))}))
-    progress("local_ao", 1, 1)
+    # ---------------- local, local_shadowed and local_ao: one render ----------------
+    renders = timed("local", lambda: render_local_passes(
+        scene, spp=spp, seed=seed, aovs=LOCAL_AOVS,
+        ao_samples=max(1, -(-AO_RAYS_PER_PIXEL // spp))))
+    local, shadowed, occluded = (renders[t] for t in ("local", "local_shadowed", "local_ao"))
+    for technique in renders:
+        progress(technique, 1, 1)
 
     # ---------------- the path-traced reference, once ----------------
     global_, provenance, reference_check = timed("global", lambda: reference(
@@ -527,7 +528,7 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     form = scene.local_config.get("form", "physical")
     validation = {
         "local_shadowed_vs_direct": timed("validation", lambda: validate_local(
-            scene, form, shadowed, direct, seed, {"aovs": LOCAL_AOVS["local_shadowed"]})),
+            scene, form, shadowed, direct, seed, {"aovs": LOCAL_AOVS})),
         "light_paths_vs_path": reference_check or timed(
             "validation_light_paths", lambda: _light_paths_check(
                 scene, seed + GLOBAL_SEED_OFFSET, reference_options(scene))),

@@ -6,7 +6,7 @@ import re
 import threading
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import mitsuba as mi
@@ -14,7 +14,8 @@ import numpy as np
 
 from . import arguments, backend, techniques
 from .errors import PhongkitError
-from .scenes import Scene, check_scene
+from .plugins import AOV_TERMS
+from .scenes import Scene, check_scene, clean_mitsuba_error
 
 #: name -> Technique: what renders each (the registry, docs/design.md 3.3, 3.5).
 TECHNIQUES = techniques.TECHNIQUES
@@ -217,7 +218,14 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     if entry.needs_jit:
         require_jit_variant(f"the {technique} technique")
 
-    integrator = mi.load_dict(config)
+    try:
+        integrator = mi.load_dict(config)
+    except (RuntimeError, ValueError) as e:  # a property the integrator rejects
+        message = re.sub(r'^(At|While loading) dictionary node "root": (failed to '
+                         r'instantiate unknown plugin of type "\w+": )?', "",
+                         clean_mitsuba_error(e))
+        raise PhongkitError(f"rendering {technique}: {message}; check the options given") \
+            from None
     arguments.check_render_budget(scene.resolution, spp,
                                  channels=3 + len(integrator.aov_names()),
                                  what=f"rendering {technique}")
@@ -239,6 +247,50 @@ def render(scene: Scene, technique: str = "local", *, spp: int | None = None,
     return Image(rgb=rgb, technique=technique, spp=spp, seed=seed, variant=mi.variant(),
                  scene_name=scene.name, scene_hash=scene.content_hash, aovs=aovs,
                  time_s=elapsed, variance=variance)
+
+
+#: The techniques a ``local`` render also writes as local_phong ``passes``: technique ->
+#: pass.
+LOCAL_PASSES = {"local_shadowed": "shadowed", "local_ao": "occluded"}
+
+
+def render_local_passes(scene: Scene, *, spp: int, seed: int, aovs: str,
+                        ao_samples: int) -> dict[str, Image]:
+    """``local``, ``local_shadowed`` and ``local_ao`` from one render (local_phong's
+    ``passes``): the camera ray, the light samples and the BSDF are evaluated once for the
+    three (0.76 s against 0.43 + 0.50 + 0.73 s for the Cornell box, one thread).
+
+    Each image is the one :func:`render` gives for its technique at ``spp`` and ``seed``,
+    bit for bit on a box-filtered film: ``local`` with ``aovs``, ``local_shadowed`` with the
+    same groups but ``ka`` (its ``ambient`` is 0), ``local_ao`` with ``ao_samples`` AO rays
+    per sample, the terms and ``ao``. (A scene whose own local_phong has
+    ``ambient_occlusion`` on renders its local image with ``ao_samples`` rays too.)
+    """
+    local = render(scene, "local", spp=spp, seed=seed,
+                   options={"aovs": aovs, "passes": ",".join(LOCAL_PASSES.values()),
+                            "ao_samples": ao_samples})
+    layers = local.aovs
+    own = {name: layer for name, layer in layers.items()
+           if name.split(".")[0] not in LOCAL_PASSES.values()}
+    # local_shadowed: local's groups but ka, from the shadowed pass; no ambient, the same
+    # emission
+    no_ambient = {"ambient": np.zeros_like(own["ambient"])} if "ambient" in own else {}
+    shadowed = {name: layers.get(f"shadowed.{name}", no_ambient.get(name, layer))
+                for name, layer in own.items() if name != "ka"}
+    # local_ao: the terms (its ambient is ka Ia AO, the others local_shadowed's) and ao
+    occluded = {name: layers.get(f"occluded.{name}", shadowed[name])
+                for name in AOV_TERMS if name in own}
+    occluded["ao"] = layers["occluded.ao"]
+    images = {"local": replace(local, aovs=own)}
+    for technique, rgb, pass_aovs in (("local_shadowed", layers["shadowed"], shadowed),
+                                      ("local_ao", layers["occluded"], occluded)):
+        m2 = pass_aovs.get("m2")
+        images[technique] = replace(
+            local, technique=technique, rgb=rgb, aovs=pass_aovs,
+            variance=None if m2 is None or local.spp < 2 else moment_variance(rgb, m2, local.spp),
+            extra={**local.extra, "rendered_as": "a pass of the local render (local_phong "
+                                                  "passes): render_time_s is that render's"})
+    return images
 
 
 def pixel_centre_sensor(scene: Scene) -> mi.Sensor:

@@ -303,3 +303,27 @@ def test_spp_is_honoured_exactly_and_channels_are_saved(make_scene, tmp_path):
                   "light.key.direct", "light.key.indirect", "whitted", "m2.image", "variance"):
         assert layer in global_.aovs, layer
     assert "99 degrees of freedom" in comparison.metrics["noise"]["method"]
+
+
+def test_the_local_model_is_rendered_once(make_scene, monkeypatch):
+    """local, local_shadowed and local_ao come from one local_phong render (its passes);
+    on a box film with one delta light its shadowed pass is also what the check against
+    Mitsuba's path compares, so nothing else renders the local model at the local spp."""
+    import mitsuba as mi
+
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + LIGHT, integrator=AMBIENT, res=16))
+    scene = scene.box_filtered()
+    renders: list[tuple[str, int]] = []
+    original = mi.render
+
+    def counting(mi_scene, *args, integrator=None, spp=0, **kwargs):
+        renders.append((type(integrator).__name__, spp))
+        return original(mi_scene, *args, integrator=integrator, spp=spp, **kwargs)
+
+    monkeypatch.setattr(mi, "render", counting)
+    comparison = compare(scene, spp=4, global_spp=16)
+    local_renders = [r for r in renders if r == ("LocalPhongIntegrator", 4)]
+    assert len(local_renders) == 1, renders
+    assert comparison.metrics["validation"]["local_shadowed_vs_direct"]["passed"] is True
+    assert list(comparison.metrics["timings_s"])[0] == "local"
+    assert {"local_shadowed", "local_ao"}.isdisjoint(comparison.metrics["timings_s"])

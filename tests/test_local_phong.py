@@ -11,6 +11,7 @@ from conftest import AREA, FLOOR_AND_BOX, POINT, SPOT, SUN
 import phongkit as pk
 from phongkit import metrics
 from phongkit.plugins import AOV_TERMS
+from phongkit.rendering import render_local_passes
 
 # ----------------------------------------------------------------------
 #  Analytic case: a phong plane under one point light, seen from straight above
@@ -241,6 +242,78 @@ def test_environment_light_and_any_bsdf(make_scene):
     scene = pk.load_scene(make_scene(body, origin="0, 0, 5", target="0, 0, 0"))
     local = pk.render(scene, "local", spp=16).rgb
     assert np.isfinite(local).all() and local.mean() > 0.1
+
+
+# ----------------------------------------------------------------------
+#  Passes: local, local_shadowed and local_ao from one render
+# ----------------------------------------------------------------------
+
+THREE_LIGHTS = (POINT.format(id="key", pos="1, 3, 1", I="6")
+                + POINT.format(id="fill", pos="-2, 2, 0", I="4") + SPOT)
+PASS_SCENES = {
+    # three lights, two with channels of their own: the third is in "other"
+    "physical, three lights": (FLOOR_AND_BOX + THREE_LIGHTS,
+                               '<integer name="light_groups" value="2"/>'),
+    "classic, overrides, area light": (
+        FLOOR_AND_BOX + AREA + POINT.format(id="key", pos="1, 3, 1", I="6"),
+        '<string name="form" value="classic"/><rgb name="Ia_key" value="0.02"/>'
+        '<rgb name="Is_key" value="3"/><float name="kq" value="0.5"/>'),
+    "flat": (FLOOR_AND_BOX + SUN, '<string name="form" value="flat"/>'),
+    "the scene's own ambient occlusion": (FLOOR_AND_BOX + SPOT,
+                                          '<boolean name="ambient_occlusion" value="true"/>'),
+    "emitters only": ('<emitter type="constant"><rgb name="radiance" value="0.7"/></emitter>',
+                      ""),
+}
+
+
+@pytest.mark.parametrize("case", list(PASS_SCENES))
+def test_passes_are_their_techniques_renders_bit_for_bit(make_scene, case):
+    """What compare renders once is, image by image, what the three techniques render on
+    their own (same seed; box film): pixels, every AOV, the variances."""
+    body, settings = PASS_SCENES[case]
+    integrator = ('<integrator type="local_phong"><rgb name="ambient" value="0.05"/>'
+                  f'{settings}</integrator>')
+    scene = pk.load_scene(make_scene(body, integrator=integrator, res=16)).box_filtered()
+    aovs, ao_samples = "terms, ka, lights, moments", 3
+    passes = render_local_passes(scene, spp=4, seed=5, aovs=aovs, ao_samples=ao_samples)
+    # (ao_samples matters to local and local_shadowed only where the scene's own
+    # local_phong has ambient_occlusion on: the passes' AO rays are theirs too)
+    alone = {technique: pk.render(scene, technique, spp=4, seed=5,
+                                  options={"aovs": groups, "ao_samples": ao_samples})
+             for technique, groups in (("local", aovs),
+                                       ("local_shadowed", "terms, lights, moments"),
+                                       ("local_ao", "terms"))}
+    assert list(passes) == list(alone)
+    for technique, image in alone.items():
+        merged = passes[technique]
+        assert merged.technique == technique and merged.spp == image.spp
+        np.testing.assert_array_equal(merged.rgb, image.rgb, err_msg=technique)
+        assert list(merged.aovs) == list(image.aovs), technique
+        for name, layer in image.aovs.items():
+            np.testing.assert_array_equal(merged.aovs[name], layer, err_msg=f"{technique} {name}")
+        if image.variance is None:
+            assert merged.variance is None
+        else:
+            np.testing.assert_array_equal(merged.variance, image.variance, err_msg=technique)
+    # the test sees the differences it is about: shadows, AO, the lights' channels
+    if case.startswith(("physical", "classic")):
+        assert (passes["local"].rgb > passes["local_shadowed"].rgb + 1e-3).any()
+        assert (passes["local_ao"].aovs["ao"] < 1).any()
+    if case.startswith("physical"):
+        assert {"diffuse.other", "specular.fill"} <= set(passes["local_shadowed"].aovs)
+    if case == "emitters only":
+        assert passes["local_shadowed"].rgb.max() == pytest.approx(0.7)
+
+
+@pytest.mark.parametrize("options, needle", [
+    ({"passes": "shadows"}, r"passes: unknown groups \['shadows'\]; use shadowed, occluded"),
+    ({"bogus": 1}, r'unreferenced property .*"bogus"'),
+])
+def test_a_bad_integrator_option_is_one_line(make_scene, options, needle):
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + SUN, res=8))
+    with pytest.raises(pk.PhongkitError, match=r"^rendering local: .*" + needle) as info:
+        pk.render(scene, "local", spp=1, options=options)
+    assert "\n" not in str(info.value) and "Traceback" not in str(info.value)
 
 
 # ----------------------------------------------------------------------

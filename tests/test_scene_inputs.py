@@ -56,7 +56,7 @@ def test_bitwise_validations_pass_whatever_the_films_filter(tmp_path, rfilter):
     scene = pk.load_scene(write(tmp_path, xml))
     assert scene.rfilter == rfilter and scene.box_filtered().rfilter == "box"
     assert scene.box_filtered().mi_sensor.film().rfilter().radius() == pytest.approx(0.5)
-    local_options = {"aovs": compare_module.LOCAL_AOVS["local_shadowed"]}
+    local_options = {"aovs": compare_module.LOCAL_AOVS}
     for seed in range(4):
         shadowed = pk.render(scene, "local_shadowed", spp=4, seed=seed, options=local_options)
         local = validate_local(scene, "physical", shadowed, shadowed, seed, local_options)

@@ -26,10 +26,9 @@ def renders(scene: pk.Scene, seed: int, *, local_spp: int = 4, global_spp: int =
             ) -> tuple[dict[str, pk.Image], object]:
     """What compare renders (local, local_shadowed, the light_paths reference), and the
     terms, without the validations."""
-    local = pk.render(scene, "local", spp=local_spp, seed=seed,
-                      options={"aovs": cm.LOCAL_AOVS["local"]})
-    shadowed = pk.render(scene, "local_shadowed", spp=local_spp, seed=seed,
-                         options={"aovs": cm.LOCAL_AOVS["local_shadowed"]})
+    passes = cm.render_local_passes(scene, spp=local_spp, seed=seed, aovs=cm.LOCAL_AOVS,
+                                    ao_samples=1)
+    local, shadowed = passes["local"], passes["local_shadowed"]
     global_ = pk.render(scene, "global", spp=global_spp, seed=seed + cm.GLOBAL_SEED_OFFSET,
                         options={"bounces": cm.BOUNCES, "light_groups": cm.LIGHT_GROUPS})
     direct = cm.direct_of(global_)

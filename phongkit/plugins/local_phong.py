@@ -26,6 +26,11 @@ from .phong_bsdf import PhongBSDF, local_query
 #: the second moment (``ao`` comes with ambient_occlusion).
 AOV_GROUPS = ("terms", "ka", "lights", "moments")
 
+#: The passes a render can write besides its own image, from the same samples (AOVs):
+#: ``shadowed`` what ``shadows=true, ambient=0`` renders, ``occluded`` the ambient weighted
+#: by ambient occlusion (what ``shadows=true, ambient_occlusion=true`` adds to it).
+PASSES = ("shadowed", "occluded")
+
 #: Per-light overrides of the classic model: ``<rgb name="Id_KEY" .../>`` for the
 #: emitter whose key (or id) is KEY (the slides' nine light coefficients).
 OVERRIDE_PREFIXES = ("Ia_", "Id_", "Is_")
@@ -111,6 +116,17 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
      * - ao_samples
        - |int|
        - Ambient occlusion rays per camera sample. (Default: 1)
+     * - passes
+       - |string|
+       - Further renders written from the same samples, as AOVs (comma-separated):
+         ``shadowed``, what ``shadows=true, ambient=0`` renders: ``shadowed`` (its image)
+         and, for the groups of ``aovs`` that apply, ``shadowed.diffuse``,
+         ``shadowed.specular``, ``shadowed.diffuse.KEY``, ``shadowed.specular.KEY``,
+         ``shadowed.m2``; ``occluded``, what ``shadows=true, ambient_occlusion=true``
+         renders: ``occluded`` (its image), ``occluded.ambient`` (:math:`k_a I_a AO`) and
+         ``occluded.ao``. A pass sees the camera, light and AO samples its own render
+         would and sums them in the same order, so one render gives all three, the same
+         pixels bit for bit (measured, box filter). (Default: none)
 
     :math:`E_l` is what Mitsuba's ``Emitter.sample_direction`` returns: the irradiance at
     normal incidence (:math:`I/d^2` for a point light, times the cone falloff for a spot,
@@ -158,6 +174,8 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         self.ao_samples = int(props.get("ao_samples", 1))
         distance = props.get("ao_distance", None)
         self.ao_distance = None if distance is None else float(distance)
+        self.passes = parse_groups(props.get("passes", "none"), PASSES,
+                                   "local_phong integrator: passes")
         self.light = int(props.get("light", -1))
         self.kc = float(props.get("kc", 0.0))
         self.kl = float(props.get("kl", 0.0))
@@ -189,6 +207,7 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
             "aovs": ",".join(g for g in AOV_GROUPS if g in self.aovs) or "none",
             "light_groups": self.light_groups, "ambient_occlusion": self.ambient_occlusion,
             "ao_samples": self.ao_samples, "light": self.light,
+            "passes": ",".join(p for p in PASSES if p in self.passes) or "none",
             "kc": self.kc, "kl": self.kl, "kq": self.kq,
             "ambient": _rgb(self.Ia),
         }
@@ -254,6 +273,11 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
             names += [f"{term}.{key}" for key in keys for term in ("diffuse", "specular")]
         if "moments" in self.aovs:
             names.append("m2")
+        if "shadowed" in self.passes:
+            names += ["shadowed"] + [f"shadowed.{name}" for name in names
+                                     if name.startswith(("diffuse", "specular", "m2"))]
+        if "occluded" in self.passes:
+            names += ["occluded", "occluded.ambient", "occluded.ao"]
         return names
 
     def aov_names(self) -> list[str]:
@@ -279,7 +303,7 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         # Nothing to shade: a scene without shapes (its BSDF pointers are all null) or a
         # scalar-variant miss (si.bsdf would crash). Only the emitters seen directly remain.
         if not scene.shapes() or (isinstance(hit, bool) and not hit):
-            return Le, valid, [mi.Float(0)] * len(self.aov_names())
+            return Le, valid, self._emission_only(Le, valid)
         n_groups = len(self.keys) + self.has_other if "lights" in self.aovs else 0
         per_light = [mi.Color3f(0) for _ in range(2 * n_groups)]
         bsdf = si.bsdf(ray)
@@ -291,9 +315,14 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
         ambient = ka * Ia
 
         diffuse, specular, direct = mi.Color3f(0), mi.Color3f(0), mi.Color3f(0)
+        # the shadowed pass: the same sums with V_l (what shadows=true gives)
+        shadowed = {"diffuse": mi.Color3f(0), "specular": mi.Color3f(0),
+                    "direct": mi.Color3f(0), "lights": [mi.Color3f(0) for _ in per_light]}
+        trace_shadows = self.shadows or bool(self.passes)
         if self.form == "flat":
             Le, ambient = mi.Color3f(0), mi.Color3f(0)
             diffuse = direct = dr.select(hit, _dispatch(bsdf, _diffuse_reflectance, si, hit), 0)
+            shadowed.update(diffuse=diffuse, direct=direct)
         else:
             # ---------------- sum over the lights (unrolled into one kernel) -------------
             emitters = scene.emitters()
@@ -304,28 +333,40 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
                 if self.light >= 0 and index != self.light:
                     continue
                 ds, E_l = self._sample_light(emitter, si, sampler.next_2d(), hit)
-                if self.shadows:
-                    occluded = scene.ray_test(si.spawn_ray_to(ds.p), hit)
-                    E_l = dr.select(occluded, 0, E_l)
+                if trace_shadows:  # V_l = 0 where the shadow ray is blocked
+                    blocked = scene.ray_test(si.spawn_ray_to(ds.p), hit)
+                    if self.shadows:
+                        E_l = dr.select(blocked, 0, E_l)
                 wo = si.to_local(ds.d)
                 if self.form == "physical":
-                    d_l, s_l, direct_l = self._physical_terms(bsdf, si, wo, E_l, hit)
+                    terms_l = self._physical_terms(bsdf, si, wo, E_l, hit)
                 else:
-                    d_l, s_l, direct_l = self._classic_terms(index, emitter, bsdf, si, wo, ds,
-                                                             E_l, hit)
+                    terms_l = self._classic_terms(index, emitter, bsdf, si, wo, ds, E_l, hit)
+                d_l, s_l, direct_l = terms_l
                 diffuse += d_l
                 specular += s_l
                 direct += direct_l
+                g = min(index, n_groups - 1)  # past light_groups: the "other" group
                 if n_groups:
-                    g = min(index, n_groups - 1)  # past light_groups: the "other" group
                     per_light[2 * g] += d_l
                     per_light[2 * g + 1] += s_l
+                if self.passes:
+                    # the terms are linear in E_l: V_l E_l gives V_l times each
+                    d_l, s_l, direct_l = (dr.select(blocked, 0, t) for t in terms_l)
+                    shadowed["diffuse"] += d_l
+                    shadowed["specular"] += s_l
+                    shadowed["direct"] += direct_l
+                    if n_groups:
+                        shadowed["lights"][2 * g] += d_l
+                        shadowed["lights"][2 * g + 1] += s_l
 
         # ---------------- ambient occlusion, after the lights' samples ----------------
         ao = mi.Float(1)
-        if self.ambient_occlusion:
+        if self.ambient_occlusion or "occluded" in self.passes:
             ao = self._ambient_occlusion(scene, si, sampler, hit)
-            ambient = ambient * ao
+        occluded_ambient = ambient * ao
+        if self.ambient_occlusion:
+            ambient = occluded_ambient
 
         # ---------------- L = Le + ka Ia + sum_l V_l (diffuse_l + specular_l) ------------
         L = Le + ambient + direct
@@ -336,10 +377,34 @@ class LocalPhongIntegrator(mi.SamplingIntegrator):
             channels.append(mi.Color3f(ao))
         channels += per_light
         if "moments" in self.aovs:
-            image = dr.select(valid, L, 0)
-            channels.append(image * image)
+            channels.append(self._square(L, valid))
+        if "shadowed" in self.passes:
+            L_shadowed = Le + shadowed["direct"]
+            channels.append(L_shadowed)
+            if "terms" in self.aovs:
+                channels += [shadowed["diffuse"], shadowed["specular"]]
+            channels += shadowed["lights"]
+            if "moments" in self.aovs:
+                channels.append(self._square(L_shadowed, valid))
+        if "occluded" in self.passes:
+            L_occluded = Le + occluded_ambient + shadowed["direct"]
+            channels += [L_occluded, occluded_ambient, mi.Color3f(ao)]
         values = [value for channel in channels for value in channel]
         return L, valid, values + [mi.Float(0)] * (len(self.aov_names()) - len(values))
+
+    def _emission_only(self, Le: mi.Color3f, valid: mi.Bool) -> list[mi.Float]:
+        """The AOVs where nothing is shaded: every image (each pass's too) is Le."""
+        m2 = self._square(Le, valid)
+        layers = {"emission": Le, "m2": m2, "shadowed": Le, "shadowed.m2": m2, "occluded": Le}
+        values = {f"{name}.{c}": layer[i] for name, layer in layers.items()
+                  for i, c in enumerate("RGB")}
+        return [values.get(name, mi.Float(0)) for name in self.aov_names()]
+
+    @staticmethod
+    def _square(L: mi.Color3f, valid: mi.Bool) -> mi.Color3f:
+        """The per-sample second moment of the image (what the film shows: 0 if invalid)."""
+        image = dr.select(valid, L, 0)
+        return image * image
 
     # ------------------------------------------------------------------
     #  Phases
