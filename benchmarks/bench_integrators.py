@@ -9,12 +9,15 @@ time gives Msamples/s. Results are printed as ratios, with the targets:
 ``local`` >= 0.9x ``path`` max_depth=1 (the same primary ray and film: the floor)
 and >= 1.0x Mitsuba's ``direct`` integrator; ``local_shadowed`` >= 0.9x ``path``
 max_depth=2 (the same integral); and ``pk.render`` end to end (its AOVs split into numpy
-arrays, the Image built) >= 1.0x ``mi.render`` of Mitsuba's ``direct`` converted to numpy.
-Exit status 1 if a target is missed.
+arrays, the Image built) >= 1.0x ``mi.render`` of Mitsuba's ``direct`` converted to numpy;
+the one render of local_phong's ``passes`` that gives compare its local, local_shadowed and
+local_ao images >= 1.6x the throughput of the three renders it replaces (compare's AOVs
+and AO rays on all four). Exit status 1 if a target is missed.
 """
 
 from __future__ import annotations
 
+import importlib
 import statistics
 import sys
 import time
@@ -33,7 +36,10 @@ TARGETS = [
     ("local / direct", "local", "direct", 1.0),
     ("local_shadowed / path(max_depth=2)", "local_shadowed", "path_2", 0.9),
     ("pk.render local / direct (end to end)", "pk.render local", "direct to numpy", 1.0),
+    ("local passes / the three renders", "local passes", "the three renders", 1.6),
 ]
+#: The renders the passes replace (compare's, with their AOVs)
+THREE = ("compare's local", "compare's local_shadowed", "compare's local_ao")
 
 
 def time_render(scene: mi.Scene, integrator: mi.Integrator, spp: int, runs: int) -> float:
@@ -49,6 +55,9 @@ def main() -> int:
     args = parser.parse_args()
 
     scene = pk.load_scene(args.scene, res=args.res, rfilter=args.rfilter)
+    compare_module = importlib.import_module("phongkit.comparison")
+    aovs = compare_module.LOCAL_AOVS
+    ao_samples = max(1, -(-compare_module.AO_RAYS_PER_PIXEL // args.spp))
     integrators = {
         "local": integrator_dict(scene, "local"),
         "local_shadowed": integrator_dict(scene, "local_shadowed"),
@@ -56,15 +65,21 @@ def main() -> int:
         "path_1": {"type": "path", "max_depth": 1},
         "path_2": {"type": "path", "max_depth": 2},
         "path_-1": {"type": "path", "max_depth": -1},
+        THREE[0]: integrator_dict(scene, "local", options={"aovs": aovs}),
+        THREE[1]: integrator_dict(scene, "local_shadowed", options={"aovs": aovs}),
+        THREE[2]: integrator_dict(scene, "local_ao", options={"ao_samples": ao_samples}),
+        "local passes": integrator_dict(scene, "local", options={
+            "aovs": aovs, "passes": "shadowed, occluded", "ao_samples": ao_samples}),
     }
     samples = args.res * args.res * args.spp
     print(f"{scene.name}, {args.res}x{args.res}, {args.spp} spp, {args.rfilter} filter, "
           f"{mi.variant()}, median of {args.runs}")
-    rate = {}
+    rate, seconds = {}, {}
     for name, config in integrators.items():
-        seconds = time_render(scene.mi_scene, mi.load_dict(config), args.spp, args.runs)
-        rate[name] = samples / seconds / 1e6
-        print(f"  {name:<16} {rate[name]:8.2f} Msamples/s  ({seconds * 1e3:7.1f} ms)")
+        seconds[name] = time_render(scene.mi_scene, mi.load_dict(config), args.spp, args.runs)
+        rate[name] = samples / seconds[name] / 1e6
+        print(f"  {name:<24} {rate[name]:8.2f} Msamples/s  ({seconds[name] * 1e3:7.1f} ms)")
+    rate["the three renders"] = samples / sum(seconds[name] for name in THREE) / 1e6
 
     end_to_end = {
         "pk.render local": lambda seed: pk.render(scene, "local", spp=args.spp, seed=seed),
@@ -80,7 +95,7 @@ def main() -> int:
             work(run + 1)
             times.append(time.perf_counter() - start)
         rate[name] = samples / statistics.median(times) / 1e6
-        print(f"  {name:<16} {rate[name]:8.2f} Msamples/s  (end to end)")
+        print(f"  {name:<24} {rate[name]:8.2f} Msamples/s  (end to end)")
 
     missed = 0
     print("ratios:")
