@@ -301,8 +301,9 @@ def test_passes_are_their_techniques_renders_bit_for_bit(make_scene, case):
         assert (passes["local_ao"].aovs["ao"] < 1).any()
     if case.startswith("physical"):
         assert {"diffuse.other", "specular.fill"} <= set(passes["local_shadowed"].aovs)
-    if case == "emitters only":
+    if case == "emitters only":  # every image is the emitters seen, and so is the term
         assert passes["local_shadowed"].rgb.max() == pytest.approx(0.7)
+        np.testing.assert_array_equal(passes["local"].aovs["emission"], passes["local"].rgb)
 
 
 @pytest.mark.parametrize("options, needle", [
