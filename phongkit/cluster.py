@@ -115,6 +115,22 @@ class _AbandonedCancelFilter(logging.Filter):
 _ABANDONED_CANCEL = _AbandonedCancelFilter()
 
 
+class _HeartbeatIntoClosingSchedulerFilter(logging.Filter):
+    """Drops one known, harmless log record of a local cluster's worker: a heartbeat in
+    flight while the sweep closes the cluster (Ctrl-C, SIGTERM) meets the closing
+    scheduler, and ``Worker.heartbeat`` logs the OSError with a traceback under the
+    sweep's one line (seen in test_interrupt_keeps_finished_points). The local scheduler
+    lives in the sweep's process: it goes away only with the sweep, which says why."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        error = record.exc_info[1] if record.exc_info else None
+        return not (isinstance(error, OSError) and record.getMessage().startswith(
+            "Failed to communicate with scheduler during heartbeat"))
+
+
+_HEARTBEAT_INTO_CLOSING = _HeartbeatIntoClosingSchedulerFilter()
+
+
 @contextmanager
 def dask_client(*, workers: int | None, scheduler: str | None, n_points: int
                 ) -> Iterator[tuple[Client, dict[str, int]]]:
@@ -149,7 +165,9 @@ def dask_setup(worker: object) -> None:
 
     It moves the worker out of the terminal's process group: Ctrl-C then reaches only the
     sweep, which closes the cluster, and not the workers, where Mitsuba would catch it and
-    cut the running render short (its SIGINT handler cancels the render)."""
+    cut the running render short (its SIGINT handler cancels the render). It also keeps
+    the worker's heartbeat into the closing scheduler out of the sweep's output."""
+    logging.getLogger("distributed.worker").addFilter(_HEARTBEAT_INTO_CLOSING)
     try:
         os.setpgid(0, 0)
     except (AttributeError, OSError):  # not POSIX, or already a group leader

@@ -587,6 +587,56 @@ def test_ctrl_c_before_a_dask_call_starts_logs_no_traceback(monkeypatch):
     assert cluster._ABANDONED_CANCEL.filter(other)
 
 
+def test_a_local_workers_heartbeat_into_the_closing_scheduler_logs_nothing(monkeypatch):
+    """A heartbeat in flight while the sweep closes its cluster meets the closing
+    scheduler: Dask's own Worker.heartbeat logs the OSError with a traceback, which
+    reached the sweep's stderr under SIGTERM (seen in test_interrupt_keeps_finished_points,
+    1 run in ~30). Here Worker.heartbeat itself runs against a scheduler that refuses the
+    connection: with the preload's filter nothing is logged, without it the traceback."""
+    import asyncio
+    import logging
+    from types import SimpleNamespace
+
+    from distributed.worker import Worker
+
+    from phongkit import cluster
+
+    async def refused(**kwargs: object) -> dict:
+        raise ConnectionRefusedError("the scheduler is closing")
+
+    async def metrics() -> dict:
+        return {}
+
+    worker = SimpleNamespace(address="tcp://127.0.0.1:1", contact_address="tcp://127.0.0.1:1",
+                             scheduler=SimpleNamespace(heartbeat_worker=refused),
+                             get_metrics=metrics, active_keys=set(),
+                             state=SimpleNamespace(tasks={}), extensions={})
+    records: list[logging.LogRecord] = []
+
+    class Keep(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            records.append(record)
+
+    worker_log = logging.getLogger("distributed.worker")
+    handler = Keep(logging.ERROR)
+    worker_log.addHandler(handler)
+    monkeypatch.setattr(cluster.os, "setpgid", lambda *args: None)  # not this process
+    try:
+        asyncio.run(Worker.heartbeat(worker))
+        assert [r.getMessage() for r in records] == [
+            "Failed to communicate with scheduler during heartbeat."]  # Dask's, unfiltered
+        records.clear()
+        cluster.dask_setup(worker)  # what each local worker runs first
+        asyncio.run(Worker.heartbeat(worker))
+        assert records == []
+    finally:
+        worker_log.removeHandler(handler)
+        worker_log.removeFilter(cluster._HEARTBEAT_INTO_CLOSING)
+    other = logging.LogRecord("distributed.worker", logging.ERROR, __file__, 1,
+                              "Compute Failed", (), (OSError, OSError("disk"), None))
+    assert cluster._HEARTBEAT_INTO_CLOSING.filter(other)  # any other record passes
+
+
 # ----------------------------------------------------------------------
 #  One sweep per folder; other grids' rows; staging folders of live runs
 # ----------------------------------------------------------------------
