@@ -5,7 +5,7 @@ with ``--shared-reference``, what a sweep over the local model alone costs again
                                      [--spp 16] [--global-spp 2048] [--workers 2]
     python benchmarks/bench_sweep.py --shared-reference [SCENE] [--param ambient=0:0.2:5]
                                      [--res N] [--spp N] [--global-spp N] [--workers 2]
-                                     [--no-pages]
+                                     [--no-pages] [--processes PAIRS]
 
 Both runs do the same work per point: load the scene, compare, write the point's EXRs,
 metrics.json and report page (``phongkit.sweeps.run_point``). The sequential run calls it
@@ -30,18 +30,28 @@ needs. Both wall time and CPU time (this process and its reaped children, the lo
 workers) are reported: on a machine shared with other jobs the CPU time is the steadier
 of the two. Without --res/--spp/
 --global-spp the scene's own settings are used (the default compare).
+
+``--shared-reference --processes PAIRS``: the same two as a user runs them, whole
+processes, start-up included: ``phongkit report SCENE --no-cache`` against ``phongkit
+sweep SCENE --param ... --no-cache`` (``--no-pages``: ``phongkit compare`` against the
+sweep without pages), PAIRS interleaved pairs after one of each that compiles the kernels;
+the target 1.2x decided by the 90 % interval of the pairs' ratios (``timing.verdict``:
+exit status 1 missed, 2 undecided).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import shutil
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import drjit as dr
+import timing
 
 import phongkit as pk
 
@@ -69,7 +79,12 @@ def main() -> int:
     parser.add_argument("--no-pages", action="store_true",
                         help="with --shared-reference: no report page, neither for the one "
                              "comparison (as phongkit compare) nor for the sweep's points")
+    parser.add_argument("--processes", type=int, default=0, metavar="PAIRS",
+                        help="with --shared-reference: time phongkit report (compare) and "
+                             "phongkit sweep as whole processes, PAIRS interleaved pairs")
     args = parser.parse_args()
+    if args.shared_reference and args.processes:
+        return shared_reference_processes(args)
     if args.shared_reference:
         return shared_reference(args)
     args.param = args.param or "light_y=0.1:0.85:16"
@@ -186,6 +201,42 @@ def shared_reference(args: argparse.Namespace) -> int:
     for stage, seconds in stages.items():
         print(f"  {stage:<14} {seconds:7.2f}   {summed[stage]:7.2f}")
     return 0 if ratio <= SHARED_TARGET and rendered == 1 else 1
+
+
+def shared_reference_processes(args: argparse.Namespace) -> int:
+    """``phongkit report`` (or ``compare``) against ``phongkit sweep``, whole processes."""
+    param = args.param or "ambient=0:0.2:5"
+    options = [flag for name, flag in (("res", "--res"), ("spp", "--spp"),
+                                       ("global_spp", "--global-spp"))
+               for flag in ([flag, str(getattr(args, name))]
+                            if getattr(args, name) is not None else [])]
+    phongkit = [sys.executable, "-m", "phongkit"]
+    with tempfile.TemporaryDirectory() as tmp:
+        one_out, sweep_out = Path(tmp) / "one", Path(tmp) / "sweep"
+        one = [*phongkit, "compare" if args.no_pages else "report", args.scene, "--no-cache",
+               "-q", "-o", str(one_out), *options]
+        many = [*phongkit, "sweep", args.scene, "--param", param, "--no-cache", "-q",
+                "--workers", str(args.workers), "-o", str(sweep_out), *options,
+                *(["--no-pages"] if args.no_pages else [])]
+        print(f"{' '.join(one[2:])}\n  against {' '.join(many[2:])}\n"
+              f"  {args.processes} interleaved pairs, after one of each")
+
+        def wall_s(command: list[str], out: Path) -> float:
+            shutil.rmtree(out, ignore_errors=True)  # a sweep resumes what its folder holds
+            start = time.perf_counter()
+            subprocess.run(command, check=True, capture_output=True)
+            return time.perf_counter() - start
+
+        wall_s(one, one_out), wall_s(many, sweep_out)  # compile (and cache) the kernels
+        ratios = []
+        for pair in range(args.processes):
+            t_one, t_sweep = wall_s(one, one_out), wall_s(many, sweep_out)
+            ratios.append(t_sweep / t_one)
+            print(f"  pair {pair + 1}: one {t_one:6.1f} s, sweep {t_sweep:6.1f} s, "
+                  f"{ratios[-1]:.3f}x")
+    line, state = timing.verdict(ratios, SHARED_TARGET)
+    print(f"  sweep / one comparison, whole processes: {line}")
+    return 0 if state else (1 if state is False else 2)
 
 
 def _cpu_s() -> float:
