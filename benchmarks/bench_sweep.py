@@ -206,10 +206,10 @@ def shared_reference(args: argparse.Namespace) -> int:
 def shared_reference_processes(args: argparse.Namespace) -> int:
     """``phongkit report`` (or ``compare``) against ``phongkit sweep``, whole processes."""
     param = args.param or "ambient=0:0.2:5"
-    options = [flag for name, flag in (("res", "--res"), ("spp", "--spp"),
-                                       ("global_spp", "--global-spp"))
-               for flag in ([flag, str(getattr(args, name))]
-                            if getattr(args, name) is not None else [])]
+    options: list[str] = []  # the sample settings given, as both commands take them
+    for name, flag in (("res", "--res"), ("spp", "--spp"), ("global_spp", "--global-spp")):
+        if getattr(args, name) is not None:
+            options += [flag, str(getattr(args, name))]
     phongkit = [sys.executable, "-m", "phongkit"]
     with tempfile.TemporaryDirectory() as tmp:
         one_out, sweep_out = Path(tmp) / "one", Path(tmp) / "sweep"
@@ -227,7 +227,8 @@ def shared_reference_processes(args: argparse.Namespace) -> int:
             subprocess.run(command, check=True, capture_output=True)
             return time.perf_counter() - start
 
-        wall_s(one, one_out), wall_s(many, sweep_out)  # compile (and cache) the kernels
+        wall_s(one, one_out)  # compile (and cache) the kernels
+        wall_s(many, sweep_out)
         ratios = []
         for pair in range(args.processes):
             t_one, t_sweep = wall_s(one, one_out), wall_s(many, sweep_out)
