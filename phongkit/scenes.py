@@ -851,30 +851,35 @@ def reference_tree(state) -> tuple[str, list[Path]]:  # noqa: ANN001 - a ParserS
     does not). Taken before instantiation, which replaces the references by objects.
     """
     kept: list[object] = []
-
-    def describe(index: int) -> str:
-        node = state.nodes[index]
-        props, skip = node.props, NOT_IN_REFERENCE.get(node.type.name, ())
-        kept.append(node)
-        parts = [f"{node.type.name}:{props.plugin_name()}:{props.id()}"]
-        for key in sorted(props.keys()):
-            kind = props.type(key)
-            if key in skip:
-                continue
-            if kind == mi.Properties.Type.ResolvedReference:
-                child = props[key].index()
-                if state.nodes[child].type != mi.ObjectType.Integrator:
-                    parts.append(f"{key}=({describe(child)})")
-            elif kind == mi.Properties.Type.String:
-                parts.append(f"{key}={props[key]!r}")
-            else:
-                array = _as_array(props[key])
-                parts.append(f"{key}:{kind.name}={array.dtype.str}{array.shape}"
-                             f"{np.ascontiguousarray(array).tobytes().hex()}")
-        return ";".join(parts)
-
-    tree = describe(0)  # node 0 is the root, <scene>
+    tree = _describe(state, 0, kept)  # node 0 is the root, <scene>
     return tree, _named_files(kept)
+
+
+def _describe(state, index: int, kept: list[object]) -> str:  # noqa: ANN001 - a ParserState
+    """Node ``index`` of ``state`` as :func:`reference_tree` writes it (appending the nodes
+    it visits to ``kept``). A function of the module, not a closure: a closure calling
+    itself is a reference cycle, which kept the parser state, and with it the scene's
+    objects, alive until the next garbage collection; the next scene then got other
+    instance ids, and Dr.Jit compiled its kernels again for the new call-data layout."""
+    node = state.nodes[index]
+    props, skip = node.props, NOT_IN_REFERENCE.get(node.type.name, ())
+    kept.append(node)
+    parts = [f"{node.type.name}:{props.plugin_name()}:{props.id()}"]
+    for key in sorted(props.keys()):
+        kind = props.type(key)
+        if key in skip:
+            continue
+        if kind == mi.Properties.Type.ResolvedReference:
+            child = props[key].index()
+            if state.nodes[child].type != mi.ObjectType.Integrator:
+                parts.append(f"{key}=({_describe(state, child, kept)})")
+        elif kind == mi.Properties.Type.String:
+            parts.append(f"{key}={props[key]!r}")
+        else:
+            array = _as_array(props[key])
+            parts.append(f"{key}:{kind.name}={array.dtype.str}{array.shape}"
+                         f"{np.ascontiguousarray(array).tobytes().hex()}")
+    return ";".join(parts)
 
 
 def reference_hash(tree: tuple[str, list[Path]], mi_scene: mi.Scene) -> str:

@@ -363,3 +363,33 @@ def test_a_new_setting_value_reuses_the_compiled_kernel(make_scene, setting):
     else:
         pytest.fail(f"a new {setting} value compiled a kernel in each of 3 renders "
                     f"(cache hit, operations): {attempts}")
+
+
+def test_a_loaded_scene_is_freed_without_a_garbage_collection(make_scene):
+    """Loading a scene leaves no reference cycle behind: once dropped, its Mitsuba objects
+    go at once, so the next scene reuses their instance ids and renders with the same
+    kernels. (A cycle kept the parser state, and with it every BSDF and emitter, alive
+    until Python's next collection: the next scene got other ids, Dr.Jit's call data
+    other offsets, and each render compiled its kernels anew, 0.2-0.4 s each.)"""
+    import drjit as dr
+
+    path = make_scene(FLOOR_AND_BOX + POINT.format(id="key", pos="1, 3, 1", I="10"))
+
+    def load_and_render() -> list[str]:
+        scene = pk.load_scene(path, res=16)
+        dr.set_flag(dr.JitFlag.KernelHistory, True)
+        try:
+            pk.render(scene, "local", spp=2)
+            return [k["hash"] for k in dr.kernel_history()
+                    if "jit" in str(k.get("type", "")).lower()]
+        finally:
+            dr.set_flag(dr.JitFlag.KernelHistory, False)
+
+    dr.eval()  # what earlier tests left scheduled would join the first kernel
+    gc.collect()
+    gc.disable()  # only reference counting frees what the loads leave
+    try:
+        hashes = [load_and_render() for _ in range(3)]
+    finally:
+        gc.enable()
+    assert hashes[0] and hashes[1:] == [hashes[0], hashes[0]], hashes
