@@ -46,14 +46,23 @@ the per-pixel maximum, which is exact in any order: they are evaluated on
 and BLAS let go of the GIL), each with scratch arrays of its own, reused from one test to
 the next. Measured at 256x256 on 2 cores: 12 tests 0.45-0.63 s on 2 threads against
 0.68-1.13 s on one, the same numbers bit for bit.
+
+HDR-FLIP is a function of its two images, so what was computed is kept, by content: a
+reference remembers its recent scores by the test image's digest, and
+:meth:`FlipReference.of` hands out the reference made last for the same image and
+settings. The points of a sweep share their reference, and most of their ladder's rungs
+that do not depend on the swept setting (the path-traced ones; the fitted ambients, in an
+ambient sweep): those are scored once per process, not once per point.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
 import os
 import threading
+from collections import OrderedDict
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -532,6 +541,13 @@ def _error(ref: _Side, test: _Side, scratch: _Scratch) -> np.ndarray:
     return np.power(colour, feature, out=colour)
 
 
+def _digest(image: np.ndarray) -> bytes:
+    """A digest of a contiguous float32 image (its shape and its bytes): the memos' key."""
+    digest = hashlib.blake2b(repr(image.shape).encode(), digest_size=16)
+    digest.update(memoryview(image).cast("B"))
+    return digest.digest()
+
+
 def _as_rgb(image: object, what: str) -> np.ndarray:
     """``image`` as non-negative float32 (3, H, W); PhongkitError if not a finite HxWx3."""
     arr = np.asarray(image)
@@ -556,6 +572,32 @@ class FlipReference:
 
     #: exposures evaluated together (bounds the working set: E x H x W floats per array)
     chunk_pixels = 1 << 16
+    #: recent scores kept, by the test image's digest: at most this many pixels of maps
+    #: (128 MiB of float32) and this many scores
+    memo_pixels = 1 << 25
+    memo_scores = 64
+    #: the largest reference :meth:`of` keeps for the next call (its arrays, in bytes)
+    keep_bytes = 256 << 20
+    _last: FlipReference | None = None
+    _last_lock = threading.Lock()
+
+    @classmethod
+    def of(cls, reference: np.ndarray, exposure: tuple[float, float],
+           ppd: float = DEFAULT_PPD) -> FlipReference:
+        """A :class:`FlipReference` of ``reference``: the one made last in this process
+        when it is of the same image (its content) at the same exposures and ppd, with
+        the scores it remembers, else a new one (kept for the next call when its arrays
+        take at most :attr:`keep_bytes`)."""
+        image = _as_rgb(reference, "reference")
+        key = (_digest(image), tuple(float(v) for v in exposure), float(_f(ppd)))
+        with cls._last_lock:
+            last = cls._last
+            if last is not None and last._key == key:
+                return last
+        made = cls(reference, exposure, ppd)
+        with cls._last_lock:
+            cls._last = made if made.nbytes <= cls.keep_bytes else None
+        return made
 
     def __init__(self, reference: np.ndarray, exposure: tuple[float, float],
                  ppd: float = DEFAULT_PPD) -> None:
@@ -577,14 +619,36 @@ class FlipReference:
         self._sides = _map(lambda scales: _side(self._image, scales, self._filters,
                                                 self._scratch.scratch, keep=True),
                            self._chunks)
+        self._key = (_digest(self._image), self.exposure, float(ppd32))
+        self._scores: OrderedDict[bytes, tuple[float, np.ndarray]] = OrderedDict()
+        self._scores_lock = threading.Lock()
+
+    @property
+    def nbytes(self) -> int:
+        """What the preprocessed reference holds, in bytes."""
+        return self._image.nbytes + sum(a.nbytes for side in self._sides
+                                        for a in (side.lab, side.edge, side.point))
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
-        del state["_scratch"]
+        for transient in ("_scratch", "_scores", "_scores_lock"):
+            del state[transient]
         return state
 
     def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state, _scratch=_ThreadScratch())
+        self.__dict__.update(state, _scratch=_ThreadScratch(), _scores=OrderedDict(),
+                             _scores_lock=threading.Lock())
+
+    def _remember(self, key: bytes, mean: float, error: np.ndarray) -> None:
+        """Keep a score, forgetting the oldest beyond :attr:`memo_pixels` and
+        :attr:`memo_scores`."""
+        with self._scores_lock:
+            self._scores[key] = (mean, error)
+            pixels = error.size * len(self._scores)
+            while self._scores and (pixels > self.memo_pixels
+                                    or len(self._scores) > self.memo_scores):
+                self._scores.popitem(last=False)
+                pixels -= error.size
 
     def holds(self, image: np.ndarray) -> bool:
         """Whether ``image`` (HxWx3) is this reference (compared as HDR-FLIP sees it:
@@ -603,6 +667,12 @@ class FlipReference:
         h, w = self.shape[:2]
         if np.array_equal(image, self._image):
             return 0.0, np.zeros((h, w), _F32)
+        key = _digest(image)
+        with self._scores_lock:
+            known = self._scores.get(key)
+            if known is not None:
+                self._scores.move_to_end(key)
+                return known[0], known[1].copy()
 
         def worst_of(chunk: tuple[np.ndarray, _Side]) -> np.ndarray:
             """The per-pixel maximum of LDR-FLIP over one chunk of exposures."""
@@ -614,8 +684,9 @@ class FlipReference:
         error = np.zeros((h, w), _F32)
         for worst in _map(worst_of, list(zip(self._chunks, self._sides))):
             np.maximum(error, worst, out=error)
-        mean = np.cumsum(error.ravel(), dtype=_F32)[-1] / _f(h * w)
-        return float(mean), error
+        mean = float(np.cumsum(error.ravel(), dtype=_F32)[-1] / _f(h * w))
+        self._remember(key, mean, error)
+        return mean, error.copy()
 
     def evaluate_many(self, tests: Iterable[np.ndarray]) -> list[tuple[float, np.ndarray]]:
         """:meth:`evaluate` of each of ``tests``, one after the other (stacking tests is

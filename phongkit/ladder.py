@@ -305,7 +305,7 @@ def measure(ladder: list[Rung], global_: np.ndarray,
             flips[rung.id] = previous.flip
         if rung.id not in flips:
             if flip_reference is None:
-                flip_reference = FlipReference(global_, metrics.DEFAULT_FLIP_EXPOSURE)
+                flip_reference = FlipReference.of(global_, metrics.DEFAULT_FLIP_EXPOSURE)
             flips[rung.id] = metrics.flip(rung.image, global_, reference=flip_reference)[0]
         rung.flip = flips[rung.id]
         previous = rung

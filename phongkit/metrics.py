@@ -613,7 +613,7 @@ class ImagePair:
     @functools.cached_property
     def flip_reference(self) -> FlipReference:
         """``r`` preprocessed for :func:`flip` at :data:`DEFAULT_FLIP_EXPOSURE`."""
-        return FlipReference(self.r, DEFAULT_FLIP_EXPOSURE)
+        return FlipReference.of(self.r, DEFAULT_FLIP_EXPOSURE)
 
     @functools.cached_property
     def flip(self) -> tuple[float, np.ndarray]:

@@ -327,3 +327,39 @@ def test_the_local_model_is_rendered_once(make_scene, monkeypatch):
     assert comparison.metrics["validation"]["local_shadowed_vs_direct"]["passed"] is True
     assert list(comparison.metrics["timings_s"])[0] == "local"
     assert {"local_shadowed", "local_ao"}.isdisjoint(comparison.metrics["timings_s"])
+
+
+def test_a_second_comparison_scores_what_it_shares_from_memory(make_scene, tmp_path,
+                                                              monkeypatch):
+    """The points of an ambient sweep share their reference: the next point preprocesses
+    it for HDR-FLIP once, scores the path-traced rungs (and the fitted-ambient rungs, the
+    ambient being all that changed) from memory, and gets the numbers it would compute."""
+    from phongkit import flip
+    from phongkit.flip import FlipReference
+
+    cache = ReferenceCache(tmp_path / "cache")
+
+    def point(ambient: float) -> dict:
+        integrator = f'<integrator type="local_phong"><rgb name="ambient" value="{ambient}"/>' \
+                     '</integrator>'
+        scene = pk.load_scene(make_scene(FLOOR_AND_BOX + LIGHT, integrator=integrator,
+                                         res=16))
+        return compare(scene, spp=4, global_spp=16, cache=cache).metrics
+
+    def flips(m: dict) -> list:
+        return [m["local_vs_global"]["flip"]] + [(r["rung"], r["flip"]) for r in m["ladder"]]
+
+    point(0.05)
+    calls: list[int] = []
+    side = flip._side
+    monkeypatch.setattr(flip, "_side", lambda *a, **k: calls.append(1) or side(*a, **k))
+    remembered = point(0.1)
+    from_memory = len(calls)
+    monkeypatch.setattr(FlipReference, "memo_scores", 0)
+    monkeypatch.setattr(FlipReference, "keep_bytes", 0)
+    monkeypatch.setattr(FlipReference, "_last", None)
+    calls.clear()
+    computed = point(0.1)
+    assert flips(remembered) == flips(computed)
+    # the reference, Whitted, 2 and 3 bounces, and the two fitted ambients
+    assert len(calls) - from_memory >= 6, (from_memory, len(calls))

@@ -173,7 +173,8 @@ def test_batched_and_single_evaluations_agree():
     assert flip.hdr_flip(SCENE, tests[0], EXPOSURE)[0] == shared.evaluate(tests[0])[0]
 
 
-def test_a_reference_pickles_and_serves_threads():
+def test_a_reference_pickles_and_serves_threads(monkeypatch):
+    monkeypatch.setattr(FlipReference, "memo_scores", 0)  # every evaluation computes
     shared = FlipReference(SCENE, EXPOSURE)
     tests = [SCENE * s for s in (0.5, 0.7, 0.9, 1.1)]
     want = [shared.evaluate(t) for t in tests]
@@ -200,6 +201,7 @@ def test_exposures_on_several_threads_are_the_numbers_of_one(monkeypatch, flip_t
     reference = hdr_noise((32, 48), 31)
     tests = [hdr_noise((32, 48), seed) for seed in (32, 33)]
     monkeypatch.setattr(FlipReference, "chunk_pixels", per_chunk * 32 * 48)
+    monkeypatch.setattr(FlipReference, "memo_scores", 0)  # one's tests computed again
     flip_threads(1)
     one = FlipReference(reference, EXPOSURE)
     want = [one.evaluate(t) for t in tests]
@@ -245,6 +247,66 @@ def test_exposures_in_chunks_agree_with_all_at_once(monkeypatch, per_chunk):
     mean, error_map = chunked.evaluate(test)
     assert mean == pytest.approx(whole[0], abs=1e-6)
     assert np.abs(error_map - whole[1]).max() <= 1e-5
+
+
+def _counting_sides(monkeypatch) -> list[int]:
+    """flip._side's calls from now on (one per image and chunk of exposures)."""
+    calls: list[int] = []
+    side = flip._side
+    monkeypatch.setattr(flip, "_side", lambda *a, **k: calls.append(1) or side(*a, **k))
+    return calls
+
+
+def test_a_score_is_remembered_by_the_images_content(monkeypatch):
+    """HDR-FLIP is a function of its two images: a test image the reference has scored
+    (its content, not the same array) is scored from memory, the same numbers bit for
+    bit, in a map of the caller's own; another image is computed."""
+    shared = FlipReference(SCENE, EXPOSURE)
+    test = SCENE * 0.7
+    calls = _counting_sides(monkeypatch)
+    mean, error_map = shared.evaluate(test)
+    computed = len(calls)
+    assert computed > 0
+    kept = error_map.copy()
+    error_map[:] = 7.0  # the caller's array: the memory is not touched
+    again_mean, again_map = shared.evaluate(test.copy())
+    assert len(calls) == computed
+    assert again_mean == mean and np.array_equal(again_map, kept)
+    monkeypatch.setattr(FlipReference, "memo_scores", 0)
+    fresh = FlipReference(SCENE, EXPOSURE).evaluate(test)  # computed again
+    assert fresh[0] == mean and np.array_equal(fresh[1], kept)
+    before = len(calls)
+    other = shared.evaluate(test * 1.01)
+    assert len(calls) > before and other[0] != mean
+
+
+def test_the_remembered_scores_are_bounded(monkeypatch):
+    monkeypatch.setattr(FlipReference, "memo_scores", 2)
+    shared = FlipReference(SCENE, EXPOSURE)
+    for scale in (0.5, 0.6, 0.7):
+        shared.evaluate(SCENE * scale)
+    assert len(shared._scores) == 2
+    monkeypatch.setattr(FlipReference, "memo_pixels", SCENE.shape[0] * SCENE.shape[1])
+    shared.evaluate(SCENE * 0.8)
+    assert len(shared._scores) == 1
+    calls = _counting_sides(monkeypatch)
+    shared.evaluate(SCENE * 0.5)  # forgotten: computed again
+    assert calls
+
+
+def test_of_hands_out_the_last_reference_of_the_same_image(monkeypatch):
+    """What a sweep's points share: the reference preprocessed once per process, found by
+    its content, exposures and ppd; another image or setting makes a new one."""
+    made = FlipReference.of(SCENE, EXPOSURE)
+    assert FlipReference.of(SCENE.copy(), EXPOSURE) is made
+    assert FlipReference.of(SCENE * 0.5, EXPOSURE) is not made
+    assert FlipReference.of(SCENE, (-2.0, 4.0)).exposure == (-2.0, 4.0)
+    assert FlipReference.of(SCENE, EXPOSURE, ppd=30.0).ppd == 30.0
+    again = FlipReference.of(SCENE, EXPOSURE)
+    assert again is not made and FlipReference.of(SCENE, EXPOSURE) is again
+    monkeypatch.setattr(FlipReference, "keep_bytes", again.nbytes - 1)  # too large to keep
+    first = FlipReference.of(SCENE * 0.9, EXPOSURE)
+    assert FlipReference.of(SCENE * 0.9, EXPOSURE) is not first
 
 
 def test_bad_inputs_are_phongkit_errors():
@@ -294,6 +356,7 @@ def test_ladder_scores_every_rung_against_one_reference(monkeypatch):
         real_init(self, *args, **kwargs)
 
     monkeypatch.setattr(FlipReference, "__init__", counted)
+    monkeypatch.setattr(FlipReference, "_last", None)  # none kept from an earlier test
 
     def rungs() -> list[ladder.Rung]:
         return [ladder.Rung(i, i, img) for i, img in zip(("a", "b", "c", "global"), images)]
