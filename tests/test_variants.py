@@ -40,7 +40,8 @@ def test_scalar_variant_tiny_renders(restore_variant):
 
 def test_switching_back_registers_the_plugins_again(restore_variant):
     llvm_scene = pk.load_scene("cornell_box", res=6, variant="llvm_ad_rgb")
-    pk.load_scene("cornell_box", res=6, variant="scalar_rgb")
+    with pytest.warns(UserWarning, match="100x slower"):
+        pk.load_scene("cornell_box", res=6, variant="scalar_rgb")
     with pytest.raises(pk.PhongkitError, match="load it again"):
         pk.render(llvm_scene, "local", spp=1)
     again = pk.load_scene("cornell_box", res=6, variant="llvm_ad_rgb")
