@@ -573,9 +573,9 @@ class FlipReference:
     #: exposures evaluated together (bounds the working set: E x H x W floats per array)
     chunk_pixels = 1 << 16
     #: recent scores kept, by the test image's digest: at most this many pixels of maps
-    #: (128 MiB of float32) and this many scores
-    memo_pixels = 1 << 25
-    memo_scores = 64
+    #: (64 MiB of float32) and this many scores (a comparison's ladder has about 16)
+    memo_pixels = 1 << 24
+    memo_scores = 32
     #: the largest reference :meth:`of` keeps for the next call (its arrays, in bytes)
     keep_bytes = 256 << 20
     _last: FlipReference | None = None
