@@ -589,7 +589,10 @@ class FlipReference:
         the scores it remembers, else a new one (kept for the next call when its arrays
         take at most :attr:`keep_bytes`)."""
         image = _as_rgb(reference, "reference")
-        key = (_digest(image), tuple(float(v) for v in exposure), float(_f(ppd)))
+        try:
+            key = (_digest(image), tuple(float(v) for v in exposure), float(_f(ppd)))
+        except (TypeError, ValueError):
+            return cls(reference, exposure, ppd)  # which says what is wrong with them
         with cls._last_lock:
             last = cls._last
             if last is not None and last._key == key:

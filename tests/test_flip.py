@@ -320,6 +320,10 @@ def test_bad_inputs_are_phongkit_errors():
         FlipReference(np.ones((4, 6, 3)), (2.0, 1.0))
     with pytest.raises(PhongkitError, match="pixels per degree"):
         FlipReference(np.ones((4, 6, 3)), EXPOSURE, ppd=0.0)
+    with pytest.raises(PhongkitError, match="exposure"):
+        FlipReference.of(np.ones((4, 6, 3)), (float("nan"), 1.0))
+    with pytest.raises(PhongkitError, match="pixels per degree"):
+        FlipReference.of(np.ones((4, 6, 3)), EXPOSURE, ppd=-1.0)
 
 
 # ------------------------------------------------------------- metrics and the ladder
