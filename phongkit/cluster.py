@@ -14,9 +14,11 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import logging
+import multiprocessing
 import os
 import re
 import socket
+import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from typing import TYPE_CHECKING
@@ -142,6 +144,7 @@ def dask_client(*, workers: int | None, scheduler: str | None, n_points: int
     cluster = None
     # kept after the client: the callback may run while the process ends
     logging.getLogger("tornado.application").addFilter(_ABANDONED_CANCEL)
+    earlier = set(multiprocessing.active_children())
     with dask.config.set({**QUIET_CLUSTER, **WORKER_ENVIRONMENT} if scheduler is None else {}):
         if scheduler is None:
             n = workers or max(1, min(available_cores(), n_points))
@@ -157,7 +160,34 @@ def dask_client(*, workers: int | None, scheduler: str | None, n_points: int
         finally:
             client.close()
             if cluster is not None:
-                cluster.close()
+                try:
+                    cluster.close()
+                finally:
+                    _end_worker_processes(earlier, WORKER_EXIT_S)
+
+
+#: how long a closed local cluster's worker process may take to end before it is killed
+WORKER_EXIT_S = 5.0
+#: the name Dask's nanny gives the worker processes it starts
+_WORKER_PROCESS_NAME = "Dask Worker process (from Nanny)"
+
+
+def _end_worker_processes(earlier: set, grace_s: float) -> None:
+    """Wait until the worker processes a local cluster started in this process have
+    ended, killing those still alive after ``grace_s``: once the sweep reads what its
+    points left on disk, no worker may still publish a point there. (Dask's close can
+    return with a worker alive, e.g. after a timeout while killing it; a sweep stopped
+    by SIGTERM then missed a point a worker published just after.) ``earlier``: this
+    process's children before the cluster, which are not its own."""
+    deadline = time.monotonic() + grace_s
+    ours = [p for p in multiprocessing.active_children()
+            if p not in earlier and p.name == _WORKER_PROCESS_NAME]
+    for process in ours:
+        process.join(max(0.0, deadline - time.monotonic()))
+    for process in ours:
+        if process.is_alive():
+            process.kill()
+            process.join(grace_s)
 
 
 def dask_setup(worker: object) -> None:
