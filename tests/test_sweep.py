@@ -392,8 +392,7 @@ def test_killed_worker_point_is_retried_elsewhere(dask_cluster, sphere_sweep, tm
                                  k for k in keys if not k.startswith("phongkit-reference")])),
                             None)
 
-            _wait_for(busy_worker, 60, "a worker processing a point")
-            time.sleep(1.0)  # into the point (a fresh worker's first one takes seconds)
+            # killed as soon as it is seen: a point takes a few tenths of a second here
             victim, key = _wait_for(busy_worker, 60, "a worker processing a point")
             killed_pid, killed_point = processes[names[victim]].pid, _point_of(key)
             processes[names[victim]].send_signal(signal.SIGKILL)  # kill -9
@@ -530,6 +529,40 @@ def test_the_local_workers_keep_glibcs_own_allocator_thresholds(monkeypatch):
         in_worker = client.submit(_allocator_environment, pure=False).result()
     assert in_worker == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1"}
     assert dask.config.get("distributed.nanny.pre-spawn-environ") == default
+
+
+def test_no_local_worker_outlives_its_closed_cluster(monkeypatch):
+    """A sweep reads what its points left on disk once its cluster is closed, so no
+    worker may still be running then. Dask's close can return with a worker alive (here:
+    a close that does nothing, and a worker busy in a task); dask_client ends it, and
+    leaves this process's other children alone."""
+    import multiprocessing
+
+    from distributed import LocalCluster
+
+    from phongkit import cluster
+
+    bystander = multiprocessing.get_context("spawn").Process(
+        target=time.sleep, args=(60,), name=cluster._WORKER_PROCESS_NAME)
+    bystander.start()  # a child of this process from before the cluster: not the cluster's
+    closes = []
+    real_close = LocalCluster.close
+    monkeypatch.setattr(LocalCluster, "close", lambda self, *a, **k: closes.append(self))
+    monkeypatch.setattr(cluster, "WORKER_EXIT_S", 1.0)
+    try:
+        with cluster.dask_client(workers=1, scheduler=None, n_points=1) as (client, _):
+            pids = list(client.run(os.getpid).values())
+            busy = client.submit(time.sleep, 60, pure=False)  # past any patience
+            _wait_for(lambda: busy.status == "pending" and any(client.processing().values()),
+                      10, "the task to start")
+        assert closes and pids
+        assert not any(_alive(pid) for pid in pids), "a worker outlived its cluster"
+        assert bystander.is_alive()
+    finally:
+        for local in closes:
+            real_close(local)
+        bystander.kill()
+        bystander.join()
 
 
 def test_ctrl_c_before_a_dask_call_starts_logs_no_traceback(monkeypatch):
