@@ -21,7 +21,7 @@ import os
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import mitsuba as mi
@@ -437,13 +437,65 @@ def interreflection_of(global_: Image) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------
+#  The local side: what a comparison renders without its reference
+# ----------------------------------------------------------------------
+
+@dataclass
+class LocalSide:
+    """``local``, ``local_shadowed`` and ``local_ao`` (one render) and the raster frames
+    with their validation, for one scene, spp and seed: the part of a comparison that
+    needs no reference. Plain data (it pickles), so that a sweep can render it in one task
+    and compare it in another, on another worker.
+
+    Made by :func:`render_local_side`; ``timings`` are its stages' seconds (metrics.json's
+    ``timings_s.local`` and ``.raster``).
+    """
+
+    renders: dict[str, Image]
+    frames: dict[str, Image]
+    raster_check: dict
+    timings: dict[str, float]
+    scene_hash: str
+    spp: int
+    seed: int
+
+    def check_for(self, scene: Scene, spp: int, seed: int) -> None:
+        """Raise unless it was rendered from ``scene`` at ``spp`` and ``seed``."""
+        made, asked = ((self.scene_hash, self.spp, self.seed),
+                       (scene.content_hash, spp, seed))
+        if made != asked:
+            raise PhongkitError(
+                f"the local renders given were made for scene {made[0][:12]} at {made[1]} spp, "
+                f"seed {made[2]}, not {asked[0][:12]} at {asked[1]} spp, seed {asked[2]}; "
+                "render them with render_local_side for this comparison")
+
+
+def render_local_side(scene: Scene, *, spp: int | None = None, seed: int = 0) -> LocalSide:
+    """The local side of :func:`compare` at ``spp`` (default: the scene's) and ``seed``."""
+    spp = scene.spp if spp is None else arguments.check_spp(spp)
+    seed = arguments.check_seed(seed)
+    timings = {}
+    start = time.perf_counter()
+    renders = render_local_passes(scene, spp=spp, seed=seed, aovs=LOCAL_AOVS,
+                                  ao_samples=max(1, -(-AO_RAYS_PER_PIXEL // spp)))
+    timings["local"] = time.perf_counter() - start
+    start = time.perf_counter()
+    frames, raster_check = _raster_frames(scene)
+    # (their draw targets and triangles, most of their bytes, are not compared)
+    frames = {rung: replace(frame, frame=None, geometry=None) for rung, frame in frames.items()}
+    timings["raster"] = time.perf_counter() - start
+    return LocalSide(renders=renders, frames=frames, raster_check=raster_check,
+                     timings=timings, scene_hash=scene.content_hash, spp=spp, seed=seed)
+
+
+# ----------------------------------------------------------------------
 #  The comparison
 # ----------------------------------------------------------------------
 
 def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = None,
             noise: float | None = None, seed: int = 0, max_global_spp: int = MAX_GLOBAL_SPP,
-            cache: ReferenceCache | None = None, progress: Progress | None = None
-            ) -> Comparison:
+            cache: ReferenceCache | None = None, progress: Progress | None = None,
+            local_side: LocalSide | None = None) -> Comparison:
     """Render local, local_shadowed and the global reference; decompose and measure.
 
     ``spp`` is the local renders' sample count (default: the scene's), ``global_spp``
@@ -469,6 +521,10 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
         A reference cache (:class:`phongkit.cache.ReferenceCache`).
     progress
         Called as the work advances (:mod:`phongkit.progress`).
+    local_side
+        The local renders and raster frames, when :func:`render_local_side` made them
+        already (a sweep does, in a task of their own); for this scene, ``spp`` and
+        ``seed``.
 
     Returns
     -------
@@ -479,7 +535,8 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     ------
     PhongkitError
         Bad sample settings (``global_spp`` and ``noise`` together, ``spp=0``), a bad
-        seed or cache, or a scene without lights.
+        seed or cache, a scene without lights, or a ``local_side`` of another scene or
+        settings.
     """
     progress = progress or silent
     require_jit_variant("compare")
@@ -496,7 +553,11 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
                       "settings " + ", ".join(f"{k}={v['scene']} -> {v['used']} ({v['why']})"
                                              for k, v in overrides.items()),
                       PhongkitWarning, stacklevel=2)
-    timings: dict[str, float] = {}
+    # ---------------- local, local_shadowed, local_ao and the raster frames ----------
+    if local_side is None:
+        local_side = render_local_side(scene, spp=spp, seed=seed)
+    local_side.check_for(scene, spp, seed)
+    timings = dict(local_side.timings)
 
     def timed(stage: str, work: Callable[[], object]) -> object:
         start = time.perf_counter()
@@ -504,12 +565,9 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
         timings[stage] = time.perf_counter() - start
         return value
 
-    # ---------------- local, local_shadowed and local_ao: one render ----------------
-    renders = timed("local", lambda: render_local_passes(
-        scene, spp=spp, seed=seed, aovs=LOCAL_AOVS,
-        ao_samples=max(1, -(-AO_RAYS_PER_PIXEL // spp))))
-    local, shadowed, occluded = (renders[t] for t in ("local", "local_shadowed", "local_ao"))
-    for technique in renders:
+    local, shadowed, occluded = (local_side.renders[t]
+                                 for t in ("local", "local_shadowed", "local_ao"))
+    for technique in local_side.renders:
         progress(technique, 1, 1)
 
     # ---------------- the path-traced reference, once ----------------
@@ -519,7 +577,7 @@ def compare(scene: Scene, *, spp: int | None = None, global_spp: int | None = No
     direct = direct_of(global_)
     images = {"local": local, "local_shadowed": shadowed, "local_ao": occluded,
               "direct": direct, "global": global_}
-    frames, raster_check = timed("raster", lambda: _raster_frames(scene))
+    frames, raster_check = local_side.frames, local_side.raster_check
 
     for image in images.values():
         check_moments(image)
@@ -743,5 +801,6 @@ def _versions() -> dict[str, str]:
     return {"phongkit": __version__, "mitsuba": mi.__version__, "drjit": drjit.__version__}
 
 
-__all__ = ["Comparison", "compare", "reference", "render_reference", "validation_verdict",
+__all__ = ["Comparison", "LocalSide", "compare", "reference", "render_local_side",
+           "render_reference", "validation_verdict",
            "PhongkitWarning", "UNDEFINED_REASON"]

@@ -363,3 +363,28 @@ def test_a_second_comparison_scores_what_it_shares_from_memory(make_scene, tmp_p
     assert flips(remembered) == flips(computed)
     # the reference, Whitted, 2 and 3 bounces, and the two fitted ambients
     assert len(calls) - from_memory >= 6, (from_memory, len(calls))
+
+
+def test_a_local_side_is_compared_only_with_its_own_scene_and_settings(make_scene):
+    """compare(local_side=...) takes the local renders made for this scene, spp and seed
+    (the same numbers as rendering them itself) and refuses any other, in one line."""
+    from phongkit.comparison import render_local_side
+    from phongkit.errors import PhongkitError
+
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + LIGHT, res=8))
+    side = render_local_side(scene, spp=4, seed=3)
+    given = compare(scene, spp=4, global_spp=16, seed=3, local_side=side)
+    itself = compare(scene, spp=4, global_spp=16, seed=3)
+    from phongkit.sweeps import flatten_metrics
+
+    def measured(numbers: dict) -> dict:  # (not the timings, the reference's provenance)
+        return {k: v for k, v in flatten_metrics(numbers).items()
+                if not k.startswith(("timings_s.", "reference.")) and not k.endswith("time_ms")}
+
+    assert measured(given.metrics) == measured(itself.metrics)
+    assert given.metrics["timings_s"]["local"] == round(side.timings["local"], 4)
+    other = pk.load_scene(make_scene(FLOOR_AND_BOX + LIGHT, name="other", res=9))
+    for scene_, spp, seed in ((scene, 8, 3), (scene, 4, 4), (other, 4, 3)):
+        with pytest.raises(PhongkitError, match="render them with render_local_side") as e:
+            compare(scene_, spp=spp, global_spp=16, seed=seed, local_side=side)
+        assert "\n" not in str(e.value)
