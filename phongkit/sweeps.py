@@ -16,7 +16,7 @@ runs :func:`~phongkit.comparison.compare` once per point and writes, under ``out
 The steps: plan the grid and check every input before anything renders; lock the output
 folder (one sweep at a time writes there; a second is refused, as is a grid that would
 drop another grid's rows from ``sweep.csv``); skip the points a previous run finished;
-start a Dask cluster (:mod:`phongkit.cluster`); submit one task per point; collect the
+start a Dask cluster (:mod:`phongkit.cluster`); submit the points' tasks; collect the
 results as they finish.
 
 Each task loads its scene itself (Mitsuba objects do not pickle: only names, paths and
@@ -30,7 +30,11 @@ cache lacks is rendered by a task of its own on the cores of the workers that wa
 (:func:`render_point_reference`), and the points, which Dask starts after it, read it from
 the cache (two renders of one key never run at once anyway:
 :meth:`~phongkit.cache.ReferenceCache.claim`); without a cache the sweep uses a private
-one inside the output folder, removed at the end. With ``scheduler``, the output folder,
+one inside the output folder, removed at the end. Each point is two tasks: its local side
+(the local renders and raster frames, :func:`render_point_local`, handed over in a file in
+the staging folder) and its comparison (:func:`run_point`), which any worker can take: in
+halves, the points keep every worker busy to the end (a sweep of 5 points on 2 workers
+otherwise ends with one point on one core). With ``scheduler``, the output folder,
 the cache and the scene files must be on a filesystem that every worker sees. The local
 cluster spawns its workers: a script that calls :func:`sweep` needs an
 ``if __name__ == "__main__":`` guard.
@@ -38,6 +42,7 @@ cluster spawns its workers: a script that calls :func:`sweep` needs an
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import csv
 import hashlib
@@ -46,6 +51,7 @@ import itertools
 import json
 import math
 import os
+import pickle
 import re
 import shutil
 import socket
@@ -292,12 +298,12 @@ _ONE_POINT_AT_A_TIME = threading.Lock()
 
 def run_point(point: Point, settings: Settings, out_dir: str, cache_dir: str | None,
               command: str, workers_per_host: Mapping[str, int], *, run: str | None = None,
-              page: bool = True, after: object = None) -> dict:
+              page: bool = True, local_side: str | None = None) -> dict:
     """Load, compare, save and publish one point (its page too, with ``page``); returns
     its metrics (or the error that stopped it) and the warnings it raised, which the
-    client re-issues. ``run`` names the sweep in the references it makes; ``after`` is
-    the future of the task that renders its reference (Dask starts this one once that
-    is done; the value is not used)."""
+    client re-issues. ``run`` names the sweep in the references it makes;
+    ``local_side`` is the file that :func:`render_point_local` left (without it, or
+    where it cannot be read, the point renders its local side itself)."""
     from .comparison import compare
 
     out = Path(out_dir)
@@ -310,7 +316,8 @@ def run_point(point: Point, settings: Settings, out_dir: str, cache_dir: str | N
             cache = (ReferenceCache(cache_dir, run=run, command=command) if cache_dir
                      else None)
             comparison = compare(scene, spp=settings.spp, global_spp=settings.global_spp,
-                                 noise=settings.noise, seed=settings.seed, cache=cache)
+                                 noise=settings.noise, seed=settings.seed, cache=cache,
+                                 local_side=_take_local_side(local_side))
             # ---------------- compare -> save -> the optional page, then publish -------
             staging = _point_staging(out)
             comparison.save(staging)
@@ -332,6 +339,59 @@ def run_point(point: Point, settings: Settings, out_dir: str, cache_dir: str | N
     metrics = json.loads(json.dumps(comparison.metrics))  # exactly what metrics.json holds
     return {"index": point.index, "metrics": metrics,
             "warnings": [str(w.message) for w in caught if _ours(w)]}
+
+
+# ----------------------------------------------------------------------
+#  A point's local side, its own task
+# ----------------------------------------------------------------------
+
+#: The file a point's local side is handed over in, inside its own staging folder.
+LOCAL_SIDE_FILE = "local_side.pickle"
+#: A point's two tasks.
+LOCAL_SIDE, COMPARISON = "local side", "comparison"
+
+
+def render_point_local(point: Point, settings: Settings, out_dir: str,
+                       workers_per_host: Mapping[str, int]) -> str | None:
+    """Render the point's local side (:func:`phongkit.comparison.render_local_side`) into a
+    staging folder of its own; returns the file, for the point's comparison task on any
+    worker, or None where the point cannot be rendered (that task then says why). The
+    warnings its renders raised travel in the file."""
+    from .comparison import render_local_side
+
+    with _ONE_POINT_AT_A_TIME:
+        try:
+            cluster.prepare_this_process(settings.variant, workers_per_host)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the comparison task loads it and says them
+                scene = load_point_scene(point, settings)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                side = render_local_side(scene, spp=settings.spp, seed=settings.seed)
+            handed = _point_staging(Path(out_dir)) / LOCAL_SIDE_FILE
+            data = pickle.dumps((side, [w.message for w in caught if _ours(w)]),
+                                protocol=pickle.HIGHEST_PROTOCOL)
+            files.atomic_write(handed, data)
+        except (PhongkitError, OSError):
+            return None
+    return str(handed)
+
+
+def _take_local_side(handed: str | None):  # noqa: ANN202 - a LocalSide or None
+    """The local side in ``handed``, its warnings raised again here (then the file is
+    removed); None without one, or where it cannot be read."""
+    if handed is None:
+        return None
+    path = Path(handed)
+    try:
+        side, messages = pickle.loads(path.read_bytes())
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError):
+        return None
+    finally:
+        shutil.rmtree(path.parent, ignore_errors=True)
+    for message in messages:
+        warnings.warn(message, stacklevel=2)
+    return side
 
 
 # ----------------------------------------------------------------------
@@ -822,39 +882,77 @@ def _run_points(client: Client, todo: Sequence[Point], settings: Settings, out: 
                 cache_dir: str, command: str, workers_per_host: dict[str, int],
                 results: _Results, meter: _Meter, *, run: str, page: bool) -> None:
     """Render the references the points need (each distinct one once, on the cores of
-    the workers that wait for it), then one task per point; collect the results as they
-    come."""
+    the workers that wait for it), then the points' local sides, then each point's
+    comparison once its local side is done; collect the results as they come."""
     from distributed import as_completed
-    from distributed.scheduler import KilledWorker
 
     futures = []
     try:
         after = _submit_references(client, todo, settings, cache_dir, command,
                                    workers_per_host, run, futures)
-        futures += [client.submit(run_point, p, settings, str(out), cache_dir, command,
-                                  workers_per_host, run=run, page=page,
-                                  after=after.get(p.index),
-                                  key=f"phongkit-{p.folder}-{uuid.uuid4().hex}", pure=False)
-                    for p in todo]
-        by_future = dict(zip(futures[-len(todo):], todo))
         _wait_for_references(list(dict.fromkeys(after.values())), meter)
-        for future in as_completed(list(by_future)):
-            point = by_future[future]
-            try:
-                result = future.result()
-            except KilledWorker as e:  # Dask retried it on other workers, and they died too
-                result = {"error": f"the worker died each time it rendered this point ({e})",
-                          "warnings": []}
-            for message in result["warnings"]:
-                warnings.warn(f"{point.folder}: {message}", PhongkitWarning, stacklevel=2)
-            if "metrics" in result:
-                results.finished(point, result["metrics"])
+        # No more tasks at once than the workers have threads, so that each goes to a
+        # free worker (Dask would hand a waiting one to a busy worker, and another could
+        # sit idle at the end): the local sides first, then the comparisons.
+        waiting = collections.deque((point, LOCAL_SIDE, None) for point in todo)
+        task_of: dict = {}
+        running = as_completed()
+
+        def submit_next() -> None:
+            point, stage, handed = waiting.popleft()
+            if stage == LOCAL_SIDE:
+                future = client.submit(render_point_local, point, settings, str(out),
+                                       workers_per_host, pure=False,
+                                       key=f"phongkit-local-{point.folder}-{uuid.uuid4().hex}")
             else:
-                results.failed(point, result["error"])
-            results.write_csv()
-            meter.finished_one()
+                future = client.submit(run_point, point, settings, str(out), cache_dir,
+                                       command, workers_per_host, run=run, page=page,
+                                       local_side=handed, pure=False,
+                                       key=f"phongkit-{point.folder}-{uuid.uuid4().hex}")
+            task_of[future] = (point, stage)
+            futures.append(future)
+            running.add(future)
+
+        while waiting and running.count() < _threads(client):
+            submit_next()
+        for future in running:
+            point, stage = task_of.pop(future)
+            if stage == LOCAL_SIDE:
+                try:
+                    handed = future.result()
+                except Exception:  # noqa: BLE001 - the comparison renders it, and reports
+                    handed = None
+                waiting.append((point, COMPARISON, handed))
+            else:
+                _record(point, future, results, meter)
+            while waiting and running.count() < _threads(client):
+                submit_next()
     finally:
         client.cancel(futures)
+
+
+def _threads(client: Client) -> int:
+    """How many tasks the cluster's workers run at once (at least one)."""
+    return max(1, sum(client.nthreads().values()))
+
+
+def _record(point: Point, future: object, results: _Results, meter: _Meter) -> None:
+    """A finished comparison task's row, its warnings raised here."""
+    from distributed.scheduler import KilledWorker
+
+    try:
+        result = future.result()
+    except KilledWorker as e:  # Dask retried it on other workers, and they died too
+        result = {"error": f"the worker died each time it rendered this point ({e})",
+                  "warnings": []}
+    for message in result["warnings"]:
+        warnings.warn(f"{point.folder}: {message}", PhongkitWarning, stacklevel=3)
+    if "metrics" in result:
+        results.finished(point, result["metrics"])
+    else:
+        results.failed(point, result["error"])
+    results.write_csv()
+    meter.finished_one()
 
 
 def _submit_references(client: Client, todo: Sequence[Point], settings: Settings,

@@ -17,6 +17,7 @@ import socket
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -739,6 +740,110 @@ def test_a_point_without_its_page_is_finished(tmp_path):
     assert sw.finished_metrics(tmp_path, point, settings) is None
 
 
+def test_a_point_compares_the_local_side_its_own_task_handed_over(tmp_path, monkeypatch):
+    """render_point_local leaves the local side in a staging file; run_point compares it
+    (the same numbers as rendering it itself), raises its warnings again and removes it.
+    A file that cannot be read is rendered again, not an error."""
+    point = sw.plan_points(["integrating_sphere"], {"rho": [0.5]})[0]
+    settings = sw.Settings(res=(8, 8), spp=4, global_spp=16)
+    itself = sw.run_point(point, settings, str(tmp_path / "itself"), None, "", {},
+                          page=False)
+
+    from phongkit import comparison
+    from phongkit.cache import PhongkitWarning
+
+    render_local_side = comparison.render_local_side
+
+    def warning_side(*args, **kwargs):  # noqa: ANN202
+        warnings.warn("a local warning", PhongkitWarning, stacklevel=2)
+        return render_local_side(*args, **kwargs)
+
+    monkeypatch.setattr(comparison, "render_local_side", warning_side)
+    handed = sw.render_point_local(point, settings, str(tmp_path / "out"), {})
+    monkeypatch.undo()
+    assert Path(handed).name == sw.LOCAL_SIDE_FILE and Path(handed).is_file()
+    assert Path(handed).parent.parent == tmp_path / "out" / sw.STAGING
+
+    def no_local_renders(*args, **kwargs):  # noqa: ANN202
+        raise AssertionError("the point rendered its local side again")
+
+    monkeypatch.setattr(comparison, "render_local_side", no_local_renders)
+    given = sw.run_point(point, settings, str(tmp_path / "out"), None, "", {}, page=False,
+                         local_side=handed)
+    monkeypatch.undo()
+    assert not Path(handed).parent.exists()
+    assert reproducible(sw.flatten_metrics(given["metrics"])) == reproducible(
+        sw.flatten_metrics(itself["metrics"]))
+    assert given["warnings"] == ["a local warning"]
+
+    broken = tmp_path / "broken" / sw.LOCAL_SIDE_FILE
+    broken.parent.mkdir()
+    broken.write_bytes(b"not a pickle")
+    again = sw.run_point(point, settings, str(tmp_path / "again"), None, "", {}, page=False,
+                         local_side=str(broken))
+    assert reproducible(sw.flatten_metrics(again["metrics"])) == reproducible(
+        sw.flatten_metrics(itself["metrics"]))
+    assert not broken.parent.exists()
+
+
+def test_a_point_that_cannot_load_hands_over_no_local_side(tmp_path):
+    point = sw.plan_points(["integrating_sphere"], {"rho": ["abc"]})[0]
+    assert sw.render_point_local(point, sw.Settings(res=(8, 8)), str(tmp_path), {}) is None
+    assert not list(tmp_path.rglob("*.pickle"))
+
+
+#: What the stand-in tasks below saw (module level: Dask pickles them by reference, so
+#: in-process workers append here).
+_TASKS_SEEN: list[tuple] = []
+
+
+def _stand_in_local_side(point, *args, **kwargs):  # noqa: ANN202
+    _TASKS_SEEN.append(("local", point.index, None))
+    time.sleep(0.05)
+    if point.index == 3:
+        raise RuntimeError("this local side fails")
+    return f"side-{point.index}"
+
+
+def _stand_in_comparison(point, *args, local_side=None, **kwargs):  # noqa: ANN202
+    _TASKS_SEEN.append(("comparison", point.index, local_side))
+    time.sleep(0.02 * (5 - point.index))
+    return {"index": point.index, "metrics": {"rho": point.params["rho"]}, "warnings": []}
+
+
+def test_the_points_tasks_wait_for_a_free_worker_local_sides_first(tmp_path, monkeypatch):
+    """The sweep submits no more point tasks than the workers have threads (so none waits
+    on a busy worker while another is idle), every local side before any comparison, and
+    hands each comparison its own point's local side: None where that task failed."""
+    from distributed import Client, LocalCluster
+
+    points = sw.plan_points(["integrating_sphere"], {"rho": [0.1, 0.2, 0.3, 0.4, 0.5]})
+    _TASKS_SEEN.clear()
+    monkeypatch.setattr(sw, "render_point_local", _stand_in_local_side)
+    monkeypatch.setattr(sw, "run_point", _stand_in_comparison)
+    monkeypatch.setattr(sw, "_submit_references", lambda *args: {})
+    results = sw._Results(points, tmp_path / "sweep.csv")
+    meter = sw._Meter(lambda *a: None, len(points), 0)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as local, Client(local) as client:
+        submitted, in_flight, submit = [], [], client.submit
+
+        def counted_submit(*args, **kwargs):  # noqa: ANN202
+            submitted.append(submit(*args, **kwargs))
+            in_flight.append(sum(not future.done() for future in submitted))
+            return submitted[-1]
+
+        monkeypatch.setattr(client, "submit", counted_submit)
+        sw._run_points(client, points, sw.Settings(), tmp_path, str(tmp_path), "", {},
+                       results, meter, run="r", page=False)
+    assert sorted(results.metrics) == [0, 1, 2, 3, 4]
+    assert len(submitted) == len(_TASKS_SEEN) == 10
+    assert max(in_flight) == 2  # one task per worker thread at a time
+    assert [seen[0] for seen in _TASKS_SEEN] == ["local"] * 5 + ["comparison"] * 5
+    assert {seen[1]: seen[2] for seen in _TASKS_SEEN if seen[0] == "comparison"} == {
+        0: "side-0", 1: "side-1", 2: "side-2", 3: None, 4: "side-4"}
+
+
 # ----------------------------------------------------------------------
 #  Bugs of issue 19: one validation verdict; workers with scheduler in the API
 # ----------------------------------------------------------------------
@@ -834,8 +939,9 @@ def test_a_silent_scheduler_times_out_within_the_limit(silent_listener, tmp_path
 # ----------------------------------------------------------------------
 
 def _point_of(key: str) -> str:
-    """The point folder in a task key, "phongkit-<folder>-<token>"."""
-    return key.removeprefix("phongkit-").rsplit("-", 1)[0]
+    """The point folder in a task key: "phongkit-<folder>-<token>" (its comparison) or
+    "phongkit-local-<folder>-<token>" (its local side)."""
+    return key.removeprefix("phongkit-").removeprefix("local-").rsplit("-", 1)[0]
 
 
 def _free_port() -> int:
