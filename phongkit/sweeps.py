@@ -43,7 +43,6 @@ cluster spawns its workers: a script that calls :func:`sweep` needs an
 from __future__ import annotations
 
 import collections
-import contextlib
 import csv
 import hashlib
 import io
@@ -882,53 +881,69 @@ def _run_points(client: Client, todo: Sequence[Point], settings: Settings, out: 
                 cache_dir: str, command: str, workers_per_host: dict[str, int],
                 results: _Results, meter: _Meter, *, run: str, page: bool) -> None:
     """Render the references the points need (each distinct one once, on the cores of
-    the workers that wait for it), then the points' local sides, then each point's
-    comparison once its local side is done; collect the results as they come."""
-    from distributed import as_completed
+    the workers that wait for it); then each point's local side once its reference is
+    done, and its comparison once that is; collect the results as they come."""
+    from distributed import wait
 
     futures = []
     try:
         after = _submit_references(client, todo, settings, cache_dir, command,
                                    workers_per_host, run, futures)
-        _wait_for_references(list(dict.fromkeys(after.values())), meter)
-        # No more tasks at once than the workers have threads, so that each goes to a
-        # free worker (Dask would hand a waiting one to a busy worker, and another could
-        # sit idle at the end): the local sides first, then the comparisons.
-        waiting = collections.deque((point, LOCAL_SIDE, None) for point in todo)
+        references = list(dict.fromkeys(after.values()))
+        waiting_for = {r: [p for p in todo if after.get(p.index) is r] for r in references}
+        local_sides = collections.deque(p for p in todo if p.index not in after)
+        comparisons: collections.deque = collections.deque()  # (point, its local side)
         task_of: dict = {}
-        running = as_completed()
-
-        def submit_next() -> None:
-            point, stage, handed = waiting.popleft()
-            if stage == LOCAL_SIDE:
-                future = client.submit(render_point_local, point, settings, str(out),
-                                       workers_per_host, pure=False,
-                                       key=f"phongkit-local-{point.folder}-{uuid.uuid4().hex}")
-            else:
-                future = client.submit(run_point, point, settings, str(out), cache_dir,
-                                       command, workers_per_host, run=run, page=page,
-                                       local_side=handed, pure=False,
-                                       key=f"phongkit-{point.folder}-{uuid.uuid4().hex}")
-            task_of[future] = (point, stage)
-            futures.append(future)
-            running.add(future)
-
-        while waiting and running.count() < _threads(client):
-            submit_next()
-        for future in running:
-            point, stage = task_of.pop(future)
-            if stage == LOCAL_SIDE:
-                try:
-                    handed = future.result()
-                except Exception:  # noqa: BLE001 - the comparison renders it, and reports
-                    handed = None
-                waiting.append((point, COMPARISON, handed))
-            else:
-                _record(point, future, results, meter)
-            while waiting and running.count() < _threads(client):
-                submit_next()
+        pending = set(references)
+        start = time.monotonic()
+        while pending or local_sides or comparisons:
+            # No more tasks at once than the workers have threads, so that each goes to
+            # a free worker (Dask would hand a waiting one to a busy worker, and another
+            # could sit idle at the end): local sides first, then comparisons.
+            while (local_sides or comparisons) and len(pending) < _threads(client):
+                if local_sides:
+                    point, stage = local_sides.popleft(), LOCAL_SIDE
+                    future = client.submit(
+                        render_point_local, point, settings, str(out), workers_per_host,
+                        pure=False, key=f"phongkit-local-{point.folder}-{uuid.uuid4().hex}")
+                else:
+                    (point, handed), stage = comparisons.popleft(), COMPARISON
+                    future = client.submit(
+                        run_point, point, settings, str(out), cache_dir, command,
+                        workers_per_host, run=run, page=page, local_side=handed,
+                        pure=False, key=f"phongkit-{point.folder}-{uuid.uuid4().hex}")
+                task_of[future] = (point, stage)
+                futures.append(future)
+                pending.add(future)
+            if waiting_for:  # (no point finishes before its reference)
+                meter.progress(f"sweep: rendering {len(waiting_for)} of {len(references)} "
+                               f"reference(s) first, {_duration(time.monotonic() - start)}",
+                               meter.done, meter.total)
+            try:
+                done = wait(pending, timeout=REFERENCE_PROGRESS_S,
+                            return_when="FIRST_COMPLETED").done
+            except TimeoutError:
+                done = set()
+            for future in done:
+                pending.discard(future)
+                if future in waiting_for:
+                    local_sides.extend(waiting_for.pop(future))
+                    continue
+                point, stage = task_of.pop(future)
+                if stage == LOCAL_SIDE:
+                    comparisons.append((point, _handed_over(future)))
+                else:
+                    _record(point, future, results, meter)
     finally:
         client.cancel(futures)
+
+
+def _handed_over(local_side: object) -> str | None:
+    """The file a finished local-side task left, or None (its comparison renders it)."""
+    try:
+        return local_side.result()
+    except Exception:  # noqa: BLE001 - the comparison meets the problem itself and reports it
+        return None
 
 
 def _threads(client: Client) -> int:
@@ -982,22 +997,6 @@ def _submit_references(client: Client, todo: Sequence[Point], settings: Settings
         futures.append(render)
         after.update({p.index: render for p in points})
     return after
-
-
-def _wait_for_references(renders: Sequence, meter: _Meter) -> None:
-    """Show how long the reference renders have taken, every few seconds, until they are
-    done (no point can finish before its reference)."""
-    from distributed import wait
-
-    start = time.monotonic()
-    while True:
-        left = sum(not render.done() for render in renders)
-        if not left:
-            return
-        meter.progress(f"sweep: rendering {left} of {len(renders)} reference(s) first, "
-                       f"{_duration(time.monotonic() - start)}", meter.done, meter.total)
-        with contextlib.suppress(TimeoutError):
-            wait(renders, timeout=REFERENCE_PROGRESS_S)
 
 
 def _write_index(out: Path, points: Sequence[Point], names: Sequence[str],

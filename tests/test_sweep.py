@@ -798,6 +798,7 @@ _TASKS_SEEN: list[tuple] = []
 
 
 def _stand_in_local_side(point, *args, **kwargs):  # noqa: ANN202
+    _TASKS_SEEN.append(("local started", point.index, time.monotonic()))
     _TASKS_SEEN.append(("local", point.index, None))
     time.sleep(0.05)
     if point.index == 3:
@@ -837,11 +838,49 @@ def test_the_points_tasks_wait_for_a_free_worker_local_sides_first(tmp_path, mon
         sw._run_points(client, points, sw.Settings(), tmp_path, str(tmp_path), "", {},
                        results, meter, run="r", page=False)
     assert sorted(results.metrics) == [0, 1, 2, 3, 4]
-    assert len(submitted) == len(_TASKS_SEEN) == 10
+    seen = [entry for entry in _TASKS_SEEN if entry[0] != "local started"]
+    assert len(submitted) == len(seen) == 10
     assert max(in_flight) == 2  # one task per worker thread at a time
-    assert [seen[0] for seen in _TASKS_SEEN] == ["local"] * 5 + ["comparison"] * 5
-    assert {seen[1]: seen[2] for seen in _TASKS_SEEN if seen[0] == "comparison"} == {
+    assert [entry[0] for entry in seen] == ["local"] * 5 + ["comparison"] * 5
+    assert {entry[1]: entry[2] for entry in seen if entry[0] == "comparison"} == {
         0: "side-0", 1: "side-1", 2: "side-2", 3: None, 4: "side-4"}
+
+
+def _stand_in_reference(name: str, seconds: float) -> None:
+    _TASKS_SEEN.append(("reference start", name, time.monotonic()))
+    time.sleep(seconds)
+    _TASKS_SEEN.append(("reference end", name, time.monotonic()))
+
+
+def test_a_points_local_side_waits_for_its_own_reference_only(tmp_path, monkeypatch):
+    """Points 0 and 1 need a slow reference, 2-4 a quick one: their local sides start on
+    the worker the quick one frees while the slow one still renders; 0 and 1 after it."""
+    from distributed import Client, LocalCluster
+
+    points = sw.plan_points(["integrating_sphere"], {"rho": [0.1, 0.2, 0.3, 0.4, 0.5]})
+    _TASKS_SEEN.clear()
+
+    def references(client, todo, *args):  # noqa: ANN001, ANN202
+        slow = client.submit(_stand_in_reference, "slow", 1.0, pure=False)
+        quick = client.submit(_stand_in_reference, "quick", 0.05, pure=False)
+        args[-1].extend([slow, quick])  # (the futures to cancel)
+        return {0: slow, 1: slow, 2: quick, 3: quick, 4: quick}
+
+    monkeypatch.setattr(sw, "render_point_local", _stand_in_local_side)
+    monkeypatch.setattr(sw, "run_point", _stand_in_comparison)
+    monkeypatch.setattr(sw, "_submit_references", references)
+    results = sw._Results(points, tmp_path / "sweep.csv")
+    meter = sw._Meter(lambda *a: None, len(points), 0)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as local, Client(local) as client:
+        sw._run_points(client, points, sw.Settings(), tmp_path, str(tmp_path), "", {},
+                       results, meter, run="r", page=False)
+    assert sorted(results.metrics) == [0, 1, 2, 3, 4]
+    slow_end = next(t for kind, name, t in _TASKS_SEEN if (kind, name) == ("reference end",
+                                                                          "slow"))
+    started = {i: t for kind, i, t in _TASKS_SEEN if kind == "local started"}
+    assert all(started[i] < slow_end for i in (2, 3, 4)), (started, slow_end)
+    assert all(started[i] > slow_end for i in (0, 1)), (started, slow_end)
 
 
 # ----------------------------------------------------------------------
