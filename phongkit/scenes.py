@@ -776,7 +776,9 @@ def _check_light_overrides(integrator: mi.Integrator, mi_scene: mi.Scene, path: 
 
 def _as_array(value: object) -> np.ndarray:
     """A traversed parameter (Dr.Jit array, transform, scalar) as a numpy array."""
-    if hasattr(value, "matrix"):
+    # A transform's matrix: a member of its class. (Not hasattr(value, "matrix"): Dr.Jit
+    # reads that of a vector or colour as a swizzle, six copies of its first component.)
+    if hasattr(type(value), "matrix"):
         value = value.matrix
     try:
         array = np.asarray(value)

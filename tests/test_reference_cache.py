@@ -51,7 +51,7 @@ SCENE = """<scene version="3.0.0">
     <transform name="to_world"><scale value="0.4"/><translate y="0.5"/></transform>
     <bsdf type="phong"><rgb name="diffuse_reflectance" value="{kd}"/>
       <float name="exponent" value="20"/></bsdf></shape>
-  <emitter type="point" id="key"><point name="position" value="1, 3, 1"/>
+  <emitter type="point" id="key"><point name="position" value="{pos}"/>
     <rgb name="intensity" value="$light"/></emitter>
 </scene>"""
 
@@ -62,9 +62,9 @@ def scene_file(tmp_path: Path):
     (tmp_path / "meshes").mkdir()
     (tmp_path / "meshes" / "floor.obj").write_text(QUAD)
 
-    def write(local: str = "", film: str = "", kd: str = "0.7") -> Path:
+    def write(local: str = "", film: str = "", kd: str = "0.7", pos: str = "1, 3, 1") -> Path:
         path = tmp_path / "scene.xml"
-        path.write_text(SCENE.format(local=local, film=film, kd=kd))
+        path.write_text(SCENE.format(local=local, film=film, kd=kd, pos=pos))
         return path
 
     return write
@@ -105,7 +105,11 @@ def test_what_the_reference_sees_misses(scene_file):
     assert _reference_hash(path) == before  # stable across loads
     changed = {
         "a BSDF": _reference_hash(scene_file(kd="0.2")),
+        # (a vector's components after its first: Dr.Jit 1.5 reads "matrix" as a swizzle)
+        "a BSDF's green only": _reference_hash(scene_file(kd="0.7, 0.2, 0.7")),
         "an emitter": _reference_hash(scene_file(), light=11),
+        "an emitter's blue only": _reference_hash(scene_file(), light="10, 10, 12"),
+        "a point light's height only": _reference_hash(scene_file(pos="1, 2, 1")),
         "the film": _reference_hash(scene_file(film='<rfilter type="gaussian"/>')),
         "the resolution": pk.load_scene(scene_file(), res=24).reference_hash,
     }
