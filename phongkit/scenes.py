@@ -813,13 +813,28 @@ def _files_read(state, path: Path) -> list[Path]:  # noqa: ANN001 - a parser.Par
 def _content_hash(state, path: Path, mi_scene: mi.Scene,  # noqa: ANN001
                   settings: dict) -> str:
     """sha256 over the files Mitsuba read (by content), the loaded scene's parameters
-    (``mi.traverse``, in traversal order, objects without an id numbered) and the
-    settings phongkit applied (loader parameters, filter, materials)."""
+    (:func:`_hash_objects`, the integrator's too) and the settings phongkit applied
+    (loader parameters, filter, materials)."""
     digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode())
     for read in _files_read(state, path):
         digest.update(f"file\0{file_sha256(read)}\0".encode())
-    _hash_parameters(digest, mi.traverse(mi_scene))
+    _hash_objects(digest, mi_scene, integrator=True)
     return digest.hexdigest()
+
+
+def _hash_objects(digest: hashlib._Hash, mi_scene: mi.Scene, *, integrator: bool) -> None:
+    """Feed the parameters of the loaded shapes (with their BSDFs), emitters and sensors
+    (with their films), and with ``integrator`` the integrator's, into ``digest``: one
+    digest per object, sorted by kind and digest. (Mitsuba's parallel loader lists shapes
+    in varying order: one traversal of the whole scene hashed a Cornell box three ways in
+    eight processes, measured.)"""
+    objects = {"shape": mi_scene.shapes(), "emitter": mi_scene.emitters(),
+               "sensor": mi_scene.sensors()}
+    if integrator and mi_scene.integrator() is not None:
+        objects["integrator"] = [mi_scene.integrator()]
+    for kind, loaded in objects.items():
+        for each in sorted(_object_digest(obj) for obj in loaded):
+            digest.update(f"{kind}\0{each}\0".encode())
 
 
 def _hash_parameters(digest: hashlib._Hash, params: mi.SceneParameters) -> None:
@@ -898,12 +913,7 @@ def reference_hash(tree: tuple[str, list[Path]], mi_scene: mi.Scene) -> str:
     digest = hashlib.sha256(text.encode())
     for file in named:
         digest.update(f"file\0{file_sha256(file)}\0".encode())
-    objects = {"shape": mi_scene.shapes(), "emitter": mi_scene.emitters(),
-               "sensor": mi_scene.sensors()}
-    for kind, loaded in objects.items():
-        # Sorted: the parallel loader lists merged shapes in varying order (measured).
-        for each in sorted(_object_digest(obj) for obj in loaded):
-            digest.update(f"{kind}\0{each}\0".encode())
+    _hash_objects(digest, mi_scene, integrator=False)
     return digest.hexdigest()
 
 

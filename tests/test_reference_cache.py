@@ -297,3 +297,37 @@ def test_the_sensor_is_in_the_key(scene_file):
             for s in (first, other)]
     assert (keys[0]["sensor"], keys[1]["sensor"]) == (0, 1)
     assert ReferenceCache.key(**keys[0]) != ReferenceCache.key(**keys[1])
+
+
+def test_the_scene_hashes_do_not_depend_on_the_order_the_loader_lists_objects(scene_file):
+    """Mitsuba's parallel loader lists shapes in varying order (a Cornell box hashed three
+    ways in eight processes when the whole scene was traversed in order): the content and
+    reference hashes take one digest per object, sorted."""
+    import hashlib
+
+    scenes = importlib.import_module("phongkit.scenes")
+    loaded = pk.load_scene(scene_file()).mi_scene
+
+    class Reordered:  # the same objects, listed in the other order
+        def shapes(self):  # noqa: ANN202
+            return list(reversed(loaded.shapes()))
+
+        def emitters(self):  # noqa: ANN202
+            return list(reversed(loaded.emitters()))
+
+        def sensors(self):  # noqa: ANN202
+            return loaded.sensors()
+
+        def integrator(self):  # noqa: ANN202
+            return loaded.integrator()
+
+    def digest(scene: object, integrator: bool) -> str:
+        hashed = hashlib.sha256()
+        scenes._hash_objects(hashed, scene, integrator=integrator)
+        return hashed.hexdigest()
+
+    assert len(loaded.shapes()) > 1
+    for integrator in (True, False):
+        assert digest(Reordered(), integrator) == digest(loaded, integrator)
+    assert digest(loaded, True) != digest(loaded, False)  # the integrator's settings count
+    assert digest(pk.load_scene(scene_file(kd="0.2")).mi_scene, True) != digest(loaded, True)
