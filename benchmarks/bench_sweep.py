@@ -250,7 +250,9 @@ def _cpu_s() -> float:
 
 
 def _reproducible(row: dict) -> dict:
-    return {k: v for k, v in row.items() if not k.startswith(NOT_REPRODUCIBLE)}
+    # (the raster rungs' time per frame, ladder.K.time_ms, is a measurement too)
+    return {k: v for k, v in row.items()
+            if not k.startswith(NOT_REPRODUCIBLE) and not k.endswith(".time_ms")}
 
 
 if __name__ == "__main__":  # the local cluster's workers are spawned: guard the entry point

@@ -459,15 +459,19 @@ class LocalSide:
     spp: int
     seed: int
 
+    def made_for(self, scene: Scene, spp: int, seed: int) -> bool:
+        """Whether it was rendered from ``scene`` (by its content hash) at ``spp``, ``seed``."""
+        return (self.scene_hash, self.spp, self.seed) == (scene.content_hash, spp, seed)
+
     def check_for(self, scene: Scene, spp: int, seed: int) -> None:
         """Raise unless it was rendered from ``scene`` at ``spp`` and ``seed``."""
-        made, asked = ((self.scene_hash, self.spp, self.seed),
-                       (scene.content_hash, spp, seed))
-        if made != asked:
+        if not self.made_for(scene, spp, seed):
+            made, asked = ((self.scene_hash, self.spp, self.seed),
+                           (scene.content_hash, spp, seed))
             raise PhongkitError(
-                f"the local renders given were made for scene {made[0][:12]} at {made[1]} spp, "
-                f"seed {made[2]}, not {asked[0][:12]} at {asked[1]} spp, seed {asked[2]}; "
-                "render them with render_local_side for this comparison")
+                f"the local renders given were made for scene {made[0][:12]} at {made[1]} "
+                f"spp, seed {made[2]}, not {asked[0][:12]} at {asked[1]} spp, seed "
+                f"{asked[2]}; render them with render_local_side for this comparison")
 
 
 def render_local_side(scene: Scene, *, spp: int | None = None, seed: int = 0) -> LocalSide:

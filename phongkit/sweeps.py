@@ -316,7 +316,7 @@ def run_point(point: Point, settings: Settings, out_dir: str, cache_dir: str | N
                      else None)
             comparison = compare(scene, spp=settings.spp, global_spp=settings.global_spp,
                                  noise=settings.noise, seed=settings.seed, cache=cache,
-                                 local_side=_take_local_side(local_side))
+                                 local_side=_take_local_side(local_side, scene, settings))
             # ---------------- compare -> save -> the optional page, then publish -------
             staging = _point_staging(out)
             comparison.save(staging)
@@ -376,9 +376,11 @@ def render_point_local(point: Point, settings: Settings, out_dir: str,
     return str(handed)
 
 
-def _take_local_side(handed: str | None):  # noqa: ANN202 - a LocalSide or None
-    """The local side in ``handed``, its warnings raised again here (then the file is
-    removed); None without one, or where it cannot be read."""
+def _take_local_side(handed: str | None, scene, settings: Settings):  # noqa: ANN001, ANN202
+    """The local side in ``handed`` (then the file is removed), its warnings raised again
+    here; None without one, where it cannot be read, or where it was not rendered from
+    this ``scene`` (its content hash) at the settings' spp and seed: then the point
+    renders it itself."""
     if handed is None:
         return None
     path = Path(handed)
@@ -388,6 +390,9 @@ def _take_local_side(handed: str | None):  # noqa: ANN202 - a LocalSide or None
         return None
     finally:
         shutil.rmtree(path.parent, ignore_errors=True)
+    spp = scene.spp if settings.spp is None else settings.spp
+    if not side.made_for(scene, spp, settings.seed):
+        return None
     for message in messages:
         warnings.warn(message, stacklevel=2)
     return side

@@ -785,6 +785,16 @@ def test_a_point_compares_the_local_side_its_own_task_handed_over(tmp_path, monk
         sw.flatten_metrics(itself["metrics"]))
     assert not broken.parent.exists()
 
+    # another scene's local side (here another point's) is not compared: rendered again
+    other = sw.plan_points(["integrating_sphere"], {"rho": [0.8]})[0]
+    own = sw.run_point(other, settings, str(tmp_path / "own"), None, "", {}, page=False)
+    handed = sw.render_point_local(point, settings, str(tmp_path / "out"), {})
+    given = sw.run_point(other, settings, str(tmp_path / "mixed"), None, "", {}, page=False,
+                         local_side=handed)
+    assert "metrics" in given and not Path(handed).parent.exists()
+    assert reproducible(sw.flatten_metrics(given["metrics"])) == reproducible(
+        sw.flatten_metrics(own["metrics"]))
+
 
 def test_a_point_that_cannot_load_hands_over_no_local_side(tmp_path):
     point = sw.plan_points(["integrating_sphere"], {"rho": ["abc"]})[0]
