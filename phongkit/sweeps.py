@@ -71,7 +71,7 @@ from .arguments import command_line
 from .cache import PhongkitWarning, ReferenceCache
 from .errors import InvalidValueError, PhongkitError
 from .progress import Progress, silent
-from .scenes import SCENES_DIR, load_scene, parse_resolution, resolve_scene_path
+from .scenes import SCENES_DIR, Scene, load_scene, parse_resolution, resolve_scene_path
 
 try:
     import fcntl
@@ -80,6 +80,8 @@ except ImportError:  # not POSIX: sweeps into one folder are not kept apart
 
 if TYPE_CHECKING:
     from distributed import Client
+
+    from .comparison import LocalSide
 
 __all__ = ["sweep", "parse_param", "parse_values", "flatten_metrics", "SweepInterrupted",
            "DEFAULT_OUT_DIR"]
@@ -376,7 +378,7 @@ def render_point_local(point: Point, settings: Settings, out_dir: str,
     return str(handed)
 
 
-def _take_local_side(handed: str | None, scene, settings: Settings):  # noqa: ANN001, ANN202
+def _take_local_side(handed: str | None, scene: Scene, settings: Settings) -> LocalSide | None:
     """The local side in ``handed`` (then the file is removed), its warnings raised again
     here; None without one, where it cannot be read, or where it was not rendered from
     this ``scene`` (its content hash) at the settings' spp and seed: then the point
@@ -466,7 +468,7 @@ def _ours(warning: warnings.WarningMessage) -> bool:
         Path(warning.filename).resolve().is_relative_to(Path(__file__).resolve().parent)
 
 
-def load_point_scene(point: Point, settings: Settings):  # noqa: ANN201 - a phongkit Scene
+def load_point_scene(point: Point, settings: Settings) -> Scene:
     """The point's scene: its parameters set, res and spp as load_scene's overrides."""
     defaults = {k: v for k, v in point.params.items() if k not in SCENE_OVERRIDES}
     return load_scene(point.scene, res=point.params.get("res", settings.res),
