@@ -808,8 +808,7 @@ _TASKS_SEEN: list[tuple] = []
 
 
 def _stand_in_local_side(point, *args, **kwargs):  # noqa: ANN202
-    _TASKS_SEEN.append(("local started", point.index, time.monotonic()))
-    _TASKS_SEEN.append(("local", point.index, None))
+    _TASKS_SEEN.append(("local", point.index, time.monotonic()))  # (when it started)
     time.sleep(0.05)
     if point.index == 3:
         raise RuntimeError("this local side fails")
@@ -848,11 +847,10 @@ def test_the_points_tasks_wait_for_a_free_worker_local_sides_first(tmp_path, mon
         sw._run_points(client, points, sw.Settings(), tmp_path, str(tmp_path), "", {},
                        results, meter, run="r", page=False)
     assert sorted(results.metrics) == [0, 1, 2, 3, 4]
-    seen = [entry for entry in _TASKS_SEEN if entry[0] != "local started"]
-    assert len(submitted) == len(seen) == 10
+    assert len(submitted) == len(_TASKS_SEEN) == 10
     assert max(in_flight) == 2  # one task per worker thread at a time
-    assert [entry[0] for entry in seen] == ["local"] * 5 + ["comparison"] * 5
-    assert {entry[1]: entry[2] for entry in seen if entry[0] == "comparison"} == {
+    assert [entry[0] for entry in _TASKS_SEEN] == ["local"] * 5 + ["comparison"] * 5
+    assert {entry[1]: entry[2] for entry in _TASKS_SEEN if entry[0] == "comparison"} == {
         0: "side-0", 1: "side-1", 2: "side-2", 3: None, 4: "side-4"}
 
 
@@ -888,7 +886,7 @@ def test_a_points_local_side_waits_for_its_own_reference_only(tmp_path, monkeypa
     assert sorted(results.metrics) == [0, 1, 2, 3, 4]
     slow_end = next(t for kind, name, t in _TASKS_SEEN if (kind, name) == ("reference end",
                                                                           "slow"))
-    started = {i: t for kind, i, t in _TASKS_SEEN if kind == "local started"}
+    started = {i: t for kind, i, t in _TASKS_SEEN if kind == "local"}
     assert all(started[i] < slow_end for i in (2, 3, 4)), (started, slow_end)
     assert all(started[i] > slow_end for i in (0, 1)), (started, slow_end)
 
