@@ -149,8 +149,12 @@ def dask_client(*, workers: int | None, scheduler: str | None, n_points: int
         if scheduler is None:
             n = workers or max(1, min(available_cores(), n_points))
             # (the workers are spawned with this process's Dask configuration)
+            # No dashboard; the scheduler's HTTP server (which Dask starts anyway) on a free
+            # port of this host: on 8787, taken by another cluster, Dask warns.
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR,
+                                   dashboard_address="127.0.0.1:0",
+                                   scheduler_kwargs={"dashboard": False},
+                                   silence_logs=logging.ERROR,
                                    preload=[__name__])  # runs dask_setup in each worker
             client = Client(cluster)
         else:

@@ -510,6 +510,30 @@ def test_the_local_cluster_keeps_its_housekeeping_quiet():
     assert {key: dask.config.get(key) for key in keys} == defaults
 
 
+def test_the_local_cluster_serves_no_dashboard_and_takes_no_known_port():
+    """Another cluster's dashboard on port 8787: the sweep's own cluster warns of nothing
+    (Dask starts its scheduler's HTTP server even without a dashboard, by default there:
+    "Port 8787 is already in use", through pk.sweep)."""
+    import socket
+    import warnings
+
+    from phongkit import cluster
+
+    with socket.socket() as taken:
+        try:
+            taken.bind(("", 8787))
+        except OSError:
+            pass  # (taken already: all the better)
+        taken.listen()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with cluster.dask_client(workers=1, scheduler=None, n_points=1) as (client, _):
+                assert client.submit(abs, -1, pure=False).result() == 1
+                info = client.scheduler_info()
+    assert [str(w.message) for w in caught if issubclass(w.category, UserWarning)] == []
+    assert info["services"].get("dashboard") != 8787  # (the HTTP server's name in Dask)
+
+
 def _allocator_environment() -> dict:
     return {key: os.environ.get(key) for key in ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS")}
 
