@@ -335,8 +335,9 @@ def load_scene(name_or_path: str | os.PathLike = DEFAULT_SCENE, *,
                     "sensor": index}
         if conversion is not None and conversion.included:  # inlined: not in state.files
             settings["included"] = [file_sha256(f) for f in conversion.included]
-        content_hash = _content_hash(state, path, mi_scene, settings)
-        reference = reference_hash(tree, mi_scene)
+        digests = _object_digests(mi_scene)  # (both hashes take them)
+        content_hash = _content_hash(state, path, digests, settings)
+        reference = reference_hash(tree, digests)
 
     _check_light_intensities(mi_scene, path)
     _check_material_values(mi_scene, path)
@@ -810,31 +811,37 @@ def _files_read(state, path: Path) -> list[Path]:  # noqa: ANN001 - a parser.Par
                               if f.is_file()))
 
 
-def _content_hash(state, path: Path, mi_scene: mi.Scene,  # noqa: ANN001
+def _content_hash(state, path: Path, digests: dict[str, list[str]],  # noqa: ANN001
                   settings: dict) -> str:
-    """sha256 over the files Mitsuba read (by content), the loaded scene's parameters
-    (:func:`_hash_objects`, the integrator's too) and the settings phongkit applied
-    (loader parameters, filter, materials)."""
+    """sha256 over the files Mitsuba read (by content), the loaded objects' parameters
+    (``digests``, :func:`_object_digests`; the integrator's too) and the settings
+    phongkit applied (loader parameters, filter, materials)."""
     digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode())
     for read in _files_read(state, path):
         digest.update(f"file\0{file_sha256(read)}\0".encode())
-    _hash_objects(digest, mi_scene, integrator=True)
+    _hash_objects(digest, digests, integrator=True)
     return digest.hexdigest()
 
 
-def _hash_objects(digest: hashlib._Hash, mi_scene: mi.Scene, *, integrator: bool) -> None:
-    """Feed the parameters of the loaded shapes (with their BSDFs), emitters and sensors
-    (with their films), and with ``integrator`` the integrator's, into ``digest``: one
-    digest per object, sorted by kind and digest. (Mitsuba's parallel loader lists shapes
-    in varying order: one traversal of the whole scene hashed a Cornell box three ways in
-    eight processes, measured.)"""
+def _object_digests(mi_scene: mi.Scene) -> dict[str, list[str]]:
+    """The parameters of the loaded shapes (with their BSDFs), emitters, sensors (with
+    their films) and the integrator: one digest per object, sorted, by kind. (Mitsuba's
+    parallel loader lists shapes in varying order: one traversal of the whole scene
+    hashed a Cornell box three ways in eight processes, measured.)"""
     objects = {"shape": mi_scene.shapes(), "emitter": mi_scene.emitters(),
-               "sensor": mi_scene.sensors()}
-    if integrator and mi_scene.integrator() is not None:
-        objects["integrator"] = [mi_scene.integrator()]
-    for kind, loaded in objects.items():
-        for each in sorted(_object_digest(obj) for obj in loaded):
-            digest.update(f"{kind}\0{each}\0".encode())
+               "sensor": mi_scene.sensors(),
+               "integrator": [i for i in [mi_scene.integrator()] if i is not None]}
+    return {kind: sorted(_object_digest(obj) for obj in loaded)
+            for kind, loaded in objects.items()}
+
+
+def _hash_objects(digest: hashlib._Hash, digests: dict[str, list[str]], *,
+                  integrator: bool) -> None:
+    """Feed :func:`_object_digests` into ``digest``; the integrator's with ``integrator``."""
+    for kind, each_sorted in digests.items():
+        if kind != "integrator" or integrator:
+            for each in each_sorted:
+                digest.update(f"{kind}\0{each}\0".encode())
 
 
 def _hash_parameters(digest: hashlib._Hash, params: mi.SceneParameters) -> None:
@@ -899,21 +906,22 @@ def _describe(state, index: int, kept: list[object]) -> str:  # noqa: ANN001 - a
     return ";".join(parts)
 
 
-def reference_hash(tree: tuple[str, list[Path]], mi_scene: mi.Scene) -> str:
+def reference_hash(tree: tuple[str, list[Path]], digests: dict[str, list[str]]) -> str:
     """sha256 of what a path-traced reference of the scene depends on, and nothing else.
 
     ``tree`` is :func:`reference_tree` of the parsed scene (shapes, BSDFs, textures,
     emitters, sensors, films, samplers, filters: everything but the integrator); the files
     its nodes name (meshes, textures) are hashed by content, and so are the parameters
     (``mi.traverse``) of the loaded shapes (with their BSDFs), emitters and sensors (with
-    their films). The XML text itself is not hashed: it also holds the ``local_phong``
+    their films): ``digests``, :func:`_object_digests`, without the integrator's. The XML
+    text itself is not hashed: it also holds the ``local_phong``
     element, which only the local renders read.
     """
     text, named = tree
     digest = hashlib.sha256(text.encode())
     for file in named:
         digest.update(f"file\0{file_sha256(file)}\0".encode())
-    _hash_objects(digest, mi_scene, integrator=False)
+    _hash_objects(digest, digests, integrator=False)
     return digest.hexdigest()
 
 

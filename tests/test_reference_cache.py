@@ -323,7 +323,7 @@ def test_the_scene_hashes_do_not_depend_on_the_order_the_loader_lists_objects(sc
 
     def digest(scene: object, integrator: bool) -> str:
         hashed = hashlib.sha256()
-        scenes._hash_objects(hashed, scene, integrator=integrator)
+        scenes._hash_objects(hashed, scenes._object_digests(scene), integrator=integrator)
         return hashed.hexdigest()
 
     assert len(loaded.shapes()) > 1
