@@ -135,6 +135,40 @@ def test_all_diffuse_scene_has_no_glossy_or_transmitted_light(make_scene):
     np.testing.assert_array_equal(image.aovs["whitted"], image.aovs["light.key.direct"])
 
 
+@pytest.mark.parametrize("light", ["area", "point"])
+def test_a_mixed_bsdfs_lobes_are_the_renders_with_that_lobe_alone(make_scene, light):
+    """Paths split by the lobe of their first vertex: with the camera seeing only the
+    phong floor (diffuse + glossy), its direct.X and indirect.X (max_depth 3: one more
+    vertex, on the box, which the flat floor cannot see again) are, in expectation, the
+    direct and indirect light of the scene whose floor has lobe X alone. The area light
+    is reached both by emitter samples and by BSDF samples, each with its own lobe
+    weights; compared over independent seeds (totals, 5 standard errors)."""
+    mixed_floor = FLOOR_AND_BOX.replace('"exponent" value="20"', '"exponent" value="3"')
+    alone = {"diffuse": mixed_floor.replace('value="0.3"/>', 'value="0"/>'),
+             "glossy": mixed_floor.replace('value="0.6, 0.5, 0.4"', 'value="0"')}
+    assert len({mixed_floor, FLOOR_AND_BOX, *alone.values()}) == 4
+    # Close to the box, looking away from it: the floor sees the box's lit sides.
+    view = {"res": 12, "fov": 30, "origin": "0.55, 0.9, 0.55", "target": "1.1, 0, 1.1"}
+    lights = {"area": AREA.replace('<translate y="2.5"/>', '<translate x="1.5" y="2" z="1.5"/>'),
+              "point": LIGHTS["point"]}
+
+    def totals(body: str, name: str) -> dict[str, np.ndarray]:
+        scene = pk.load_scene(make_scene(body + lights[light], name=name, **view))
+        images = [pk.render(scene, "global", spp=16, seed=seed, options={"max_depth": 3})
+                  for seed in range(12)]
+        return {layer: np.array([image.aovs[layer].sum() for image in images])
+                for layer in images[0].aovs}
+
+    mixed = totals(mixed_floor, "mixed")
+    for lobe, body in alone.items():
+        single = totals(body, lobe)
+        for kind, k in (("direct", "bounce.1"), ("indirect", "bounce.2")):
+            ours, theirs = mixed[f"{kind}.{lobe}"], single[k]
+            se = np.hypot(ours.std(ddof=1), theirs.std(ddof=1)) / np.sqrt(len(ours))
+            assert theirs.mean() > 1e-3, (lobe, kind)  # the case has light to split
+            assert abs(ours.mean() - theirs.mean()) <= 5 * se + 1e-6, (lobe, kind)
+
+
 def test_moments_give_the_variance_of_the_pixel_mean(make_scene):
     """The moment estimate agrees with the spread of independent renders."""
     scene = pk.load_scene(make_scene(FLOOR_AND_BOX + LIGHTS["area"], res=16))
@@ -144,6 +178,25 @@ def test_moments_give_the_variance_of_the_pixel_mean(make_scene):
     lit = spread > 1e-4
     ratio = np.median(from_moments[lit] / spread[lit])
     assert 0.85 < ratio < 1.15, ratio
+
+
+def test_the_moments_split_direct_from_indirect_whatever_the_bounce_channels(make_scene):
+    """m2.direct / m2.indirect are of k <= 1 and k >= 2 also with one bounce channel
+    (``bounce.1``: every k >= 1); they once followed the bounce channels' last bin."""
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + LIGHTS["area"], res=16))
+
+    def render(bounces: int) -> dict[str, np.ndarray]:
+        integrator = mi.load_dict({"type": "light_paths", "bounces": bounces})
+        image = np.array(mi.render(scene.mi_scene, integrator=integrator, spp=8, seed=2))
+        names = ["R", "G", "B", *integrator.aov_names()]
+        return {name: image[..., i] for i, name in enumerate(names)}
+
+    one, four = render(1), render(4)
+    assert four["m2.indirect.R"].max() > 0
+    for name in ("m2.image.R", "m2.direct.R", "m2.indirect.G"):
+        np.testing.assert_allclose(one[name], four[name], rtol=1e-5, atol=1e-7)
+    every_k = sum(four[f"bounce.{k}.B"] for k in range(1, 5))
+    np.testing.assert_allclose(one["bounce.1.B"], every_k, rtol=1e-5, atol=1e-7)
 
 
 def test_channel_groups_can_be_switched_off(make_scene):

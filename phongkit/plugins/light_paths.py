@@ -307,19 +307,24 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
             after_skip = self.skip_area_emitters(scene, si.spawn_ray(s.ray.d), True, skip)
             s.pi[skip] = after_skip
 
+        # The first vertex, peeled off the loop (it runs at most once per path): only
+        # there are the lobe weights taken, so the loop itself carries no lobe work.
+        s = dr.while_loop(state=(s,), cond=lambda s: s.active & (s.depth == 0),
+                          body=lambda s: (self._vertex(scene, s, first=True),),
+                          labels=("s",), label="light_paths_first_vertex")[0]
         s = dr.while_loop(state=(s,), cond=lambda s: s.active,
-                          body=lambda s: (self._vertex(scene, s),),
+                          body=lambda s: (self._vertex(scene, s, first=False),),
                           labels=("s",), label="light_paths")[0]
 
         image = dr.select(s.valid_ray, s.result, 0)
         return image, s.valid_ray, s.tally.aovs(self, image, s.valid_ray)
 
-    def _vertex(self, scene: mi.Scene, s: PathState) -> PathState:
+    def _vertex(self, scene: mi.Scene, s: PathState, first: bool) -> PathState:
         """One iteration of path.cpp's loop: the surface the ray hit, its emission, an
-        emitter sample there and the next direction."""
+        emitter sample there and the next direction; at the ``first`` vertex also the
+        lobe weights of its two directions."""
         ctx = mi.BSDFContext()
         si = s.pi.compute_surface_interaction(s.ray, mi.RayFlags.All)
-        first = s.depth == 0
 
         # ---------------- direct emission (k = depth) ----------------
         ds = mi.DirectionSample3f(scene, si=si, ref=s.prev_si)
@@ -328,7 +333,7 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         Le = ds.emitter.eval(si, s.prev_bsdf_pdf > 0) * mis_bsdf
         s.result = dr.fma(s.throughput, Le, s.result)
         s.tally.add(self, s.throughput, Le, k=s.depth, emitter=ds.emitter,
-                    lobe_w=s.tally.lobe_w, whitted=s.tally.chain_before, mask=mi.Bool(True))
+                    whitted=s.tally.chain_before, mask=mi.Bool(True))
 
         # Continue tracing the path at this point?
         active_next = (s.depth + 1 < self.max_depth) & si.is_valid()
@@ -350,24 +355,19 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         mis_em = dr.select(ds.delta, 1, mis_weight(ds.pdf, bsdf_pdf))
         L_em = bsdf_val * em_weight * mis_em
         s.result[active_em] = dr.fma(s.throughput, L_em, s.result)
-        tallies_lobes = bool(s.tally.lobes)
-        if tallies_lobes:
-            nee_lobe_w = dr.select(first, lobe_ratios(bsdf, si, wo, bsdf_val,
-                                                      first & active_em, self.kinds),
-                                   s.tally.lobe_w)
-        else:
-            nee_lobe_w = s.tally.lobe_w
         s.tally.add(self, s.throughput, L_em, k=s.depth + 1, emitter=ds.emitter,
-                    lobe_w=nee_lobe_w, whitted=s.tally.chain, mask=active_em)
+                    whitted=s.tally.chain, mask=active_em)
 
         # ---------------- BSDF sampling ----------------
         s.ray = si.spawn_ray(si.to_world(bsdf_sample.wo))
-        if tallies_lobes:
+        if first and self.tallied("direct.", "indirect."):
+            em_lobe_w = lobe_ratios(bsdf, si, wo, bsdf_val, active_em, self.kinds)
             # f_r cos at the sampled direction is weight * pdf: no second evaluation.
             f_sampled = bsdf_weight * bsdf_sample.pdf
-            s.tally.lobe_w = dr.select(first, sampled_lobe_weights(
-                bsdf, si, bsdf_sample, f_sampled, first, self.kinds),
-                                       s.tally.lobe_w)
+            lobe_w = sampled_lobe_weights(bsdf, si, bsdf_sample, f_sampled, mi.Bool(True),
+                                          self.kinds)
+            s.tally.weigh_lobes(self, em_lobe_w, lobe_w,
+                                dr.select(active_em, s.throughput * L_em, 0))
 
         # ---------------- update loop variables ----------------
         s.throughput *= bsdf_weight
@@ -422,82 +422,105 @@ class PathState:
 class Tally:
     """The channel accumulators of one sample, and what classifies its contributions.
 
-    ``bins[j]``: emission (j = 0) and bounce j (the last bin: j >= N); ``lobes`` and
-    ``lights``: the tallied channels of those groups (``integrator.tallied("direct.",
-    "indirect.")``, ``integrator.tallied("light.")``). ``lobe_w`` are the diffuse and
-    transmission weights of the first vertex's sampled direction (glossy is the rest);
-    ``chain`` says whether every vertex so far sampled a delta lobe, ``chain_before``
-    the same without the latest vertex.
+    ``bins[j]``: the contributions with exactly j scattering vertices (j = 0: emission),
+    the last bin those with more (at least 3 bins: the moments and the lobes need k = 0,
+    k = 1 and k >= 2 apart); ``lights``: the tallied channels of that group
+    (``integrator.tallied("light.")``). ``chain`` says whether every vertex so far
+    sampled a delta lobe, ``chain_before`` the same without the latest vertex.
+
+    The lobes need no accumulator of their own: a path's lobe is that of its first
+    vertex, so its indirect light (k >= 2) splits by the lobe weights ``lobe_w`` of the
+    first sampled direction, and its direct light (k = 1) likewise but for the first
+    vertex's emitter sample, which has weights of its own (``em_lobe_w``): ``direct.X``
+    = ``w_X * bin_1 + (w_em_X - w_X) * L_em``, where ``lobe_correction`` holds the
+    second term of each tallied direct lobe. All of it is set at the first vertex.
     """
 
-    DRJIT_STRUCT = {"bins": list, "lobes": list, "lights": list, "whitted": mi.Color3f,
-                    "lobe_w": tuple, "chain": mi.Bool, "chain_before": mi.Bool}
+    DRJIT_STRUCT = {"bins": list, "lights": list, "whitted": mi.Color3f,
+                    "lobe_w": tuple, "lobe_correction": list, "chain": mi.Bool,
+                    "chain_before": mi.Bool}
 
     @staticmethod
     def zeros(integrator: LightPathsIntegrator) -> Tally:
         t = Tally()
         groups = integrator.groups
-        # The bins also give the moments' direct / indirect split.
-        n_bins = integrator.bounces + 1 if groups & {"bounces", "moments", "emission"} else 0
-        t.bins = [mi.Color3f(0) for _ in range(n_bins)]
-        t.lobes = [mi.Color3f(0) for _ in integrator.tallied("direct.", "indirect.")]
+        needs_bins = groups & {"bounces", "moments", "emission", "lobes"}
+        t.bins = [mi.Color3f(0) for _ in range(max(integrator.bounces, 2) + 1)
+                  ] if needs_bins else []
         t.lights = [mi.Color3f(0) for _ in integrator.tallied("light.")]
         t.whitted = mi.Color3f(0)
         t.lobe_w = (mi.Color3f(0), mi.Color3f(0))
+        t.lobe_correction = [mi.Color3f(0) for _ in integrator.tallied("direct.")]
         t.chain = mi.Bool(True)
         t.chain_before = mi.Bool(True)
         return t
 
     def add(self, integrator: LightPathsIntegrator, throughput: mi.Color3f, L: mi.Color3f, *,
-            k: mi.UInt32, emitter: mi.EmitterPtr, lobe_w: tuple, whitted: mi.Bool,
-            mask: mi.Bool) -> None:
+            k: mi.UInt32, emitter: mi.EmitterPtr, whitted: mi.Bool, mask: mi.Bool) -> None:
         """File the contribution ``throughput * L`` of a path with k scattering vertices.
 
-        Every channel adds it as the image does, ``fma(throughput, L * w, acc)`` with a
-        weight w (1 but for the lobes): where a path is all of one kind (one light, one
-        lobe) the channels then hold the image's very numbers.
+        Every channel adds it as the image does, ``fma(throughput, L, acc)``: where a
+        path is all of one kind (one light, one bounce count) the channels then hold the
+        image's very numbers.
         """
-        def added(acc: mi.Color3f, where: mi.Bool, weight: mi.Color3f | float = 1
-                  ) -> mi.Color3f:
-            return dr.select(where, dr.fma(throughput, L * weight, acc), acc)
+        def added(acc: mi.Color3f, where: mi.Bool) -> mi.Color3f:
+            return dr.select(where, dr.fma(throughput, L, acc), acc)
 
         last = len(self.bins) - 1
         for j in range(len(self.bins)):
             self.bins[j] = added(self.bins[j], mask & ((k >= j) if j == last else (k == j)))
         scattered = mask & (k >= 1)
-        by_kind = {"direct": scattered & (k == 1), "indirect": mask & (k >= 2)}
         if "whitted" in integrator.tallied_names():
             self.whitted = added(self.whitted, scattered & whitted)
-        if self.lobes:
-            w_diffuse, w_transmission = lobe_w
-            weights = dict(zip(LOBES, (w_diffuse, 1 - w_diffuse - w_transmission,
-                                       w_transmission)))
-            for i, name in enumerate(integrator.tallied("direct.", "indirect.")):
-                kind, lobe = name.split(".")
-                self.lobes[i] = added(self.lobes[i], by_kind[kind], weights[lobe])
         if self.lights:
+            by_kind = {"direct": scattered & (k == 1), "indirect": mask & (k >= 2)}
             keys = integrator.light_group_keys()
             for i, name in enumerate(integrator.tallied("light.")):
                 key, kind = name[len("light."):].rsplit(".", 1)
                 ours = _in_group(emitter, keys.index(key), integrator.lights)
                 self.lights[i] = added(self.lights[i], by_kind[kind] & ours)
 
+    def weigh_lobes(self, integrator: LightPathsIntegrator, em_lobe_w: tuple, lobe_w: tuple,
+                    L_em: mi.Color3f) -> None:
+        """At the first vertex: keep the lobe weights of its sampled direction
+        (``lobe_w``) and, for each tallied direct lobe, the correction that its emitter
+        sample (``L_em``, weights ``em_lobe_w``) needs."""
+        self.lobe_w = lobe_w
+        em_weights, weights = _by_lobe(em_lobe_w), _by_lobe(lobe_w)
+        self.lobe_correction = [
+            (em_weights[lobe] - weights[lobe]) * L_em
+            for lobe in (name.split(".")[1] for name in integrator.tallied("direct."))]
+
     def aovs(self, integrator: LightPathsIntegrator, image: mi.Color3f,
              valid: mi.Bool) -> list[mi.Float]:
         """The tallied channels (``integrator.film_aov_names()``, padded) as a flat list."""
         values: dict[str, mi.Color3f] = {}
         if self.bins:
-            values["emission"] = self.bins[0]
-            values.update({f"bounce.{k}": self.bins[k] for k in range(1, len(self.bins))})
-            direct = self.bins[0] + self.bins[1]
+            n = integrator.bounces
+            emission, k_1 = self.bins[0], self.bins[1]
             indirect = sum(self.bins[2:], mi.Color3f(0))
+            values["emission"] = emission
+            values.update({f"bounce.{k}": self.bins[k] for k in range(1, n)})
+            values[f"bounce.{n}"] = self.bins[n] if n >= 2 else k_1 + indirect
+            direct = emission + k_1
             values.update({"m2.image": image * image, "m2.direct": direct * direct,
                            "m2.indirect": indirect * indirect})
-        values.update(zip(integrator.tallied("direct.", "indirect."), self.lobes))
+            weights = _by_lobe(self.lobe_w)
+            for name, correction in zip(integrator.tallied("direct."), self.lobe_correction):
+                values[name] = dr.fma(weights[name.split(".")[1]], k_1, correction)
+            for name in integrator.tallied("indirect."):
+                values[name] = weights[name.split(".")[1]] * indirect
         values.update(zip(integrator.tallied("light."), self.lights))
         values["whitted"] = self.whitted
         flat = [v for name in integrator.tallied_names() for v in dr.select(valid, values[name], 0)]
         return flat + [mi.Float(0)] * (len(integrator.film_aov_names()) - len(flat))
+
+
+def _by_lobe(lobe_w: tuple) -> dict[str, mi.Color3f]:
+    """Lobe weights (diffuse, transmission) -> the weight of each of LOBES (glossy: the
+    rest)."""
+    w_diffuse, w_transmission = lobe_w
+    return dict(zip(LOBES, (w_diffuse, 1 - w_diffuse - w_transmission, w_transmission)))
 
 
 def _in_group(emitter: mi.EmitterPtr, group: int, lights: list[mi.Emitter]) -> mi.Bool:
