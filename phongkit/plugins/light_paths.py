@@ -83,7 +83,9 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
     the image minus emission and the other bounces; the last lobe kind the scene's BSDFs
     have, and the last light group, are the rest of their total (``bounce.1`` for direct,
     image - emission - ``bounce.1`` for indirect); lobe kinds no BSDF has are 0; and in a
-    scene without delta lobes ``whitted`` is ``bounce.1``.
+    scene without delta lobes ``whitted`` is ``bounce.1``. Nor are the lobe channels
+    tallied along the path: at the end of a sample the lobe weights of its first vertex
+    split its k = 1 and k >= 2 light (:class:`Tally`).
 
     Mitsuba's AOV convention holds: after a render, :meth:`aov_names` names exactly the
     channels :meth:`render` returns after the film's own (every channel of
