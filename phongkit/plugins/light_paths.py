@@ -334,8 +334,8 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         mis_bsdf = mis_weight(s.prev_bsdf_pdf, em_pdf)
         Le = ds.emitter.eval(si, s.prev_bsdf_pdf > 0) * mis_bsdf
         s.result = dr.fma(s.throughput, Le, s.result)
-        s.tally.add(self, s.throughput, Le, k=s.depth, emitter=ds.emitter,
-                    whitted=s.tally.chain_before, mask=mi.Bool(True))
+        s.tally.add(self, s.throughput, Le, k=s.depth, k_min=0 if first else 1, exact=first,
+                    emitter=ds.emitter, whitted=s.tally.chain_before, mask=mi.Bool(True))
 
         # Continue tracing the path at this point?
         active_next = (s.depth + 1 < self.max_depth) & si.is_valid()
@@ -357,8 +357,8 @@ class LightPathsIntegrator(mi.SamplingIntegrator):
         mis_em = dr.select(ds.delta, 1, mis_weight(ds.pdf, bsdf_pdf))
         L_em = bsdf_val * em_weight * mis_em
         s.result[active_em] = dr.fma(s.throughput, L_em, s.result)
-        s.tally.add(self, s.throughput, L_em, k=s.depth + 1, emitter=ds.emitter,
-                    whitted=s.tally.chain, mask=active_em)
+        s.tally.add(self, s.throughput, L_em, k=s.depth + 1, k_min=1 if first else 2,
+                    exact=first, emitter=ds.emitter, whitted=s.tally.chain, mask=active_em)
 
         # ---------------- BSDF sampling ----------------
         s.ray = si.spawn_ray(si.to_world(bsdf_sample.wo))
@@ -458,29 +458,43 @@ class Tally:
         return t
 
     def add(self, integrator: LightPathsIntegrator, throughput: mi.Color3f, L: mi.Color3f, *,
-            k: mi.UInt32, emitter: mi.EmitterPtr, whitted: mi.Bool, mask: mi.Bool) -> None:
+            k: mi.UInt32, k_min: int, exact: bool, emitter: mi.EmitterPtr, whitted: mi.Bool,
+            mask: mi.Bool) -> None:
         """File the contribution ``throughput * L`` of a path with k scattering vertices.
 
+        ``k_min`` is the least k can be here, and ``exact`` says that it is k: known
+        while tracing, they leave out the channels that the contribution cannot reach.
         Every channel adds it as the image does, ``fma(throughput, L, acc)``: where a
         path is all of one kind (one light, one bounce count) the channels then hold the
         image's very numbers.
         """
-        def added(acc: mi.Color3f, where: mi.Bool) -> mi.Color3f:
-            return dr.select(where, dr.fma(throughput, L, acc), acc)
+        def k_is(j: int, or_more: bool = False) -> mi.Bool | bool:
+            """k == j (k >= j with ``or_more``): a Python bool where tracing knows it."""
+            if exact:
+                return k_min >= j if or_more else k_min == j
+            if k_min > j:
+                return or_more
+            if or_more and k_min == j:
+                return True
+            return k >= j if or_more else k == j
+
+        def added(acc: mi.Color3f, where: mi.Bool | bool) -> mi.Color3f:
+            where = _both(mask, where)
+            return acc if where is False else dr.select(where, dr.fma(throughput, L, acc), acc)
 
         last = len(self.bins) - 1
         for j in range(len(self.bins)):
-            self.bins[j] = added(self.bins[j], mask & ((k >= j) if j == last else (k == j)))
-        scattered = mask & (k >= 1)
+            self.bins[j] = added(self.bins[j], k_is(j, or_more=j == last))
+        scattered = k_is(1, or_more=True)
         if "whitted" in integrator.tallied_names():
-            self.whitted = added(self.whitted, scattered & whitted)
+            self.whitted = added(self.whitted, _both(scattered, whitted))
         if self.lights:
-            by_kind = {"direct": scattered & (k == 1), "indirect": mask & (k >= 2)}
+            by_kind = {"direct": k_is(1), "indirect": k_is(2, or_more=True)}
             keys = integrator.light_group_keys()
             for i, name in enumerate(integrator.tallied("light.")):
                 key, kind = name[len("light."):].rsplit(".", 1)
                 ours = _in_group(emitter, keys.index(key), integrator.lights)
-                self.lights[i] = added(self.lights[i], by_kind[kind] & ours)
+                self.lights[i] = added(self.lights[i], _both(by_kind[kind], ours))
 
     def weigh_lobes(self, integrator: LightPathsIntegrator, em_lobe_w: tuple, lobe_w: tuple,
                     L_em: mi.Color3f) -> None:
@@ -516,6 +530,15 @@ class Tally:
         values["whitted"] = self.whitted
         flat = [v for name in integrator.tallied_names() for v in dr.select(valid, values[name], 0)]
         return flat + [mi.Float(0)] * (len(integrator.film_aov_names()) - len(flat))
+
+
+def _both(a: mi.Bool | bool, b: mi.Bool | bool) -> mi.Bool | bool:
+    """a & b, where either may be a Python bool that tracing knows."""
+    if a is False or b is False:
+        return False
+    if a is True:
+        return b
+    return a if b is True else a & b
 
 
 def _by_lobe(lobe_w: tuple) -> dict[str, mi.Color3f]:
