@@ -209,6 +209,23 @@ def test_channel_groups_can_be_switched_off(make_scene):
     np.testing.assert_array_equal(none.rgb, some.rgb)
 
 
+@pytest.mark.parametrize("group", ["lobes", "moments", "emission", "bounces", "lights"])
+def test_a_group_alone_has_the_channels_it_has_among_all(make_scene, group):
+    """Alone, a group tallies what it needs itself (three bins of k for the moments and
+    the lobes, no derived channels): the same numbers, to float rounding."""
+    scene = pk.load_scene(make_scene(FLOOR_AND_BOX + GLASS_AND_MIRROR + LIGHTS["all"], res=16))
+    every = pk.render(scene, "global", spp=4, seed=3)
+    alone = pk.render(scene, "global", spp=4, seed=3, options={"channels": group})
+    np.testing.assert_array_equal(alone.rgb, every.rgb)
+    assert alone.aovs and set(alone.aovs) < set(every.aovs)
+    tolerance = 8 * np.spacing(np.float32(every.rgb.max()))
+    for name, layer in alone.aovs.items():
+        np.testing.assert_allclose(layer, every.aovs[name], rtol=1e-5, atol=tolerance,
+                                   err_msg=name)
+    if group == "moments":
+        np.testing.assert_allclose(alone.variance, every.variance, rtol=1e-5)
+
+
 # ----------------------------------------------------------------------
 #  Analytic: the integrating sphere
 # ----------------------------------------------------------------------

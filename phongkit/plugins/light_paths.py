@@ -425,8 +425,9 @@ class Tally:
     """The channel accumulators of one sample, and what classifies its contributions.
 
     ``bins[j]``: the contributions with exactly j scattering vertices (j = 0: emission),
-    the last bin those with more (at least 3 bins: the moments and the lobes need k = 0,
-    k = 1 and k >= 2 apart); ``lights``: the tallied channels of that group
+    the last bin those with more: a bin per bounce channel and emission, at least three,
+    or without the bounce channels three (k = 0, 1 and >= 2 apart: what the moments and
+    the lobes need); ``lights``: the tallied channels of that group
     (``integrator.tallied("light.")``). ``chain`` says whether every vertex so far
     sampled a delta lobe, ``chain_before`` the same without the latest vertex.
 
@@ -446,9 +447,9 @@ class Tally:
     def zeros(integrator: LightPathsIntegrator) -> Tally:
         t = Tally()
         groups = integrator.groups
-        needs_bins = groups & {"bounces", "moments", "emission", "lobes"}
-        t.bins = [mi.Color3f(0) for _ in range(max(integrator.bounces, 2) + 1)
-                  ] if needs_bins else []
+        n_bins = (max(integrator.bounces, 2) + 1 if "bounces" in groups
+                  else 3 if groups & {"moments", "emission", "lobes"} else 0)
+        t.bins = [mi.Color3f(0) for _ in range(n_bins)]
         t.lights = [mi.Color3f(0) for _ in integrator.tallied("light.")]
         t.whitted = mi.Color3f(0)
         t.lobe_w = (mi.Color3f(0), mi.Color3f(0))
@@ -516,8 +517,9 @@ class Tally:
             emission, k_1 = self.bins[0], self.bins[1]
             indirect = sum(self.bins[2:], mi.Color3f(0))
             values["emission"] = emission
-            values.update({f"bounce.{k}": self.bins[k] for k in range(1, n)})
-            values[f"bounce.{n}"] = self.bins[n] if n >= 2 else k_1 + indirect
+            if "bounces" in integrator.groups:
+                values.update({f"bounce.{k}": self.bins[k] for k in range(1, n)})
+                values[f"bounce.{n}"] = self.bins[n] if n >= 2 else k_1 + indirect
             direct = emission + k_1
             values.update({"m2.image": image * image, "m2.direct": direct * direct,
                            "m2.indirect": indirect * indirect})
