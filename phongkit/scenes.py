@@ -914,8 +914,8 @@ def reference_hash(tree: tuple[str, list[Path]], digests: dict[str, list[str]]) 
     its nodes name (meshes, textures) are hashed by content, and so are the parameters
     (``mi.traverse``) of the loaded shapes (with their BSDFs), emitters and sensors (with
     their films): ``digests``, :func:`_object_digests`, without the integrator's. The XML
-    text itself is not hashed: it also holds the ``local_phong``
-    element, which only the local renders read.
+    text itself is not hashed: it also holds the ``local_phong`` element, which only the
+    local renders read.
     """
     text, named = tree
     digest = hashlib.sha256(text.encode())
